@@ -1,0 +1,1 @@
+"""Policies: the paper's formation planner and scripted baseline, and the evaluation CLI."""

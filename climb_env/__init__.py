@@ -1,0 +1,1 @@
+"""climb-formation: a PettingZoo environment of camera quadrotors filming a climber."""

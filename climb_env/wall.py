@@ -1,0 +1,251 @@
+"""The rock face's horizontal cross-section: a simple, continuous polyline (SPEC §1-2).
+
+Side convention: the air lies to the LEFT of the direction of increasing index
+(each segment's ccw normal points into the air), the rock to the right.
+
+`Wall` validates a polyline and holds a spatial index of its segments, so that
+the queries the SHS and the environment make every control step cost
+O(segments near the query), not O(wall).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+#: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
+ON_WALL_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class WallLocation:
+    """Where a point projects onto the wall."""
+
+    segment: int  #: index i of the segment (w_i, w_{i+1})
+    t: float  #: position along that segment, in [0, 1]
+    s: float  #: arc length from w_0
+    distance: float  #: distance from the point to the wall
+
+
+class Wall:
+    """A validated wall polyline `W = (w_0, ..., w_m)` with a segment index.
+
+    Args:
+        points: an (m, 2) array of wall vertices, m >= 2, finite.
+        max_spacing: if given, every segment must be at most this long (the
+            continuity condition of the paper's §III); a longer one is an error.
+        check_simple: verify that no two non-adjacent segments intersect.
+
+    Raises:
+        ValueError: naming the culprit (``points``, the first offending vertex
+            or segment pair).
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        max_spacing: float | None = None,
+        check_simple: bool = True,
+    ) -> None:
+        pts = np.array(points, dtype=np.float64, copy=True)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"points must be an (m, 2) array, got shape {pts.shape}")
+        if pts.shape[0] < 2:
+            raise ValueError(f"points must hold at least 2 vertices, got {pts.shape[0]}")
+        bad = ~np.isfinite(pts).all(axis=1)
+        if bad.any():
+            raise ValueError(f"points has a NaN or inf coordinate at vertex {int(np.argmax(bad))}")
+        seg = np.diff(pts, axis=0)
+        seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        if (seg_len <= 0).any():
+            i = int(np.argmax(seg_len <= 0))
+            raise ValueError(f"points has repeated vertices {i} and {i + 1} (a zero-length segment)")
+        if max_spacing is not None:
+            if not max_spacing > 0:
+                raise ValueError(f"max_spacing must be > 0, got {max_spacing}")
+            if (seg_len > max_spacing).any():
+                i = int(np.argmax(seg_len > max_spacing))
+                raise ValueError(
+                    f"points is discontinuous: segment {i} ({i}->{i + 1}) is "
+                    f"{seg_len[i]:.4g} m long, more than max_spacing={max_spacing}"
+                )
+        pts.setflags(write=False)
+        self._points = pts
+        self.segment_vectors = seg
+        self.segment_lengths = seg_len
+        self.cumulative_length = np.concatenate([[0.0], np.cumsum(seg_len)])
+        for a in (self.segment_vectors, self.segment_lengths, self.cumulative_length):
+            a.setflags(write=False)
+        self._midpoints = pts[:-1] + 0.5 * seg
+        self._half_max_segment = 0.5 * float(seg_len.max())
+        self._tree = cKDTree(self._midpoints)
+        if check_simple:
+            crossing = self.find_self_intersection()
+            if crossing is not None:
+                i, j = crossing
+                raise ValueError(
+                    f"points is self-intersecting: segment {i} ({i}->{i + 1}) "
+                    f"crosses segment {j} ({j}->{j + 1})"
+                )
+
+    @property
+    def points(self) -> np.ndarray:
+        """The (m, 2) float64 vertices, read-only."""
+        return self._points
+
+    @property
+    def length(self) -> float:
+        """Total arc length in metres."""
+        return float(self.cumulative_length[-1])
+
+    @property
+    def max_segment_length(self) -> float:
+        return 2.0 * self._half_max_segment
+
+    def __len__(self) -> int:
+        return self._points.shape[0]
+
+    def __repr__(self) -> str:
+        return f"Wall({len(self)} vertices, {self.length:.2f} m)"
+
+    # ---------------------------------------------------------------- queries
+    def segments_near(self, center: np.ndarray, radius: float) -> np.ndarray:
+        """Sorted indices of the segments that may come within `radius` of `center`.
+
+        A superset (by at most half the longest segment) of the segments whose
+        closest point is within `radius`; the cost is that of a k-d tree ball query.
+        """
+        idx = self._tree.query_ball_point(np.asarray(center, float), radius + self._half_max_segment)
+        out = np.array(idx, dtype=np.intp)
+        out.sort()
+        return out
+
+    def locate(self, point: np.ndarray) -> WallLocation:
+        """Project `point` on the wall: its segment, the parameter t, arc length, distance."""
+        p = np.asarray(point, dtype=np.float64)
+        if p.shape != (2,) or not np.isfinite(p).all():
+            raise ValueError(f"point must be a finite (2,) array, got {point!r}")
+        _, nearest = self._tree.query(p)
+        # The closest segment lies within |p - nearest midpoint| + half a segment.
+        d0 = float(np.hypot(*(p - self._midpoints[nearest])))
+        cand = self.segments_near(p, d0 + self._half_max_segment)
+        a = self._points[cand]
+        v = self.segment_vectors[cand]
+        t = np.clip(np.einsum("ij,ij->i", p - a, v) / self.segment_lengths[cand] ** 2, 0.0, 1.0)
+        proj = a + t[:, None] * v
+        dist = np.hypot(*(p - proj).T)
+        k = int(np.argmin(dist))
+        i = int(cand[k])
+        return WallLocation(
+            segment=i,
+            t=float(t[k]),
+            s=float(self.cumulative_length[i] + t[k] * self.segment_lengths[i]),
+            distance=float(dist[k]),
+        )
+
+    def arc_length_of(self, point: np.ndarray, tol: float = ON_WALL_TOLERANCE) -> float:
+        """Arc length s of a point on the wall; ValueError if it is farther than `tol`."""
+        loc = self.locate(point)
+        if loc.distance > tol:
+            raise ValueError(
+                f"point {np.asarray(point).tolist()} is {loc.distance:.3g} m from the wall "
+                f"(more than {tol:g} m): not on the wall"
+            )
+        return loc.s
+
+    def point_at(self, s: float | np.ndarray) -> np.ndarray:
+        """The wall point at arc length `s` (clamped to [0, length]); batched over s."""
+        s_arr = np.clip(np.asarray(s, dtype=np.float64), 0.0, self.length)
+        i = np.clip(np.searchsorted(self.cumulative_length, s_arr, side="right") - 1, 0, len(self) - 2)
+        t = (s_arr - self.cumulative_length[i]) / self.segment_lengths[i]
+        return self._points[i] + t[..., None] * self.segment_vectors[i]
+
+    def tangent_at(self, s: float | np.ndarray) -> np.ndarray:
+        """Unit tangent (direction of increasing index) at arc length `s`."""
+        s_arr = np.clip(np.asarray(s, dtype=np.float64), 0.0, self.length)
+        i = np.clip(np.searchsorted(self.cumulative_length, s_arr, side="right") - 1, 0, len(self) - 2)
+        return self.segment_vectors[i] / self.segment_lengths[i][..., None]
+
+    def find_self_intersection(self) -> tuple[int, int] | None:
+        """The first pair (i, j), i < j - 1, of segments that intersect, or None."""
+        pairs = self._tree.query_pairs(2.0 * self._half_max_segment, output_type="ndarray")
+        if len(pairs) == 0:
+            return None
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[pairs[:, 1] - pairs[:, 0] > 1]
+        if len(pairs) == 0:
+            return None
+        hit = segments_intersect(
+            self._points[pairs[:, 0]],
+            self._points[pairs[:, 0] + 1],
+            self._points[pairs[:, 1]],
+            self._points[pairs[:, 1] + 1],
+        )
+        if not hit.any():
+            return None
+        first = pairs[hit][np.lexsort((pairs[hit][:, 1], pairs[hit][:, 0]))][0]
+        return int(first[0]), int(first[1])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def segments_intersect(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """Whether closed segments [p0, p1] and [q0, q1] meet (touching counts), batched."""
+    r = p1 - p0
+    s = q1 - q0
+    d1 = _cross(r, q0 - p0)
+    d2 = _cross(r, q1 - p0)
+    d3 = _cross(s, p0 - q0)
+    d4 = _cross(s, p1 - q0)
+    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    collinear = (d1 == 0) & (d2 == 0)
+    if collinear.any():
+        # Collinear segments meet only if their projections overlap.
+        denom = np.maximum(np.einsum("...i,...i->...", r, r), 1e-300)
+        ta = np.einsum("...i,...i->...", q0 - p0, r) / denom
+        tb = np.einsum("...i,...i->...", q1 - p0, r) / denom
+        overlap = (np.maximum(ta, tb) >= 0) & (np.minimum(ta, tb) <= 1)
+        proper = np.where(collinear, overlap, proper)
+    return proper
+
+
+def as_wall(wall: "Wall | np.ndarray") -> Wall:
+    """A `Wall` as it is, or an (m, 2) array validated into one."""
+    return wall if isinstance(wall, Wall) else Wall(wall)
+
+
+def load_csv_points(path: str | Path) -> np.ndarray:
+    """Read `x,y` lines (a header line and `#` comments allowed); errors name file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read wall file {path}: {exc}") from exc
+    rows: list[tuple[float, float]] = []
+    lines: list[int] = []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        try:
+            if len(fields) != 2:
+                raise ValueError
+            x, y = float(fields[0]), float(fields[1])
+        except ValueError:
+            if not rows and not lines:
+                lines.append(0)  # a header line is tolerated once, before any data
+                continue
+            raise ValueError(f"{path}:{lineno}: expected 'x,y', got {raw.strip()!r}") from None
+        if not (np.isfinite(x) and np.isfinite(y)):
+            raise ValueError(f"{path}:{lineno}: NaN or inf coordinate in {raw.strip()!r}")
+        rows.append((x, y))
+        lines.append(lineno)
+    if len(rows) < 2:
+        raise ValueError(f"{path}: a wall needs at least 2 points, found {len(rows)}")
+    return np.array(rows, dtype=np.float64)

@@ -1,0 +1,1 @@
+"""Training RL policies with stable-baselines3."""
