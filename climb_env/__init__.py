@@ -1,1 +1,29 @@
-"""climb-formation: a PettingZoo environment of camera quadrotors filming a climber."""
+"""climb-formation: a PettingZoo environment of camera quadrotors filming a climber.
+
+    import climb_env
+    env = climb_env.parallel_env("configs/paper.yaml")        # PettingZoo ParallelEnv
+    venv = climb_env.make_vec_env(64, "configs/paper.yaml")    # SB3 VecEnv, 64 * n slots
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["parallel_env", "make_vec_env", "EnvConfig", "load_config"]
+
+# Lazy, so that `import climb_env.wall` does not pull in torch and the whole env.
+_EXPORTS = {
+    "parallel_env": ("climb_env.env", "parallel_env"),
+    "make_vec_env": ("climb_env.vec_env", "make_vec_env"),
+    "EnvConfig": ("climb_env.config", "EnvConfig"),
+    "load_config": ("climb_env.config", "load_config"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'climb_env' has no attribute {name!r}")
+    import importlib
+
+    module, attr = _EXPORTS[name]
+    return getattr(importlib.import_module(module), attr)
