@@ -189,6 +189,82 @@ class Wall:
         first = pairs[hit][np.lexsort((pairs[hit][:, 1], pairs[hit][:, 0]))][0]
         return int(first[0]), int(first[1])
 
+    # ---------------------------------------------------------- files, render
+    @classmethod
+    def from_csv(cls, path: str | Path, max_spacing: float = 0.1, resample: bool = False) -> "Wall":
+        """A wall from a surveyed profile, `x,y` per line (SPEC §2; continuity of the paper's §III).
+
+        Args:
+            path: the file; one optional header line, `#` starts a comment.
+            max_spacing: the continuity bound e on every segment.
+            resample: insert points on segments longer than `max_spacing`
+                (the file's vertices are kept) instead of rejecting them.
+
+        Raises:
+            ValueError: naming the file and the line: a line that does not
+                parse, a NaN/inf, fewer than 2 points, a repeated point, a gap
+                above `max_spacing` (the line of the point after it), or a
+                self-intersection (the lines of both segments).
+        """
+        if not (isinstance(max_spacing, (int, float)) and np.isfinite(max_spacing) and max_spacing > 0):
+            raise ValueError(f"max_spacing must be a finite number > 0, got {max_spacing!r}")
+        pts, lines = _read_csv_rows(path)
+        seg_len = np.hypot(*np.diff(pts, axis=0).T)
+        if (seg_len == 0).any():
+            i = int(np.argmax(seg_len == 0))
+            raise ValueError(f"{path}:{lines[i + 1]}: repeats the point of line {lines[i]}")
+        if not resample and (seg_len > max_spacing).any():
+            i = int(np.argmax(seg_len > max_spacing))
+            raise ValueError(
+                f"{path}:{lines[i + 1]}: a gap of {seg_len[i]:.4g} m from line {lines[i]}, "
+                f"more than max_spacing={max_spacing} (pass resample=True to fill it)"
+            )
+        crossing = cls(pts, check_simple=False).find_self_intersection()
+        if crossing is not None:
+            i, j = crossing
+            raise ValueError(
+                f"{path}: self-intersection: the segment of lines {lines[i]}-{lines[i + 1]} "
+                f"crosses the segment of lines {lines[j]}-{lines[j + 1]}"
+            )
+        if resample:
+            pts = resample_polyline(pts, max_spacing)
+        return cls(pts, max_spacing=max_spacing)
+
+    def rock_polygon(self, depth: float = 5.0) -> np.ndarray:
+        """The rock as a simple polygon: the wall closed on its rock side (SPEC §1), for rendering.
+
+        The wall is followed from w_0 to w_m, then the polygon drops straight
+        down (-y) from w_m to `depth` below the wall's lowest point, runs back
+        to below w_0 and rises to it. With the air at +y this polygon is
+        clockwise (negative signed area): the rock lies to the right of every
+        edge, as it lies to the right of the wall. The first vertex is not
+        repeated at the end.
+
+        Raises:
+            ValueError: `depth` not > 0, or a wall that cannot be closed this
+                way (its ends do not run along +x, or a drop would cross it).
+        """
+        if not (isinstance(depth, (int, float)) and np.isfinite(depth) and depth > 0):
+            raise ValueError(f"depth must be a finite number > 0, got {depth!r}")
+        pts = self._points
+        first, last = pts[0], pts[-1]
+        if not last[0] > first[0]:
+            raise ValueError("rock_polygon needs a wall running along +x (its last point right of its first)")
+        floor = float(pts[:, 1].min()) - depth
+        drop_last = (last, np.array([last[0], floor]))
+        rise_first = (np.array([first[0], floor]), first)
+        # The bottom edge lies below every wall point; each vertical edge may
+        # touch the wall only at the end point it shares with it.
+        if (
+            segments_intersect(*drop_last, pts[:-2], pts[1:-1]).any()
+            or segments_intersect(*rise_first, pts[1:-1], pts[2:]).any()
+        ):
+            raise ValueError(
+                "rock_polygon: the wall cannot be closed straight down from its ends "
+                "(a drop below an end point crosses the wall)"
+            )
+        return np.concatenate([pts, [drop_last[1], rise_first[0]]])
+
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
@@ -220,7 +296,12 @@ def as_wall(wall: "Wall | np.ndarray") -> Wall:
 
 
 def load_csv_points(path: str | Path) -> np.ndarray:
-    """Read `x,y` lines (a header line and `#` comments allowed); errors name file and line."""
+    """Read `x,y` lines (one optional header line, `#` comments); errors name file and line."""
+    return _read_csv_rows(path)[0]
+
+
+def _read_csv_rows(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The (m, 2) points of a wall file and the 1-based line number of each."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -228,24 +309,63 @@ def load_csv_points(path: str | Path) -> np.ndarray:
         raise ValueError(f"cannot read wall file {path}: {exc}") from exc
     rows: list[tuple[float, float]] = []
     lines: list[int] = []
+    header_seen = False
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
         fields = [f.strip() for f in line.split(",")]
-        try:
-            if len(fields) != 2:
-                raise ValueError
-            x, y = float(fields[0]), float(fields[1])
-        except ValueError:
-            if not rows and not lines:
-                lines.append(0)  # a header line is tolerated once, before any data
-                continue
-            raise ValueError(f"{path}:{lineno}: expected 'x,y', got {raw.strip()!r}") from None
+        numbers = [_as_float(f) for f in fields]
+        if not rows and not header_seen and all(v is None for v in numbers):
+            header_seen = True  # a header (no field is a number) only before the data
+            continue
+        if len(fields) != 2 or None in numbers:
+            raise ValueError(f"{path}:{lineno}: expected 'x,y' (two numbers), got {raw.strip()!r}")
+        x, y = numbers
         if not (np.isfinite(x) and np.isfinite(y)):
             raise ValueError(f"{path}:{lineno}: NaN or inf coordinate in {raw.strip()!r}")
         rows.append((x, y))
         lines.append(lineno)
     if len(rows) < 2:
         raise ValueError(f"{path}: a wall needs at least 2 points, found {len(rows)}")
-    return np.array(rows, dtype=np.float64)
+    return np.array(rows, dtype=np.float64), np.array(lines, dtype=np.intp)
+
+
+def _as_float(field: str) -> float | None:
+    try:
+        return float(field)
+    except ValueError:
+        return None
+
+
+def resample_polyline(points: np.ndarray, e: float) -> np.ndarray:
+    """Insert points so that every segment is at most `e` long (the continuity of the paper's §III).
+
+    Every original vertex is kept (so corners stay sharp); each segment is
+    split into the fewest equal pieces no longer than `e`. Consecutive
+    repeated vertices are dropped.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 1:
+        raise ValueError(f"points must be an (m, 2) array, got shape {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError("points must be finite")
+    if isinstance(e, bool) or not (isinstance(e, (int, float)) and np.isfinite(e) and e > 0):
+        raise ValueError(f"e must be a finite number > 0, got {e!r}")
+    seg = np.diff(pts, axis=0)
+    # The 1e-9 shrink keeps every piece strictly below e despite round-off.
+    pieces = np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / (e * (1.0 - 1e-9))).astype(np.intp)
+    start = np.repeat(np.arange(len(seg)), pieces)
+    offset = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t = offset / np.repeat(np.maximum(pieces, 1), pieces)
+    return np.concatenate([pts[start] + t[:, None] * seg[start], pts[-1:]])
+
+
+def __getattr__(name: str) -> object:
+    # The generator lives in climb_env.wallgen (it imports Wall); re-exported
+    # lazily so that `from climb_env.wall import generate_wall` works too.
+    if name in ("WallParams", "generate_wall"):
+        from climb_env import wallgen
+
+        return getattr(wallgen, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
