@@ -1,0 +1,418 @@
+"""Quadrotor rigid-body dynamics, eqs. 18-20 (SPEC §5), and the appendix models (§6).
+
+State layout, one row per drone, shape (K, 16), float64:
+
+- ``POS``    world position (x, y, z), m
+- ``VEL``    world velocity, m/s
+- ``EULER``  ZYX Euler angles ordered (phi, theta, psi), rad; R = Rz(psi) Ry(theta) Rx(phi)
+- ``RATES``  body angular rates (p, q, r), rad/s
+- ``ROTORS`` rotor speeds (w1..w4), rad/s: the motor-lag state
+
+Rotor layout and spin convention (the paper's "+" frame, eq. 20 and its u2-u4):
+rotor 1 at +x (front), 2 at +y (left), 3 at -x (back), 4 at -y (right), each at
+distance ``arm`` from the centre. Rotors 1 and 3 spin clockwise seen from above
+(angular momentum along -z_body), 2 and 4 counter-clockwise. With that choice
+
+- u1 = kl (w1^2 + w2^2 + w3^2 + w4^2)
+- tau_x = arm kl (w2^2 - w4^2), tau_y = arm kl (w3^2 - w1^2)
+- tau_z = kd (w1^2 - w2^2 + w3^2 - w4^2)   (a clockwise rotor's drag yaws the body ccw)
+- tau_g = Ir w_g (q, -p, 0), w_g = w1 - w2 + w3 - w4, which is exactly
+  -w x h for the rotors' angular momentum h = -Ir w_g e3: the same convention.
+
+The reaction torque of accelerating rotors (Ir dw_g/dt about z) is neglected, as
+in eqs. 19-20. Rotor speeds are saturated to [0, w_max]; with
+``motor_time_constant > 0`` they follow the command through a first-order lag,
+with 0 they equal the saturated command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from functools import cached_property
+from pathlib import Path
+
+import numba
+import numpy as np
+import yaml
+
+POS = slice(0, 3)
+VEL = slice(3, 6)
+EULER = slice(6, 9)
+RATES = slice(9, 12)
+ROTORS = slice(12, 16)
+STATE_DIM = 16
+
+#: Indices of the packed parameter vector (``QuadrotorParams.pack()``).
+P_MASS, P_IXX, P_IYY, P_IZZ, P_IR, P_ARM, P_KL, P_KD, P_WMAX, P_TAU, P_G = range(11)
+N_PARAMS = 11
+
+#: Floor on |cos theta| in the Euler-rate kinematics: theta = +-pi/2 is the ZYX
+#: singularity; the controller keeps tilt far from it, this only prevents inf.
+COS_THETA_FLOOR = 1e-6
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "quadrotors"
+DEFAULT_PRESET = "hummingbird"
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Physical parameters of one quadrotor (eqs. 18-20). Defaults: AscTec
+    Hummingbird as modelled in ETH's RotorS (``configs/quadrotors/hummingbird.yaml``).
+
+    Raises ValueError naming the field if a value is non-finite or out of range.
+    """
+
+    mass: float = 0.68  #: kg
+    Ixx: float = 0.007  #: kg m^2
+    Iyy: float = 0.007  #: kg m^2
+    Izz: float = 0.012  #: kg m^2
+    Ir: float = 7.66875e-6  #: rotor (propeller + bell) inertia about its axis, kg m^2
+    arm: float = 0.17  #: centre-to-rotor distance d, m
+    kl: float = 8.54858e-6  #: lift coefficient, N / (rad/s)^2
+    kd: float = 1.3677728e-7  #: rotor drag-torque coefficient, N m / (rad/s)^2
+    w_max: float = 838.0  #: max rotor speed, rad/s
+    motor_time_constant: float = 0.0125  #: s; 0 = no motor lag
+    g: float = 9.81  #: m/s^2
+    name: str = "hummingbird"
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name == "name":
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"QuadrotorParams.{f.name} must be a finite number, got {v!r}")
+            lower_ok = v >= 0 if f.name in ("Ir", "kd", "motor_time_constant") else v > 0
+            if not lower_ok:
+                raise ValueError(f"QuadrotorParams.{f.name} must be positive, got {v!r}")
+        # The inertia of a rigid body obeys the triangle inequality.
+        ixx, iyy, izz = self.Ixx, self.Iyy, self.Izz
+        if ixx > iyy + izz or iyy > ixx + izz or izz > ixx + iyy:
+            raise ValueError(f"QuadrotorParams.Izz: inertia ({ixx}, {iyy}, {izz}) violates the triangle inequality")
+        if self.hover_rotor_speed >= self.w_max:
+            raise ValueError(
+                f"QuadrotorParams.w_max = {self.w_max} rad/s cannot lift the mass: hover needs "
+                f"{self.hover_rotor_speed:.1f} rad/s"
+            )
+
+    @property
+    def hover_rotor_speed(self) -> float:
+        """The rotor speed at which 4 kl w^2 = m g."""
+        return math.sqrt(self.mass * self.g / (4.0 * self.kl))
+
+    @property
+    def max_thrust(self) -> float:
+        """4 kl w_max^2, N."""
+        return 4.0 * self.kl * self.w_max**2
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """The parameters as a read-only float64 vector, indexed by ``P_*``."""
+        arr = np.array(
+            [self.mass, self.Ixx, self.Iyy, self.Izz, self.Ir, self.arm, self.kl, self.kd,
+             self.w_max, self.motor_time_constant, self.g],
+            dtype=np.float64,
+        )
+        arr.setflags(write=False)
+        return arr
+
+    def pack(self) -> np.ndarray:
+        """The float64 vector the numba kernels take (see ``P_*``)."""
+        return self.packed
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> QuadrotorParams:
+    """Load a preset ``configs/quadrotors/<name>.yaml`` or a YAML file path.
+
+    The YAML holds the fields of ``QuadrotorParams`` (unknown keys are an error).
+    """
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = CONFIG_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+        raise ValueError(f"name_or_path: no quadrotor preset {str(name_or_path)!r} (known: {known})")
+    data = yaml.safe_load(path.read_text()) or {}
+    allowed = {f.name for f in fields(QuadrotorParams)}
+    unknown = set(data) - allowed
+    if unknown:
+        raise ValueError(f"{path.name}: unknown QuadrotorParams field(s) {sorted(unknown)}")
+    data.setdefault("name", path.stem)
+    return QuadrotorParams(**data)
+
+
+def substeps_per_control(control_dt: float, physics_dt: float) -> int:
+    """The integer number of physics steps per control step; raises if it is not one."""
+    for label, v in (("control_dt", control_dt), ("physics_dt", physics_dt)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{label} must be a positive finite number, got {v!r}")
+    n = round(control_dt / physics_dt)
+    if n < 1 or abs(n * physics_dt - control_dt) > 1e-9 * control_dt:
+        raise ValueError(
+            f"physics_dt = {physics_dt} must divide control_dt = {control_dt} "
+            f"(ratio {control_dt / physics_dt:.6g} is not an integer)"
+        )
+    return int(n)
+
+
+def check_state(state: np.ndarray, name: str = "state") -> np.ndarray:
+    """Validate a (K, 16) finite float64 state array (returned as is)."""
+    if not isinstance(state, np.ndarray) or state.ndim != 2 or state.shape[1] != STATE_DIM:
+        raise ValueError(f"{name} must be a (K, {STATE_DIM}) array, got {getattr(state, 'shape', type(state))}")
+    if not np.isfinite(state).all():
+        raise ValueError(f"{name} holds NaN or inf (drone {int(np.argmax(~np.isfinite(state).all(axis=1)))})")
+    return state
+
+
+def hover_state(positions: np.ndarray, yaws: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """(K, 16) states hovering at rest at ``positions`` (K, 3) with yaw ``yaws`` (K,)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    yaw = np.asarray(yaws, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"positions must be (K, 3), got {pos.shape}")
+    if yaw.shape != (pos.shape[0],):
+        raise ValueError(f"yaws must be ({pos.shape[0]},), got {yaw.shape}")
+    if not (np.isfinite(pos).all() and np.isfinite(yaw).all()):
+        raise ValueError("positions and yaws must be finite")
+    state = np.zeros((pos.shape[0], STATE_DIM))
+    state[:, POS] = pos
+    state[:, EULER][:, 2] = yaw
+    state[:, ROTORS] = params.hover_rotor_speed
+    return state
+
+
+# ----------------------------------------------------------------------------- numpy reference
+
+
+def rotation_matrix(euler: np.ndarray) -> np.ndarray:
+    """R = Rz(psi) Ry(theta) Rx(phi) for (..., 3) (phi, theta, psi); eq. 35 / MATLAB eul2rotm."""
+    phi, th, psi = euler[..., 0], euler[..., 1], euler[..., 2]
+    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+    return np.stack(
+        [
+            np.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], -1),
+            np.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], -1),
+            np.stack([-st, ct * sf, ct * cf], -1),
+        ],
+        -2,
+    )
+
+
+def euler_rates_from_body(euler: np.ndarray, rates: np.ndarray) -> np.ndarray:
+    """Exact ZYX kinematics: (phi', theta', psi') from body rates (p, q, r)."""
+    phi, th = euler[..., 0], euler[..., 1]
+    sf, cf = np.sin(phi), np.cos(phi)
+    ct = np.cos(th)
+    ct = np.where(np.abs(ct) < COS_THETA_FLOOR, np.copysign(COS_THETA_FLOOR, ct), ct)
+    p, q, r = rates[..., 0], rates[..., 1], rates[..., 2]
+    a = q * sf + r * cf
+    return np.stack([p + a * np.sin(th) / ct, q * cf - r * sf, a / ct], -1)
+
+
+def body_rates_from_euler(euler: np.ndarray, euler_rates: np.ndarray) -> np.ndarray:
+    """Exact ZYX kinematics: body rates w = W(phi, theta) (phi', theta', psi') (eq. 35)."""
+    phi, th = euler[..., 0], euler[..., 1]
+    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(th), np.cos(th)
+    dphi, dth, dpsi = euler_rates[..., 0], euler_rates[..., 1], euler_rates[..., 2]
+    return np.stack([dphi - st * dpsi, cf * dth + sf * ct * dpsi, -sf * dth + cf * ct * dpsi], -1)
+
+
+def body_accel_from_euler(euler: np.ndarray, euler_rates: np.ndarray, euler_accel: np.ndarray) -> np.ndarray:
+    """w' = W eps'' + W' eps', the exact time derivative of ``body_rates_from_euler``."""
+    phi, th = euler[..., 0], euler[..., 1]
+    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(th), np.cos(th)
+    df, dt_, dp = euler_rates[..., 0], euler_rates[..., 1], euler_rates[..., 2]
+    af, at, ap = euler_accel[..., 0], euler_accel[..., 1], euler_accel[..., 2]
+    return np.stack(
+        [
+            af - st * ap - ct * dt_ * dp,
+            cf * at + sf * ct * ap - sf * df * dt_ + cf * ct * df * dp - sf * st * dt_ * dp,
+            -sf * at + cf * ct * ap - cf * df * dt_ - sf * ct * df * dp - cf * st * dt_ * dp,
+        ],
+        -1,
+    )
+
+
+def rotor_wrench(rotor_speeds: np.ndarray, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """(u1 (K,), tau (K, 3)) from rotor speeds (K, 4): the rotor map under eq. 20."""
+    s = rotor_speeds**2
+    kl, d = params.kl, params.arm
+    u1 = kl * s.sum(axis=-1)
+    tau = np.stack(
+        [d * kl * (s[..., 1] - s[..., 3]), d * kl * (s[..., 2] - s[..., 0]),
+         params.kd * (s[..., 0] - s[..., 1] + s[..., 2] - s[..., 3])],
+        -1,
+    )
+    return u1, tau
+
+
+def gyro_speed(rotor_speeds: np.ndarray) -> np.ndarray:
+    """w_g = w1 - w2 + w3 - w4 (eq. 20)."""
+    return rotor_speeds[..., 0] - rotor_speeds[..., 1] + rotor_speeds[..., 2] - rotor_speeds[..., 3]
+
+
+def rigid_body_accel(rates: np.ndarray, tau: np.ndarray, w_g: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """w' = I^-1 (-w x I w + tau + tau_g), tau_g = Ir w_g (q, -p, 0) (eqs. 19-20)."""
+    p, q, r = rates[..., 0], rates[..., 1], rates[..., 2]
+    ixx, iyy, izz, ir = params.Ixx, params.Iyy, params.Izz, params.Ir
+    return np.stack(
+        [((iyy - izz) * q * r + ir * w_g * q + tau[..., 0]) / ixx,
+         ((izz - ixx) * r * p - ir * w_g * p + tau[..., 1]) / iyy,
+         ((ixx - iyy) * p * q + tau[..., 2]) / izz],
+        -1,
+    )
+
+
+def state_derivative(state: np.ndarray, rotor_cmd: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """ds/dt of the full model (eqs. 18-20) for (K, 16) states and (K, 4) rotor commands."""
+    cmd = np.clip(rotor_cmd, 0.0, params.w_max)
+    lag = params.motor_time_constant
+    w_rot = state[:, ROTORS] if lag > 0 else cmd
+    u1, tau = rotor_wrench(w_rot, params)
+    euler, rates = state[:, EULER], state[:, RATES]
+    out = np.empty_like(state)
+    out[:, POS] = state[:, VEL]
+    # m p'' = R e3 u1 - m g e3 (eq. 18): R e3 is R's third column.
+    out[:, VEL] = rotation_matrix(euler)[..., :, 2] * (u1 / params.mass)[:, None]
+    out[:, 5] -= params.g
+    out[:, EULER] = euler_rates_from_body(euler, rates)
+    out[:, RATES] = rigid_body_accel(rates, tau, gyro_speed(w_rot), params)
+    out[:, ROTORS] = (cmd - state[:, ROTORS]) / lag if lag > 0 else 0.0
+    return out
+
+
+def rk4_step(state: np.ndarray, rotor_cmd: np.ndarray, params: QuadrotorParams, dt: float) -> np.ndarray:
+    """One classical RK4 step of ``state_derivative`` with the command held (zero-order hold)."""
+    k1 = state_derivative(state, rotor_cmd, params)
+    k2 = state_derivative(state + 0.5 * dt * k1, rotor_cmd, params)
+    k3 = state_derivative(state + 0.5 * dt * k2, rotor_cmd, params)
+    k4 = state_derivative(state + dt * k3, rotor_cmd, params)
+    new = state + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if params.motor_time_constant == 0:
+        new[:, ROTORS] = np.clip(rotor_cmd, 0.0, params.w_max)
+    return new
+
+
+# ----------------------------------------------------------------------------- appendix (§6)
+
+APPROX_MODELS = ("bouabdallah", "nadour")
+
+
+def coupling_coefficients(model: str, params: QuadrotorParams) -> tuple[float, float, float]:
+    """The coefficients of theta'psi', phi'psi', phi'theta' in eq. 23 or eq. 24."""
+    cx = (params.Iyy - params.Izz) / params.Ixx
+    cy = (params.Izz - params.Ixx) / params.Iyy
+    cz = (params.Ixx - params.Iyy) / params.Izz
+    if model == "bouabdallah":
+        return cx, cy, cz
+    if model == "nadour":
+        return 1.0 + cx, -1.0 + cy, 1.0 + cz
+    raise ValueError(f"model must be one of {APPROX_MODELS}, got {model!r}")
+
+
+def approx_euler_accel(
+    model: str, euler_rates: np.ndarray, torque: np.ndarray, params: QuadrotorParams, w_g: float | np.ndarray = 0.0
+) -> np.ndarray:
+    """Euler accelerations (phi'', theta'', psi'') of eq. 23 ("bouabdallah") or eq. 24
+    ("nadour"), for (..., 3) Euler rates and body torques tau in N m (tau_x = d u2 ...)."""
+    cx, cy, cz = coupling_coefficients(model, params)
+    df, dt_, dp = euler_rates[..., 0], euler_rates[..., 1], euler_rates[..., 2]
+    ir = params.Ir
+    return np.stack(
+        [cx * dt_ * dp + ir / params.Ixx * dt_ * w_g + torque[..., 0] / params.Ixx,
+         cy * df * dp - ir / params.Iyy * df * w_g + torque[..., 1] / params.Iyy,
+         cz * df * dt_ + torque[..., 2] / params.Izz],
+        -1,
+    )
+
+
+def inverse_dynamics_torque(
+    euler: np.ndarray, euler_rates: np.ndarray, euler_accel: np.ndarray, params: QuadrotorParams,
+    w_g: float | np.ndarray = 0.0,
+) -> np.ndarray:
+    """The exact body torque producing ``euler_accel`` (eq. 42): tau = w x I w + I w' - tau_g,
+    with w, w' from the exact ZYX kinematics (the same w as [w]x = R^T R')."""
+    w = body_rates_from_euler(euler, euler_rates)
+    dw = body_accel_from_euler(euler, euler_rates, euler_accel)
+    inertia = np.array([params.Ixx, params.Iyy, params.Izz])
+    tau_g = params.Ir * np.asarray(w_g)[..., None] * np.stack([w[..., 1], -w[..., 0], np.zeros_like(w[..., 0])], -1)
+    return np.cross(w, inertia * w) + inertia * dw - tau_g
+
+
+# ----------------------------------------------------------------------------- numba scalar core
+
+
+@numba.njit(cache=True, fastmath=False)
+def deriv_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
+    """``state_derivative`` for one drone: s (16,), saturated command w_cmd (4,), into out (16,)."""
+    lag = P[P_TAU]
+    if lag > 0.0:
+        w1, w2, w3, w4 = s[12], s[13], s[14], s[15]
+    else:
+        w1, w2, w3, w4 = w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3]
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    kl = P[P_KL]
+    u1 = kl * (s1 + s2 + s3 + s4)
+    tx = P[P_ARM] * kl * (s2 - s4)
+    ty = P[P_ARM] * kl * (s3 - s1)
+    tz = P[P_KD] * (s1 - s2 + s3 - s4)
+    wg = w1 - w2 + w3 - w4
+    phi, th, psi = s[6], s[7], s[8]
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(th), math.cos(th)
+    sp, cp = math.sin(psi), math.cos(psi)
+    a = u1 / P[P_MASS]
+    out[0] = s[3]
+    out[1] = s[4]
+    out[2] = s[5]
+    out[3] = (cp * st * cf + sp * sf) * a
+    out[4] = (sp * st * cf - cp * sf) * a
+    out[5] = ct * cf * a - P[P_G]
+    p, q, r = s[9], s[10], s[11]
+    ctk = ct
+    if abs(ctk) < COS_THETA_FLOOR:
+        ctk = COS_THETA_FLOOR if ctk >= 0.0 else -COS_THETA_FLOOR
+    b = q * sf + r * cf
+    out[6] = p + b * st / ctk
+    out[7] = q * cf - r * sf
+    out[8] = b / ctk
+    ixx, iyy, izz, ir = P[P_IXX], P[P_IYY], P[P_IZZ], P[P_IR]
+    out[9] = ((iyy - izz) * q * r + ir * wg * q + tx) / ixx
+    out[10] = ((izz - ixx) * r * p - ir * wg * p + ty) / iyy
+    out[11] = ((ixx - iyy) * p * q + tz) / izz
+    if lag > 0.0:
+        for i in range(4):
+            out[12 + i] = (w_cmd[i] - s[12 + i]) / lag
+    else:
+        for i in range(4):
+            out[12 + i] = 0.0
+
+
+@numba.njit(cache=True, fastmath=False)
+def rk4_step_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, dt: float, work: np.ndarray) -> None:
+    """``rk4_step`` for one drone, in place on s (16,); w_cmd (4,) is saturated here.
+
+    ``work`` is a (5, 16) scratch array (k1..k4 and the stage state)."""
+    wmax = P[P_WMAX]
+    for i in range(4):
+        w_cmd[i] = min(max(w_cmd[i], 0.0), wmax)
+    k1, k2, k3, k4, y = work[0], work[1], work[2], work[3], work[4]
+    deriv_nb(s, w_cmd, P, k1)
+    for i in range(STATE_DIM):
+        y[i] = s[i] + 0.5 * dt * k1[i]
+    deriv_nb(y, w_cmd, P, k2)
+    for i in range(STATE_DIM):
+        y[i] = s[i] + 0.5 * dt * k2[i]
+    deriv_nb(y, w_cmd, P, k3)
+    for i in range(STATE_DIM):
+        y[i] = s[i] + dt * k3[i]
+    deriv_nb(y, w_cmd, P, k4)
+    for i in range(STATE_DIM):
+        s[i] = s[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    if P[P_TAU] == 0.0:
+        for i in range(4):
+            s[12 + i] = w_cmd[i]
