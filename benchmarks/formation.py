@@ -14,7 +14,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.formation import formation_cost, heuristic_distances, optimal_distances  # noqa: E402
+from agents.formation import formation_cost, heuristic_distances, optimal_distances, plan_formation  # noqa: E402
+from climb_env.render import TopViewFrame, TopViewRenderer, render_top_view  # noqa: E402
+from climb_env.shs import SHS  # noqa: E402
 
 
 def _median_call_time(fn, repeats: int, number: int) -> float:
@@ -73,6 +75,25 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  heuristic optimal (ratio < 1 + 1e-9) in {np.mean(ratio < 1 + 1e-9) * 100:.1f} % of cases; "
           f"ratio < 1 - 1e-9 (NLP worse) in {np.sum(ratio < 1 - 1e-9)} cases")
     print(f"  NLP median {np.median(nlp_times) * 1e3:.2f} ms/call over these cases")
+    render_speed()
+
+
+def render_speed() -> None:
+    """Frames/s of the top-view renderer, reused across frames and one-shot."""
+    x = np.linspace(-40, 40, 801)
+    wall = np.column_stack([x, 0.5 * np.sin(x / 3)])
+    c = np.zeros(2)
+    shs = SHS(c, 20.0, np.pi, np.array([-20.0, 0]), np.array([20.0, 0]), c, c, False)
+    plan = plan_formation(shs, 5, 5.0, 3.0)
+    frame = TopViewFrame(
+        wall=wall, climber=c, uav_positions=plan.positions, uav_yaws=plan.yaws, occluded=np.arange(5) % 2 == 0,
+        sector_radius=20.0, sector_a0=shs.a0 - c, sector_alpha=np.pi,
+        rock=np.vstack([wall, [[40, -20], [-40, -20]]]), set_points=plan.positions, title="bench",
+    )
+    renderer = TopViewRenderer(640, 480)
+    reused = _median_call_time(lambda: renderer.render(frame), repeats=5, number=20)
+    oneshot = _median_call_time(lambda: render_top_view(frame), repeats=3, number=5)
+    print(f"top-view render 640x480: reused renderer {1 / reused:.1f} frames/s, one-shot {1 / oneshot:.1f} frames/s")
 
 
 if __name__ == "__main__":
