@@ -141,7 +141,7 @@ def _random_profile(
 
     speed(t) = speed * max(0, 1 + variation * g(t)), g a unit-variance
     Gaussian-smoothed white noise of correlation time `random_smoothness`,
-    integrated by the trapezoid rule on a fine grid.
+    piecewise linear on a fine grid and integrated exactly.
     """
     dt = params.random_smoothness / _RANDOM_GRID_PER_SMOOTHNESS
     n = max(int(np.ceil(t[-1] / dt)), 1) + 1
@@ -149,5 +149,11 @@ def _random_profile(
     g = gaussian_filter1d(rng.normal(size=n), sigma=_RANDOM_GRID_PER_SMOOTHNESS, mode="reflect")
     g /= max(float(g.std()), 1e-12)
     v = params.speed * np.maximum(0.0, 1.0 + params.random_variation * g)
+    v = np.r_[v, v[-1]]  # one more node, so that t[-1] falls inside a cell
     dist = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)]
-    return np.interp(t, grid, dist), np.interp(t, grid, v)
+    # The speed is piecewise linear on the grid; integrate it exactly within
+    # each cell, so that ds/dt is the returned speed (not a cell average).
+    k = np.minimum((t / dt).astype(np.intp), n - 1)
+    tau = t - grid[k]
+    slope = (v[k + 1] - v[k]) / dt
+    return dist[k] + v[k] * tau + 0.5 * slope * tau**2, v[k] + slope * tau
