@@ -26,7 +26,7 @@ import numpy as np
 
 from .dynamics import (
     P_ARM, P_G, P_IR, P_IXX, P_IYY, P_IZZ, P_KD, P_KL, P_MASS, P_WMAX, N_PARAMS, STATE_DIM,
-    QuadrotorParams, coupling_coefficients, rk4_step, rk4_step_nb,
+    _FASTMATH, QuadrotorParams, coupling_coefficients, rk4_step, rk4_step_trig_nb,
 )
 
 LEVEL_POSITION, LEVEL_VELOCITY, LEVEL_ATTITUDE, LEVEL_ROTOR = 0, 1, 2, 3
@@ -189,7 +189,7 @@ def controller_reference(
         shrink = np.where(h > hmax, hmax / np.where(h > 0, h, 1.0), 1.0)
         agx, agy = agx * shrink, agy * shrink
         th_ref = np.arctan2(agx, agz)
-        phi_ref = np.arctan2(-agy, agz / np.cos(th_ref))
+        phi_ref = np.arctan2(-agy, np.hypot(agx, agz))  # agz / cos(theta*), eq. 33
         u1 = agz * m / np.maximum(np.cos(th) * np.cos(phi), TILT_COS_FLOOR)
     else:
         u1 = command[:, 0]
@@ -236,7 +236,7 @@ def simulate_reference(
 # ----------------------------------------------------------------------------- numba kernel
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _mix_nb(u1: float, tx: float, ty: float, tz: float, P: np.ndarray, w_out: np.ndarray) -> None:
     kl, smax = P[P_KL], P[P_WMAX] * P[P_WMAX]
     b = min(max(u1 / kl, 0.0), 4.0 * smax) / 4.0
@@ -260,15 +260,14 @@ def _mix_nb(u1: float, tx: float, ty: float, tz: float, P: np.ndarray, w_out: np
     w_out[3] = math.sqrt(min(max(s4 - z, 0.0), smax))
 
 
-@numba.njit(cache=True)
-def _control_nb(s, integ, cmd, level, P, G, dt, w_out) -> None:  # noqa: ANN001 - numba kernel
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _control_nb(s, integ, cmd, level, P, G, dt, w_out, sf, cf, st, ct, sp, cp, tan_tilt) -> None:  # noqa: ANN001
     if level == LEVEL_ROTOR:
         for i in range(4):
             w_out[i] = cmd[i]
         return
     g = P[P_G]
     phi, th, psi = s[6], s[7], s[8]
-    sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
     if level == LEVEL_ATTITUDE:
         u1 = cmd[0]
         phi_ref = min(max(cmd[1], -G[G_MAX_TILT]), G[G_MAX_TILT])
@@ -290,17 +289,17 @@ def _control_nb(s, integ, cmd, level, P, G, dt, w_out) -> None:  # noqa: ANN001 
             ay = G[G_VEL_K] * (cmd[1] - s[4])
             az = G[G_VEL_K] * (cmd[2] - s[5])
             psi_ref = cmd[3]
-        cp, sp = math.cos(psi), math.sin(psi)
         agx = ax * cp + ay * sp
         agy = -ax * sp + ay * cp
         agz = max(az + g, G[G_MIN_THRUST] * g)
         h = math.hypot(agx, agy)
-        hmax = agz * math.tan(G[G_MAX_TILT])
+        hmax = agz * tan_tilt
         if h > hmax:
             agx *= hmax / h
             agy *= hmax / h
         th_ref = math.atan2(agx, agz)
-        phi_ref = math.atan2(-agy, agz / math.cos(th_ref))
+        # agz / cos(theta*) = hypot(agx, agz) since agz > 0: one transcendental fewer.
+        phi_ref = math.atan2(-agy, math.hypot(agx, agz))
         u1 = agz * P[P_MASS] / max(ct * cf, TILT_COS_FLOOR)
     ctk = ct
     if abs(ctk) < 1e-6:
@@ -334,20 +333,24 @@ def _control_nb(s, integ, cmd, level, P, G, dt, w_out) -> None:  # noqa: ANN001 
 
 
 @numba.njit(cache=True)
-def _advance_range(state, integral, command, level, P, G, dt, n_sub, k0, k1) -> None:  # noqa: ANN001
-    work = np.empty((5, STATE_DIM))
+def _advance_range(state, integral, command, level, P, G, dt, n_sub, first, last) -> None:  # noqa: ANN001
+    k1, k2, k3, k4, y = (np.empty(STATE_DIM), np.empty(STATE_DIM), np.empty(STATE_DIM),
+                         np.empty(STATE_DIM), np.empty(STATE_DIM))
     s = np.empty(STATE_DIM)
     integ = np.empty(3)
     w = np.empty(4)
-    for k in range(k0, k1):
+    tan_tilt = math.tan(G[G_MAX_TILT])
+    for k in range(first, last):
         for i in range(STATE_DIM):
             s[i] = state[k, i]
         for i in range(3):
             integ[i] = integral[k, i]
         cmd = command[k]
         for _ in range(n_sub):
-            _control_nb(s, integ, cmd, level, P, G, dt, w)
-            rk4_step_nb(s, w, P, dt, work)
+            sf, cf, st, ct = math.sin(s[6]), math.cos(s[6]), math.sin(s[7]), math.cos(s[7])
+            sp, cp = math.sin(s[8]), math.cos(s[8])
+            _control_nb(s, integ, cmd, level, P, G, dt, w, sf, cf, st, ct, sp, cp, tan_tilt)
+            rk4_step_trig_nb(s, w, P, dt, k1, k2, k3, k4, y, sf, cf, st, ct, sp, cp)
         for i in range(STATE_DIM):
             state[k, i] = s[i]
         for i in range(3):

@@ -50,6 +50,9 @@ N_PARAMS = 11
 #: Floor on |cos theta| in the Euler-rate kinematics: theta = +-pi/2 is the ZYX
 #: singularity; the controller keeps tilt far from it, this only prevents inf.
 COS_THETA_FLOOR = 1e-6
+#: LLVM fast-math flags for the kernels: reassociation and contraction, but NaN/inf
+#: semantics kept (a NaN must never be optimised away).
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "quadrotors"
 DEFAULT_PRESET = "hummingbird"
@@ -346,9 +349,16 @@ def inverse_dynamics_torque(
 # ----------------------------------------------------------------------------- numba scalar core
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def deriv_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
     """``state_derivative`` for one drone: s (16,), saturated command w_cmd (4,), into out (16,)."""
+    deriv_trig_nb(s, w_cmd, P, out, math.sin(s[6]), math.cos(s[6]), math.sin(s[7]), math.cos(s[7]),
+                  math.sin(s[8]), math.cos(s[8]))
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
+    """``deriv_nb`` with the sines and cosines of (phi, theta, psi) already computed."""
     lag = P[P_TAU]
     if lag > 0.0:
         w1, w2, w3, w4 = s[12], s[13], s[14], s[15]
@@ -361,10 +371,6 @@ def deriv_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, out: np.ndarray) -
     ty = P[P_ARM] * kl * (s3 - s1)
     tz = P[P_KD] * (s1 - s2 + s3 - s4)
     wg = w1 - w2 + w3 - w4
-    phi, th, psi = s[6], s[7], s[8]
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(th), math.cos(th)
-    sp, cp = math.sin(psi), math.cos(psi)
     a = u1 / P[P_MASS]
     out[0] = s[3]
     out[1] = s[4]
@@ -392,25 +398,50 @@ def deriv_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, out: np.ndarray) -
             out[12 + i] = 0.0
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def rk4_step_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, dt: float, work: np.ndarray) -> None:
     """``rk4_step`` for one drone, in place on s (16,); w_cmd (4,) is saturated here.
 
     ``work`` is a (5, 16) scratch array (k1..k4 and the stage state)."""
+    rk4_step_trig_nb(s, w_cmd, P, dt, work[0], work[1], work[2], work[3], work[4],
+                     math.sin(s[6]), math.cos(s[6]), math.sin(s[7]), math.cos(s[7]), math.sin(s[8]), math.cos(s[8]))
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _shifted_sincos(a: float, sa: float, ca: float, d: float) -> tuple[float, float]:
+    """(sin(a + d), cos(a + d)) from sin a, cos a: for the small stage increments d of RK4,
+    by the addition formulas with d's Taylor series (truncation < 1e-18), else directly."""
+    if abs(d) < 0.1:
+        d2 = d * d
+        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+        return sa * cd + ca * sd, ca * cd - sa * sd
+    return math.sin(a + d), math.cos(a + d)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _stage_nb(s, k, h, w_cmd, P, out, y, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
+    """out = f(s + h k): one RK4 stage, the stage's trigonometry shifted from s's."""
+    for i in range(STATE_DIM):
+        y[i] = s[i] + h * k[i]
+    sf2, cf2 = _shifted_sincos(s[6], sf, cf, h * k[6])
+    st2, ct2 = _shifted_sincos(s[7], st, ct, h * k[7])
+    sp2, cp2 = _shifted_sincos(s[8], sp, cp, h * k[8])
+    deriv_trig_nb(y, w_cmd, P, out, sf2, cf2, st2, ct2, sp2, cp2)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def rk4_step_trig_nb(s, w_cmd, P, dt, k1, k2, k3, k4, y, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001
+    """``rk4_step_nb`` with scratch arrays k1..k4, y (16,) each (separate arrays, not views: a
+    view costs reference counting in the hot loop), reusing the caller's sines and cosines of
+    s's Euler angles for stage 1 (the controller has computed them)."""
     wmax = P[P_WMAX]
     for i in range(4):
         w_cmd[i] = min(max(w_cmd[i], 0.0), wmax)
-    k1, k2, k3, k4, y = work[0], work[1], work[2], work[3], work[4]
-    deriv_nb(s, w_cmd, P, k1)
-    for i in range(STATE_DIM):
-        y[i] = s[i] + 0.5 * dt * k1[i]
-    deriv_nb(y, w_cmd, P, k2)
-    for i in range(STATE_DIM):
-        y[i] = s[i] + 0.5 * dt * k2[i]
-    deriv_nb(y, w_cmd, P, k3)
-    for i in range(STATE_DIM):
-        y[i] = s[i] + dt * k3[i]
-    deriv_nb(y, w_cmd, P, k4)
+    deriv_trig_nb(s, w_cmd, P, k1, sf, cf, st, ct, sp, cp)
+    _stage_nb(s, k1, 0.5 * dt, w_cmd, P, k2, y, sf, cf, st, ct, sp, cp)
+    _stage_nb(s, k2, 0.5 * dt, w_cmd, P, k3, y, sf, cf, st, ct, sp, cp)
+    _stage_nb(s, k3, dt, w_cmd, P, k4, y, sf, cf, st, ct, sp, cp)
     for i in range(STATE_DIM):
         s[i] = s[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if P[P_TAU] == 0.0:
