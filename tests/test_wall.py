@@ -130,6 +130,13 @@ def test_a_ridge_is_a_convex_turn_and_a_dihedral_a_concave_one(seed):
     assert np.abs(plain).max() < 1e-9
 
 
+def test_dihedrals_step_both_up_and_down():
+    # Steps are drawn up or down (biased back towards level 0), so a wall of
+    # many dihedrals goes both above and below its starting level.
+    ys = [generate_wall(seed, **only("n_dihedrals", 8, roughness=0.0)).points[:, 1] for seed in range(4)]
+    assert min(y.min() for y in ys) < -0.5 and max(y.max() for y in ys) > 0.5
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_air_lies_to_the_left(seed):
     w = generate_wall(seed)
