@@ -6,6 +6,11 @@ Side convention: the air lies to the LEFT of the direction of increasing index
 `Wall` validates a polyline and holds a spatial index of its segments, so that
 the queries the SHS and the environment make every control step cost
 O(segments near the query), not O(wall).
+
+Also here: `Wall.from_csv` (a surveyed profile, errors naming file and line),
+`Wall.rock_polygon` (for rendering) and `resample_polyline`. The random
+generator (`WallParams`, `generate_wall`) lives in `climb_env.wallgen` and is
+re-exported from this module.
 """
 
 from __future__ import annotations
