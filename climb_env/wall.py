@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from climb_env.spatial import DEFAULT_CELL, build_grid, nearest_segment, segments_within
+
 #: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
 ON_WALL_TOLERANCE = 1e-6
 
@@ -87,6 +89,11 @@ class Wall:
         self._midpoints = pts[:-1] + 0.5 * seg
         self._half_max_segment = 0.5 * float(seg_len.max())
         self._tree = cKDTree(self._midpoints)
+        # Uniform grid of segment ids (CSR) for the per-step queries: cells of
+        # ~1 m (at least one segment long) keep a query at O(segments near it).
+        self.grid = build_grid(pts, max(DEFAULT_CELL, 1.001 * float(seg_len.max())), max_cells=4 * len(pts) + 16)
+        self._stamp = np.zeros(len(pts) - 1, np.int8)
+        self._near_buf = np.empty(len(pts) - 1, np.int64)
         if check_simple:
             crossing = self.find_self_intersection()
             if crossing is not None:
@@ -118,13 +125,19 @@ class Wall:
 
     # ---------------------------------------------------------------- queries
     def segments_near(self, center: np.ndarray, radius: float) -> np.ndarray:
-        """Sorted indices of the segments that may come within `radius` of `center`.
+        """Sorted indices of the segments whose closest point is within `radius` of `center`.
 
-        A superset (by at most half the longest segment) of the segments whose
-        closest point is within `radius`; the cost is that of a k-d tree ball query.
+        A uniform-grid query (numba): O(cells in the query box + their segments).
         """
-        idx = self._tree.query_ball_point(np.asarray(center, float), radius + self._half_max_segment)
-        out = np.array(idx, dtype=np.intp)
+        c = np.asarray(center, dtype=np.float64)
+        if c.shape != (2,) or not np.isfinite(c).all():
+            raise ValueError(f"center must be a finite (2,) array, got {center!r}")
+        if not (np.isfinite(radius) and radius >= 0):
+            raise ValueError(f"radius must be finite and >= 0, got {radius}")
+        g = self.grid
+        n = segments_within(self._points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items,
+                            c[0], c[1], float(radius), self._stamp, self._near_buf)
+        out = self._near_buf[:n].astype(np.intp)
         out.sort()
         return out
 
@@ -133,22 +146,14 @@ class Wall:
         p = np.asarray(point, dtype=np.float64)
         if p.shape != (2,) or not np.isfinite(p).all():
             raise ValueError(f"point must be a finite (2,) array, got {point!r}")
-        _, nearest = self._tree.query(p)
-        # The closest segment lies within |p - nearest midpoint| + half a segment.
-        d0 = float(np.hypot(*(p - self._midpoints[nearest])))
-        cand = self.segments_near(p, d0 + self._half_max_segment)
-        a = self._points[cand]
-        v = self.segment_vectors[cand]
-        t = np.clip(np.einsum("ij,ij->i", p - a, v) / self.segment_lengths[cand] ** 2, 0.0, 1.0)
-        proj = a + t[:, None] * v
-        dist = np.hypot(*(p - proj).T)
-        k = int(np.argmin(dist))
-        i = int(cand[k])
+        g = self.grid
+        i, t, d2 = nearest_segment(self._points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items,
+                                   p[0], p[1])
         return WallLocation(
-            segment=i,
-            t=float(t[k]),
-            s=float(self.cumulative_length[i] + t[k] * self.segment_lengths[i]),
-            distance=float(dist[k]),
+            segment=int(i),
+            t=float(t),
+            s=float(self.cumulative_length[i] + t * self.segment_lengths[i]),
+            distance=float(np.sqrt(d2)),
         )
 
     def arc_length_of(self, point: np.ndarray, tol: float = ON_WALL_TOLERANCE) -> float:

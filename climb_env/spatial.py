@@ -1,0 +1,449 @@
+"""Uniform-grid segment index and batched wall queries (SPEC §1-3 geometry).
+
+A wall's segments are binned into a uniform grid whose cells list, in CSR
+arrays, the ids of the segments whose bounding box overlaps them (segments are
+at most a few cm long, so each lands in 1-4 cells). Queries then cost
+O(cells touched + segments in them), independent of the wall's length.
+
+`WallBank` holds B walls in fixed-capacity slots (one grid per slot) for B
+environments; `ray_cast`, `segment_blocked` and `signed_distance` answer Q
+queries at once, each carrying its slot index, in parallel numba kernels.
+Side convention (SPEC §1): air to the left of increasing index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numba as nb
+import numpy as np
+
+if TYPE_CHECKING:
+    from climb_env.wall import Wall
+
+#: Default grid cell edge (m): ~20 segments of a 0.05 m wall per cell.
+DEFAULT_CELL = 1.0
+
+
+@dataclass(frozen=True)
+class SegmentGrid:
+    """CSR uniform grid over a polyline's segments."""
+
+    origin: np.ndarray  #: (2,) lower-left corner of cell (0, 0)
+    cell: float  #: cell edge length (m)
+    shape: tuple[int, int]  #: (nx, ny) cells
+    start: np.ndarray  #: (nx*ny + 1,) int64: cell k lists items[start[k]:start[k+1]]
+    items: np.ndarray  #: int64 segment ids, ascending within each cell
+
+
+def grid_shape_for(points: np.ndarray, cell: float, max_cells: int | None = None) -> tuple[np.ndarray, float, int, int]:
+    """Origin, cell size, nx, ny for a polyline's bounding box (cell grown to fit `max_cells`)."""
+    lo = points.min(axis=0)
+    span = np.maximum(points.max(axis=0) - lo, 1e-9)
+    if max_cells is not None:
+        cell = max(cell, float(np.sqrt(span[0] * span[1] / max_cells)) * 1.01, float(span.max()) / max_cells * 1.01)
+    nx = int(span[0] // cell) + 1
+    ny = int(span[1] // cell) + 1
+    return lo.astype(np.float64), float(cell), nx, ny
+
+
+@nb.njit(cache=True, inline="always")
+def _cell_range(pts, j, origin, cell, nx, ny):
+    """Cells [i0, i1] x [k0, k1] overlapped by segment j's bounding box."""
+    i0 = min(max(int((min(pts[j, 0], pts[j + 1, 0]) - origin[0]) / cell), 0), nx - 1)
+    i1 = min(max(int((max(pts[j, 0], pts[j + 1, 0]) - origin[0]) / cell), 0), nx - 1)
+    k0 = min(max(int((min(pts[j, 1], pts[j + 1, 1]) - origin[1]) / cell), 0), ny - 1)
+    k1 = min(max(int((max(pts[j, 1], pts[j + 1, 1]) - origin[1]) / cell), 0), ny - 1)
+    return i0, i1, k0, k1
+
+
+@nb.njit(cache=True)
+def _bin_segments(pts, origin, cell, nx, ny):
+    nseg = pts.shape[0] - 1
+    start = np.zeros(nx * ny + 1, np.int64)
+    for j in range(nseg):
+        i0, i1, k0, k1 = _cell_range(pts, j, origin, cell, nx, ny)
+        for ix in range(i0, i1 + 1):
+            for iy in range(k0, k1 + 1):
+                start[ix * ny + iy + 1] += 1
+    for k in range(nx * ny):
+        start[k + 1] += start[k]
+    items = np.empty(start[nx * ny], np.int64)
+    fill = start[:-1].copy()
+    for j in range(nseg):  # ascending j keeps each cell's list sorted
+        i0, i1, k0, k1 = _cell_range(pts, j, origin, cell, nx, ny)
+        for ix in range(i0, i1 + 1):
+            for iy in range(k0, k1 + 1):
+                c = ix * ny + iy
+                items[fill[c]] = j
+                fill[c] += 1
+    return start, items
+
+
+def build_grid(points: np.ndarray, cell: float = DEFAULT_CELL, max_cells: int | None = None) -> SegmentGrid:
+    """Bin the segments of an (m, 2) polyline into a uniform grid of `cell`-metre cells."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    origin, cell, nx, ny = grid_shape_for(pts, cell, max_cells)
+    start, items = _bin_segments(pts, origin, cell, nx, ny)
+    return SegmentGrid(origin, cell, (nx, ny), start, items)
+
+
+# ------------------------------------------------------------------ kernels
+@nb.njit(cache=True, inline="always")
+def _point_segment(px, py, ax, ay, bx, by):
+    """(squared distance, t) from p to segment [a, b]."""
+    vx = bx - ax
+    vy = by - ay
+    vv = vx * vx + vy * vy
+    t = ((px - ax) * vx + (py - ay) * vy) / vv
+    t = min(max(t, 0.0), 1.0)
+    dx = px - (ax + t * vx)
+    dy = py - (ay + t * vy)
+    return dx * dx + dy * dy, t
+
+
+@nb.njit(cache=True)
+def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py):
+    """Nearest segment to p by growing rings of cells: (segment, t, squared distance)."""
+    ci = min(max(int((px - origin[0]) / cell), 0), nx - 1)
+    cj = min(max(int((py - origin[1]) / cell), 0), ny - 1)
+    best = np.inf
+    best_j = -1
+    best_t = 0.0
+    r = 0
+    while True:
+        i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
+        for ix in range(max(i0, 0), min(i1, nx - 1) + 1):
+            edge_x = ix == i0 or ix == i1
+            for iy in range(max(j0, 0), min(j1, ny - 1) + 1):
+                if not edge_x and iy != j0 and iy != j1:
+                    continue  # inner cells were scanned by earlier rings
+                c = ix * ny + iy
+                for k in range(start[c], start[c + 1]):
+                    j = items[k]
+                    d2, t = _point_segment(px, py, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
+                    if d2 < best or (d2 == best and j < best_j):
+                        best, best_j, best_t = d2, j, t
+        # Unscanned segments lie in unscanned cells: at least `gap` away from p.
+        gap = np.inf
+        if i0 > 0:
+            gap = min(gap, px - (origin[0] + i0 * cell))
+        if i1 < nx - 1:
+            gap = min(gap, origin[0] + (i1 + 1) * cell - px)
+        if j0 > 0:
+            gap = min(gap, py - (origin[1] + j0 * cell))
+        if j1 < ny - 1:
+            gap = min(gap, origin[1] + (j1 + 1) * cell - py)
+        if gap == np.inf or (best_j >= 0 and gap > 0 and gap * gap >= best):
+            return best_j, best_t, best
+        r += 1
+
+
+@nb.njit(cache=True)
+def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, out):
+    """Ids of segments within `radius` of c into `out` (unsorted, unique); returns the count.
+
+    `stamp` (one int per segment, zero on entry) marks ids already taken and is
+    reset before returning, so the call allocates nothing.
+    """
+    r2 = radius * radius
+    i0 = min(max(int((cx - radius - origin[0]) / cell), 0), nx - 1)
+    i1 = min(max(int((cx + radius - origin[0]) / cell), 0), nx - 1)
+    j0 = min(max(int((cy - radius - origin[1]) / cell), 0), ny - 1)
+    j1 = min(max(int((cy + radius - origin[1]) / cell), 0), ny - 1)
+    n = 0
+    for ix in range(i0, i1 + 1):
+        for iy in range(j0, j1 + 1):
+            c = ix * ny + iy
+            for k in range(start[c], start[c + 1]):
+                j = items[k]
+                if stamp[j]:
+                    continue
+                stamp[j] = 1
+                d2, _ = _point_segment(cx, cy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
+                if d2 <= r2:
+                    out[n] = j
+                    n += 1
+    for ix in range(i0, i1 + 1):
+        for iy in range(j0, j1 + 1):
+            c = ix * ny + iy
+            for k in range(start[c], start[c + 1]):
+                stamp[items[k]] = 0
+    return n
+
+
+@nb.njit(cache=True, inline="always")
+def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by):
+    """Ray parameter t >= 0 where o + t d meets segment [a, b] (inf if it does not)."""
+    ex = bx - ax
+    ey = by - ay
+    den = dx * ey - dy * ex
+    if den == 0.0:
+        return np.inf  # parallel: a grazing contact does not stop a ray
+    wx = ax - ox
+    wy = ay - oy
+    t = (wx * ey - wy * ex) / den
+    u = (wx * dy - wy * dx) / den
+    if t >= 0.0 and 0.0 <= u <= 1.0:
+        return t
+    return np.inf
+
+
+@nb.njit(cache=True)
+def _cast(pts, nseg, origin, cell, nx, ny, start, items, ox, oy, dx, dy, tmax, t_open):
+    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none.
+
+    Amanatides-Woo traversal; stops at the first cell whose exit lies beyond
+    the best hit found so far. `t_open` > 0 excludes contacts at the origin.
+    """
+    gx0 = origin[0]
+    gy0 = origin[1]
+    gx1 = gx0 + nx * cell
+    gy1 = gy0 + ny * cell
+    # Clip the ray to the grid's box (slab method).
+    t0 = 0.0
+    t1 = tmax
+    if dx != 0.0:
+        a = (gx0 - ox) / dx
+        b = (gx1 - ox) / dx
+        t0 = max(t0, min(a, b))
+        t1 = min(t1, max(a, b))
+    elif not (gx0 <= ox <= gx1):
+        return np.inf
+    if dy != 0.0:
+        a = (gy0 - oy) / dy
+        b = (gy1 - oy) / dy
+        t0 = max(t0, min(a, b))
+        t1 = min(t1, max(a, b))
+    elif not (gy0 <= oy <= gy1):
+        return np.inf
+    if t0 > t1:
+        return np.inf
+    x = ox + t0 * dx
+    y = oy + t0 * dy
+    ix = min(max(int((x - gx0) / cell), 0), nx - 1)
+    iy = min(max(int((y - gy0) / cell), 0), ny - 1)
+    step_x = 1 if dx > 0 else -1
+    step_y = 1 if dy > 0 else -1
+    if dx != 0.0:
+        next_x = gx0 + (ix + (1 if dx > 0 else 0)) * cell
+        tmx = (next_x - ox) / dx
+        tdx = cell / abs(dx)
+    else:
+        tmx = np.inf
+        tdx = np.inf
+    if dy != 0.0:
+        next_y = gy0 + (iy + (1 if dy > 0 else 0)) * cell
+        tmy = (next_y - oy) / dy
+        tdy = cell / abs(dy)
+    else:
+        tmy = np.inf
+        tdy = np.inf
+    best = np.inf
+    while True:
+        c = ix * ny + iy
+        for k in range(start[c], start[c + 1]):
+            j = items[k]
+            t = _ray_hit(ox, oy, dx, dy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
+            if t_open <= t < best:
+                best = t
+        t_exit = min(tmx, tmy)
+        if best <= t_exit or t_exit > t1:
+            break
+        if tmx < tmy:
+            ix += step_x
+            tmx += tdx
+            if ix < 0 or ix >= nx:
+                break
+        else:
+            iy += step_y
+            tmy += tdy
+            if iy < 0 or iy >= ny:
+                break
+    return best if best <= tmax else np.inf
+
+
+@nb.njit(cache=True, inline="always")
+def _side_sign(pts, nseg, j, t, px, py):
+    """+1 if p is in the air (left) seen from its nearest wall point (segment j, param t), else -1."""
+    ax, ay = pts[j, 0], pts[j, 1]
+    vx, vy = pts[j + 1, 0] - ax, pts[j + 1, 1] - ay
+    s_here = vx * (py - ay) - vy * (px - ax)
+    # At an interior vertex the nearest point is a corner: p is in the air when
+    # it is left of both lines (inside corner) or of either one (ridge).
+    k = -1
+    if t <= 0.0 and j > 0:
+        k = j - 1
+    elif t >= 1.0 and j < nseg - 1:
+        k = j + 1
+    if k < 0:
+        return 1.0 if s_here > 0 else -1.0
+    bx, by = pts[k, 0], pts[k, 1]
+    wx, wy = pts[k + 1, 0] - bx, pts[k + 1, 1] - by
+    s_other = wx * (py - by) - wy * (px - bx)
+    d_in_x, d_in_y, d_out_x, d_out_y = (wx, wy, vx, vy) if k < j else (vx, vy, wx, wy)
+    turn = d_in_x * d_out_y - d_in_y * d_out_x
+    if turn > 0:
+        return 1.0 if (s_here > 0 and s_other > 0) else -1.0
+    return 1.0 if (s_here > 0 or s_other > 0) else -1.0
+
+
+# ------------------------------------------------------------------ WallBank
+class WallBank:
+    """B walls in fixed-capacity slots, one uniform grid per slot (for B environments).
+
+    Args:
+        n_slots: B.
+        max_points: capacity of each slot, in wall vertices.
+        cell: grid cell edge (m); a slot whose wall is too large for
+            `max_cells` gets coarser cells.
+        max_cells: grid cells per slot (default: 4 per vertex of capacity).
+
+    `set_wall(slot, wall)` replaces one slot only (an environment resets alone).
+    """
+
+    def __init__(self, n_slots: int, max_points: int, cell: float = DEFAULT_CELL, max_cells: int | None = None) -> None:
+        if int(n_slots) < 1:
+            raise ValueError(f"n_slots must be >= 1, got {n_slots}")
+        if int(max_points) < 2:
+            raise ValueError(f"max_points must be >= 2, got {max_points}")
+        if not (np.isfinite(cell) and cell > 0):
+            raise ValueError(f"cell must be finite and > 0, got {cell}")
+        self.n_slots = int(n_slots)
+        self.max_points = int(max_points)
+        self.cell = float(cell)
+        self.max_cells = int(max_cells) if max_cells is not None else 4 * self.max_points
+        # A segment's bounding box spans at most 4 cells when cells exceed segments.
+        self.max_items = 4 * self.max_points
+        b = self.n_slots
+        self.points = np.zeros((b, self.max_points, 2))
+        self.n_points = np.zeros(b, np.int64)
+        self.origin = np.zeros((b, 2))
+        self.cells = np.ones(b)
+        self.shape = np.ones((b, 2), np.int64)
+        self.start = np.zeros((b, self.max_cells + 1), np.int64)
+        self.items = np.zeros((b, self.max_items), np.int64)
+
+    def set_wall(self, slot: int, wall: "Wall | np.ndarray") -> None:
+        """Put `wall` (a Wall or (m, 2) array) in `slot`, leaving every other slot untouched."""
+        from climb_env.wall import as_wall
+
+        if not 0 <= int(slot) < self.n_slots:
+            raise ValueError(f"slot must be in [0, {self.n_slots}), got {slot}")
+        pts = as_wall(wall).points
+        if len(pts) > self.max_points:
+            raise ValueError(f"wall has {len(pts)} points, more than the bank's max_points={self.max_points}")
+        cell = max(self.cell, 1.001 * float(np.hypot(*np.diff(pts, axis=0).T).max()))
+        grid = build_grid(pts, cell, self.max_cells)
+        if len(grid.items) > self.max_items:
+            raise ValueError(f"wall needs {len(grid.items)} grid entries, more than {self.max_items}")
+        s = int(slot)
+        self.points[s, : len(pts)] = pts
+        self.n_points[s] = len(pts)
+        self.origin[s] = grid.origin
+        self.cells[s] = grid.cell
+        self.shape[s] = grid.shape
+        self.start[s, : len(grid.start)] = grid.start
+        self.items[s, : len(grid.items)] = grid.items
+
+    def _arrays(self) -> tuple:
+        return (self.points, self.n_points, self.origin, self.cells, self.shape, self.start, self.items)
+
+
+def _check_queries(bank: WallBank, slots: np.ndarray, **arrays: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    s = np.ascontiguousarray(slots, dtype=np.int64)
+    if s.ndim != 1:
+        raise ValueError(f"slots must be a 1-D array, got shape {s.shape}")
+    if s.size and (s.min() < 0 or s.max() >= bank.n_slots):
+        raise ValueError(f"slots must lie in [0, {bank.n_slots}), got [{s.min()}, {s.max()}]")
+    if s.size and (bank.n_points[s] < 2).any():
+        raise ValueError(f"slots refers to an empty slot {int(s[bank.n_points[s] < 2][0])} (call set_wall first)")
+    out = []
+    for name, a in arrays.items():
+        arr = np.ascontiguousarray(a, dtype=np.float64)
+        if arr.shape != (s.size, 2):
+            raise ValueError(f"{name} must have shape ({s.size}, 2), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name} has a NaN or inf entry")
+        out.append(arr)
+    return s, out
+
+
+def _check_range(max_range: float) -> float:
+    if not (np.isfinite(max_range) and max_range > 0):
+        raise ValueError(f"max_range must be finite and > 0, got {max_range}")
+    return float(max_range)
+
+
+@nb.njit(cache=True, parallel=True)
+def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, slots, o, d, max_range, out):
+    for q in nb.prange(slots.shape[0]):
+        s = slots[q]
+        n = np.hypot(d[q, 0], d[q, 1])
+        t = _cast(points[s], n_points[s] - 1, origin[s], cells[s], shape[s, 0], shape[s, 1], start[s], items[s],
+                  o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
+        out[q] = min(t, max_range)
+
+
+def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
+    """(Q,) distance from each origin along its direction to the first wall hit, `max_range` if none.
+
+    Range sensing for the UAVs (the map of SPEC §8 replaced by sensors).
+    Directions need not be unit; a zero direction is an error.
+    """
+    s, (o, d) = _check_queries(bank, slots, origins=origins, directions=directions)
+    if (np.hypot(d[:, 0], d[:, 1]) == 0).any():
+        raise ValueError("directions has a zero vector")
+    out = np.empty(s.size)
+    _ray_cast_kernel(*bank._arrays(), s, o, d, _check_range(max_range), out)
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def _blocked_kernel(points, n_points, origin, cells, shape, start, items, slots, p, q, out):
+    for k in nb.prange(slots.shape[0]):
+        s = slots[k]
+        dx = q[k, 0] - p[k, 0]
+        dy = q[k, 1] - p[k, 1]
+        length = np.hypot(dx, dy)
+        if length == 0.0:
+            out[k] = False
+            continue
+        t = _cast(points[s], n_points[s] - 1, origin[s], cells[s], shape[s, 0], shape[s, 1], start[s], items[s],
+                  p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
+        out[k] = t < length * (1.0 - 1e-12)
+
+
+def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(Q,) bool: the open segment p-q meets the wall (a blocked sight line; a UAV tunnelling).
+
+    The viewshed test of eq. 1-3 (SPEC §3.1), batched; contacts at p or q do not count.
+    """
+    s, (pp, qq) = _check_queries(bank, slots, p=p, q=q)
+    out = np.empty(s.size, np.bool_)
+    _blocked_kernel(*bank._arrays(), s, pp, qq, out)
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def _sdf_kernel(points, n_points, origin, cells, shape, start, items, slots, x, max_range, out):
+    for q in nb.prange(slots.shape[0]):
+        s = slots[q]
+        pts = points[s]
+        j, t, d2 = nearest_segment(pts, origin[s], cells[s], shape[s, 0], shape[s, 1], start[s], items[s],
+                                   x[q, 0], x[q, 1])
+        sign = _side_sign(pts, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
+        out[q] = sign * min(np.sqrt(d2), max_range)
+
+
+def signed_distance(bank: WallBank, slots: np.ndarray, points: np.ndarray, max_range: float) -> np.ndarray:
+    """(Q,) distance to the wall, positive in the air (left), negative in the rock, capped at +-max_range.
+
+    Beyond the wall's ends the side is that of the end segment's line. Used for
+    the clearance constraints (eqs. 11-14) and collisions.
+    """
+    s, (x,) = _check_queries(bank, slots, points=points)
+    out = np.empty(s.size)
+    _sdf_kernel(*bank._arrays(), s, x, _check_range(max_range), out)
+    return out
