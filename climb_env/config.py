@@ -1,0 +1,229 @@
+"""The scenario: every number the environment uses, as validated dataclasses.
+
+A scenario file (`configs/paper.yaml`, `configs/rugged.yaml`) holds any subset
+of these keys; the rest keep their defaults. `load_config` refuses unknown
+keys and bad values, naming the key and the file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from climb_env.climber import ClimberParams
+from climb_env.configuration import ConfigError, load_dataclass, merge_overrides, read_yaml
+from climb_env.control import CascadeGains
+from climb_env.dynamics import substeps_per_control
+from climb_env.wall import WallParams
+
+ACTION_TYPES = ("waypoint", "velocity", "attitude", "rotor")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Safety distances and the SHS (SPEC §3-4; the paper flies 5-20 m from the climber)."""
+
+    dc: float = 5.0  #: UAV-climber safety distance, m (eq. 11)
+    da: float = 3.0  #: UAV-UAV safety distance, m (eq. 12)
+    shs_radius: float = 20.0  #: l, the SHS radius, m (eq. 1)
+    margin: float | None = None  #: distance kept from the sector's edges; None = da/2 (eq. 16)
+    climber_height: float = 20.0  #: z_c, the height of the wall's cross-section, m
+
+    def __post_init__(self) -> None:
+        for name in ("dc", "da", "shs_radius"):
+            _positive(f"geometry.{name}", getattr(self, name))
+        if self.margin is not None:
+            _non_negative("geometry.margin", self.margin)
+        if not math.isfinite(self.climber_height):
+            raise ValueError("geometry.climber_height must be finite")
+        if self.dc >= self.shs_radius:
+            raise ValueError(f"geometry.dc ({self.dc}) must be below geometry.shs_radius ({self.shs_radius})")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Each UAV's pinhole camera, looking along its yaw."""
+
+    fov_deg: float = 90.0  #: horizontal field of view
+    focal_px: float = 800.0  #: focal length in pixels
+    pixel_noise: float = 1.0  #: image noise, pixels (1 sigma)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.fov_deg < 360:
+            raise ValueError(f"camera.fov_deg must be in (0, 360), got {self.fov_deg}")
+        _positive("camera.focal_px", self.focal_px)
+        _positive("camera.pixel_noise", self.pixel_noise)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Range readings of the local wall, so a policy sees the free space without a map."""
+
+    uav_rays: int = 16  #: rays from each UAV, evenly spaced in the world frame
+    climber_rays: int = 16  #: rays from the climber, evenly spaced
+    ray_range: float = 20.0  #: m; a ray that hits nothing reads this
+
+    def __post_init__(self) -> None:
+        for name in ("uav_rays", "climber_rays"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"sensors.{name} must be >= 0, got {getattr(self, name)}")
+        _positive("sensors.ray_range", self.ray_range)
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    include_shs: bool = False  #: append (alpha, a0 - c, a_end - c): privileged information
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    """How the normalised [-1, 1] actions scale to physical commands."""
+
+    waypoint_range: float = 20.0  #: m; waypoint x, y offsets from the climber
+    altitude_range: float = 5.0  #: m; waypoint / velocity z around the climber's height
+    max_speed: float = 4.0  #: m/s, velocity action
+    max_tilt_deg: float = 30.0  #: attitude action's roll and pitch
+    thrust_range: float = 0.5  #: attitude action's u1 = m g (1 + thrust_range * a)
+    max_yaw_offset_deg: float = 180.0  #: yaw action, relative to the bearing to the climber
+
+    def __post_init__(self) -> None:
+        for name in ("waypoint_range", "altitude_range", "max_speed", "max_tilt_deg", "thrust_range"):
+            _positive(f"action.{name}", getattr(self, name))
+        if not 0 < self.max_tilt_deg < 80:
+            raise ValueError(f"action.max_tilt_deg must be in (0, 80), got {self.max_tilt_deg}")
+        if not 0 <= self.max_yaw_offset_deg <= 180:
+            raise ValueError(f"action.max_yaw_offset_deg must be in [0, 180], got {self.max_yaw_offset_deg}")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    uav_radius: float = 0.3  #: m, the airframe's radius
+    contact_margin: float = 0.2  #: m; closer than radius + margin to the rock is a contact
+    lost_distance: float = 60.0  #: m from the climber: the UAV is lost (terminated)
+    altitude_band: float = 15.0  #: m above or below the climber's height: lost
+
+    def __post_init__(self) -> None:
+        for name in ("uav_radius", "lost_distance", "altitude_band"):
+            _positive(f"safety.{name}", getattr(self, name))
+        _non_negative("safety.contact_margin", self.contact_margin)
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the named reward terms (each reported in `infos`)."""
+
+    line_of_sight: float = 1.0
+    field_of_view: float = 0.5
+    separation: float = 2.0
+    target_distance: float = 2.0
+    wall_contact: float = 20.0
+    compactness: float = 0.5
+    spread: float = 0.5
+    smoothness: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in self.__dataclass_fields__:
+            _non_negative(f"reward.{f}", getattr(self, f))
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """One scenario. See `configs/paper.yaml` for the paper's."""
+
+    n_agents: int = 5
+    action_type: Literal["waypoint", "velocity", "attitude", "rotor"] = "waypoint"
+    control_rate: float = 25.0  #: Hz, policy steps per second
+    physics_rate: float = 500.0  #: Hz, RK4 steps per second; a multiple of control_rate
+    episode_seconds: float = 60.0  #: time limit (truncation)
+    wall_file: str | None = None  #: a CSV profile instead of a generated wall
+    wall_pool_size: int = 0  #: > 0: draw walls from this many seeds only (cached: fast resets)
+    wall_seed_offset: int = 0  #: added to every wall seed: training and held-out walls differ by it
+    random_start: bool = True  #: draw the climber's start along the wall; False: climber.start_s
+    quadrotor: str = "hummingbird"  #: a preset in configs/quadrotors/ or a YAML path
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    wall: WallParams = field(default_factory=WallParams)
+    climber: ClimberParams = field(default_factory=ClimberParams)
+    control: CascadeGains = field(default_factory=CascadeGains)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    reward: RewardWeights = field(default_factory=RewardWeights)
+
+    def __post_init__(self) -> None:
+        if self.n_agents < 1:
+            raise ValueError(f"n_agents must be >= 1, got {self.n_agents}")
+        if self.action_type not in ACTION_TYPES:
+            raise ValueError(f"action_type must be one of {list(ACTION_TYPES)}, got {self.action_type!r}")
+        for name in ("control_rate", "physics_rate", "episode_seconds"):
+            _positive(name, getattr(self, name))
+        try:
+            substeps_per_control(1.0 / self.control_rate, 1.0 / self.physics_rate)
+        except ValueError as exc:
+            raise ValueError(
+                f"physics_rate ({self.physics_rate} Hz) must be a whole multiple of "
+                f"control_rate ({self.control_rate} Hz): {exc}"
+            ) from None
+        if self.wall_pool_size < 0:
+            raise ValueError(f"wall_pool_size must be >= 0, got {self.wall_pool_size}")
+
+    @property
+    def control_dt(self) -> float:
+        return 1.0 / self.control_rate
+
+    @property
+    def physics_dt(self) -> float:
+        return 1.0 / self.physics_rate
+
+    @property
+    def substeps(self) -> int:
+        return substeps_per_control(self.control_dt, self.physics_dt)
+
+    @property
+    def max_steps(self) -> int:
+        return int(round(self.episode_seconds * self.control_rate))
+
+
+def load_config(
+    config: str | Path | Mapping[str, Any] | EnvConfig | None = None, **overrides: Any
+) -> EnvConfig:
+    """An `EnvConfig` from a YAML path, a mapping, or an `EnvConfig`, with overrides.
+
+    Overrides are keyword arguments, top-level (`n_agents=3`), dotted through
+    `__` (`geometry__dc=4.0`) or as section mappings (`geometry={"dc": 4.0}`).
+    A relative `wall_file` is resolved against the YAML file's folder.
+    """
+    if isinstance(config, EnvConfig):
+        from climb_env.configuration import to_plain_dict
+
+        data, source, base = to_plain_dict(config), "<EnvConfig>", Path.cwd()
+    elif isinstance(config, (str, Path)):
+        path = Path(config)
+        data, source, base = read_yaml(path), str(path), path.resolve().parent
+    elif config is None:
+        data, source, base = {}, "<defaults>", Path.cwd()
+    elif isinstance(config, Mapping):
+        data, source, base = dict(config), "<mapping>", Path.cwd()
+    else:
+        raise ConfigError(f"config must be a path, a mapping or an EnvConfig, got {type(config).__name__}")
+    if overrides:
+        data = merge_overrides(data, overrides)
+        source = f"{source} (with overrides)"
+    wall_file = data.get("wall_file")
+    if isinstance(wall_file, str) and not Path(wall_file).is_absolute():
+        candidate = base / wall_file
+        data["wall_file"] = str(candidate if candidate.exists() else Path(wall_file).resolve())
+    return load_dataclass(EnvConfig, data, source)

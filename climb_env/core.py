@@ -1,0 +1,397 @@
+"""The batched simulation core: B environments x N quadrotors in arrays.
+
+The PettingZoo `ParallelEnv` (`env.py`) is its B = 1 view and the SB3 VecEnv
+(`vec_env.py`) its B * N-slot view, so training pays no Python per agent or
+per environment in `step`. Per-environment Python runs only at reset (a new
+wall, the climber's trajectory, the start positions).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from climb_env import control, dynamics
+from climb_env.climber import climber_trajectory
+from climb_env.config import EnvConfig
+from climb_env.scenario import (
+    StepQuantities,
+    angular_gaps,
+    bearing,
+    pairwise_distances,
+    reward_terms,
+    total_reward,
+    wrap_angle,
+)
+from climb_env.shs import SHS
+from climb_env.spatial import WallBank, ray_cast, segment_blocked, signed_distance
+from climb_env.wall import Wall, generate_wall
+
+ACTION_DIM = 4
+#: The climber's body centre sits this far into the air from the rock, so that
+#: sight lines and rays from it do not start exactly on a wall segment.
+CLIMBER_STANDOFF = 0.05
+#: Chord half-length used to smooth the wall's normal at the climber, m.
+NORMAL_SMOOTHING = 1.0
+#: Beyond this roll or pitch a UAV has lost control (and Euler angles near 90 deg are singular).
+MAX_TILT = np.deg2rad(75.0)
+#: Walls kept in memory, by seed, so that repeated seeds do not regenerate them.
+WALL_CACHE_SIZE = 256
+
+
+@dataclass
+class StepResult:
+    """One control step of all B environments."""
+
+    observations: np.ndarray  #: (B, N, obs_dim) float32
+    rewards: np.ndarray  #: (B, N)
+    terminated: np.ndarray  #: (B, N) bool: wall contact, lost, flipped
+    truncated: np.ndarray  #: (B, N) bool: time limit, or another UAV of the env terminated
+    terms: dict[str, np.ndarray]  #: the unweighted reward terms, (B, N) each
+    quantities: StepQuantities  #: the measurements behind the terms
+
+
+class ClimbCore:
+    """B environments of N UAVs filming a climber, advanced together.
+
+    Args:
+        config: the scenario.
+        num_envs: B.
+    """
+
+    def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.config = config
+        self.num_envs = num_envs
+        self.n_agents = config.n_agents
+        self.params = dynamics.load_quadrotor_params(config.quadrotor)
+        self.gains = config.control
+        self.substeps = config.substeps
+        self.max_steps = config.max_steps
+        self.level = {
+            "waypoint": control.LEVEL_POSITION,
+            "velocity": control.LEVEL_VELOCITY,
+            "attitude": control.LEVEL_ATTITUDE,
+            "rotor": control.LEVEL_ROTOR,
+        }[config.action_type]
+        B, N, T = num_envs, config.n_agents, config.max_steps
+        self.bank: WallBank | None = None  # sized by the first walls, see _place_wall
+        self.walls: list[Wall | None] = [None] * B
+        self.wall_seeds = np.zeros(B, dtype=np.int64)
+        self.state = np.zeros((B * N, dynamics.STATE_DIM))
+        self.integral = np.zeros((B * N, 3))
+        self.climber_xy = np.zeros((B, T + 1, 2))
+        self.climber_velocity = np.zeros((B, T + 1, 2))
+        self.climber_normal = np.zeros((B, T + 1, 2))
+        self.step_count = np.zeros(B, dtype=np.int64)
+        self.last_action = np.zeros((B, N, ACTION_DIM))
+        self.needs_reset = np.ones(B, dtype=bool)
+        self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(B)]
+        self._wall_cache: OrderedDict[int, Wall] = OrderedDict()
+        self._env_index = np.arange(B)
+        self._others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
+        self._uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
+        self._climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
+        self.obs_dim = self._observation_size()
+        self.state_dim = self._state_size()
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, env_ids: np.ndarray, seeds: list[int | None]) -> None:
+        """Start new episodes in the environments `env_ids`, each from its seed (None: fresh)."""
+        for b, seed in zip(np.atleast_1d(env_ids), seeds):
+            self._reset_one(int(b), seed)
+
+    def _reset_one(self, b: int, seed: int | None) -> None:
+        cfg = self.config
+        if seed is None:
+            # An unseeded reset continues the environment's own stream, so one seed fixes a whole run.
+            seed = int(self._rngs[b].integers(2**62))
+        rng = np.random.default_rng(seed)
+        self._rngs[b] = rng
+        wall_seed = cfg.wall_seed_offset + int(rng.integers(cfg.wall_pool_size or 2**31 - 1))
+        wall = self._wall(wall_seed)
+        self.walls[b] = wall
+        self.wall_seeds[b] = wall_seed
+        self._place_wall(b, wall)
+
+        times = np.arange(self.max_steps + 1) * cfg.control_dt
+        climber = cfg.climber
+        if cfg.random_start:
+            # Leave room for the whole episode's travel before the wall's far end.
+            margin = min(cfg.wall.end_margin, 0.25 * wall.length)
+            last = max(margin, wall.length - margin - climber.speed * cfg.episode_seconds)
+            climber = replace(climber, start_s=float(rng.uniform(margin, last)))
+        traj = climber_trajectory(wall, climber, times, seed=int(rng.integers(2**31 - 1)))
+        self.climber_xy[b] = traj.position
+        self.climber_velocity[b] = traj.velocity
+        self.climber_normal[b] = _air_normals(wall, traj.s)
+
+        start_xy = self._start_positions(b, rng)
+        z = np.full((self.n_agents, 1), cfg.geometry.climber_height)
+        yaw = bearing(start_xy, self.climber_xy[b, 0])
+        rows = slice(b * self.n_agents, (b + 1) * self.n_agents)
+        self.state[rows] = dynamics.hover_state(np.hstack([start_xy, z]), yaw, self.params)
+        self.integral[rows] = 0.0
+        self.last_action[b] = 0.0
+        self.step_count[b] = 0
+        self.needs_reset[b] = False
+
+    def _place_wall(self, b: int, wall: Wall) -> None:
+        """Put the wall in slot b of the bank, growing every slot's capacity if it does not fit."""
+        if self.bank is None or len(wall) > self.bank.max_points:
+            # Headroom so that walls of the same scenario rarely force a regrowth.
+            capacity = int(1.5 * max(len(wall), self.bank.max_points if self.bank else 0))
+            self.bank = WallBank(self.num_envs, capacity)
+            for other, w in enumerate(self.walls):
+                if w is not None and other != b:
+                    self.bank.set_wall(other, w)
+        self.bank.set_wall(b, wall)
+
+    def _wall(self, wall_seed: int) -> Wall:
+        if self.config.wall_file is not None:
+            if "file" not in self._wall_cache:
+                self._wall_cache["file"] = Wall.from_csv(self.config.wall_file)
+            return self._wall_cache["file"]
+        wall = self._wall_cache.get(wall_seed)
+        if wall is None:
+            wall = generate_wall(wall_seed, self.config.wall)
+            self._wall_cache[wall_seed] = wall
+            if len(self._wall_cache) > WALL_CACHE_SIZE:
+                self._wall_cache.popitem(last=False)
+        self._wall_cache.move_to_end(wall_seed)
+        return wall
+
+    def _start_positions(self, b: int, rng: np.random.Generator) -> np.ndarray:
+        """Hover points in the air around the climber, >= da apart, clear of the rock."""
+        g = self.config.geometry
+        c = self.climber_xy[b, 0]
+        n = self.n_agents
+        clearance = 2.0 * (self.config.safety.uav_radius + self.config.safety.contact_margin) + 0.5
+        for attempt in range(8):
+            k = 64 * n * (attempt + 1)
+            r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, 0.6 * g.shs_radius), k)
+            ang = rng.uniform(0.0, 2.0 * np.pi, k)
+            cand = c + r[:, None] * np.c_[np.cos(ang), np.sin(ang)]
+            slots = np.full(k, b)
+            clear = signed_distance(self.bank, slots, cand, self.config.sensors.ray_range) > clearance
+            cand = cand[clear]
+            chosen: list[np.ndarray] = []
+            for p in cand:
+                if all(np.hypot(*(p - q)) >= g.da + 0.5 for q in chosen):
+                    chosen.append(p)
+                    if len(chosen) == n:
+                        return np.array(chosen)
+        raise RuntimeError(
+            f"could not place {n} UAVs in the air around the climber of wall seed "
+            f"{self.wall_seeds[b]} (too little free space for da={g.da})"
+        )
+
+    # ------------------------------------------------------------------- step
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every environment by one control step; `actions` is (B, N, 4) in [-1, 1]."""
+        if self.needs_reset.any():
+            b = int(np.argmax(self.needs_reset))
+            raise RuntimeError(f"environment {b} has ended (or never started): call reset before step")
+        a = np.clip(actions, -1.0, 1.0)
+        B, N = self.num_envs, self.n_agents
+        t_next = np.minimum(self.step_count + 1, self.max_steps)
+        c_next = self.climber_xy[self._env_index, t_next]
+        v_next = self.climber_velocity[self._env_index, t_next]
+        command = self._command(a.reshape(B * N, ACTION_DIM), c_next, v_next)
+        prev_xy = self.state[:, 0:2].copy()
+        control.simulate(
+            self.state, self.integral, command, self.level, self.params, self.gains,
+            self.config.physics_dt, self.substeps,
+        )
+        if not np.isfinite(self.state).all():
+            row = int(np.argmax(~np.isfinite(self.state).all(axis=1)))
+            raise FloatingPointError(f"non-finite state in environment {row // N}, UAV {row % N}")
+        action_change = a - self.last_action
+        self.last_action = a
+        self.step_count = t_next
+
+        q = self.measure(prev_xy)
+        rates = self.state[:, dynamics.RATES].reshape(B, N, 3)[..., :2]
+        terms = reward_terms(q, rates, action_change, self.config)
+        rewards = total_reward(terms, self.config)
+        euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
+        flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT)
+        terminated = q.contact | q.lost | flipped
+        env_failed = terminated.any(axis=1)
+        time_up = (self.step_count >= self.max_steps) & ~env_failed
+        truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
+        self.needs_reset |= env_failed | time_up
+        return StepResult(self.observe(), rewards, terminated, truncated, terms, q)
+
+    def _command(self, a: np.ndarray, c_next: np.ndarray, v_next: np.ndarray) -> np.ndarray:
+        """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4)."""
+        cfg, act = self.config, self.config.action
+        N = self.n_agents
+        c = np.repeat(c_next, N, axis=0)
+        xy = self.state[:, 0:2]
+        yaw = bearing(xy, c) + a[:, 3] * np.deg2rad(act.max_yaw_offset_deg)
+        z_c = cfg.geometry.climber_height
+        if self.level == control.LEVEL_POSITION:
+            target = np.c_[c + act.waypoint_range * a[:, :2], z_c + act.altitude_range * a[:, 2]]
+            feed_forward = np.c_[np.repeat(v_next, N, axis=0), np.zeros(len(a))]
+            return np.c_[target, feed_forward, yaw]
+        if self.level == control.LEVEL_VELOCITY:
+            return np.c_[act.max_speed * a[:, :3], yaw]
+        if self.level == control.LEVEL_ATTITUDE:
+            tilt = np.deg2rad(act.max_tilt_deg)
+            thrust = self.params.mass * self.params.g * (1.0 + act.thrust_range * a[:, 0])
+            return np.c_[thrust, tilt * a[:, 1], tilt * a[:, 2], yaw]
+        return 0.5 * (a + 1.0) * self.params.w_max
+
+    # ------------------------------------------------------------ measurement
+    def climber_now(self) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 2) climber positions and velocities at the current step."""
+        t = self.step_count
+        return self.climber_xy[self._env_index, t], self.climber_velocity[self._env_index, t]
+
+    def climber_eye(self) -> np.ndarray:
+        """(B, 2) the climber's body centre, CLIMBER_STANDOFF into the air."""
+        t = self.step_count
+        return self.climber_xy[self._env_index, t] + CLIMBER_STANDOFF * self.climber_normal[self._env_index, t]
+
+    def measure(self, prev_xy: np.ndarray | None = None) -> StepQuantities:
+        """The per-UAV quantities of the current state (sight lines, distances, contacts)."""
+        cfg = self.config
+        B, N = self.num_envs, self.n_agents
+        pos = self.state[:, dynamics.POS].reshape(B, N, 3)
+        xy = pos[..., :2]
+        eye = self.climber_eye()
+        eye3 = np.c_[eye, np.full(B, cfg.geometry.climber_height)]
+        slots = np.repeat(self._env_index, N)
+        flat_xy = xy.reshape(B * N, 2)
+        eye_rep = np.repeat(eye, N, axis=0)
+        occluded = segment_blocked(self.bank, slots, eye_rep, flat_xy).reshape(B, N)
+        yaw = self.state[:, dynamics.EULER][:, 2].reshape(B, N)
+        off_axis = np.abs(wrap_angle(bearing(xy, eye[:, None, :]) - yaw))
+        in_fov = off_axis <= 0.5 * np.deg2rad(cfg.camera.fov_deg)
+        clearance = signed_distance(self.bank, slots, flat_xy, cfg.sensors.ray_range).reshape(B, N)
+        contact = clearance < cfg.safety.uav_radius + cfg.safety.contact_margin
+        if prev_xy is not None:
+            contact |= segment_blocked(self.bank, slots, prev_xy, flat_xy).reshape(B, N)
+        rel = pos - eye3[:, None, :]
+        distance = np.sqrt(np.einsum("bnk,bnk->bn", rel, rel))
+        planar = np.hypot(rel[..., 0], rel[..., 1])
+        lost = (planar > cfg.safety.lost_distance) | (np.abs(rel[..., 2]) > cfg.safety.altitude_band)
+        nearest = pairwise_distances(pos).min(axis=2) if N > 1 else np.full((B, N), np.inf)
+        gaps = angular_gaps(np.arctan2(rel[..., 1], rel[..., 0]))
+        return StepQuantities(distance, occluded, in_fov, nearest, clearance, contact, lost, gaps)
+
+    def shs(self, b: int) -> SHS:
+        """The safe hovering space of environment b at the current step (SPEC §3)."""
+        c = self.climber_xy[b, self.step_count[b]]
+        from climb_env.shs import compute_shs
+
+        return compute_shs(self.walls[b], c, self.config.geometry.shs_radius)
+
+    # ------------------------------------------------------------ observation
+    def observe(self, env_ids: np.ndarray | None = None) -> np.ndarray:
+        """(len(env_ids), N, obs_dim) float32 observations (all envs by default); see `env.py`."""
+        cfg = self.config
+        idx = self._env_index if env_ids is None else np.asarray(env_ids, dtype=np.intp)
+        B, N = len(idx), self.n_agents
+        l = cfg.geometry.shs_radius
+        rows = self.state.reshape(self.num_envs, N, dynamics.STATE_DIM)[idx]
+        pos, vel = rows[..., dynamics.POS], rows[..., dynamics.VEL]
+        euler, rates = rows[..., dynamics.EULER], rows[..., dynamics.RATES]
+        t = self.step_count[idx]
+        c, vc = self.climber_xy[idx, t], self.climber_velocity[idx, t]
+        eye = self.climber_eye()[idx]
+        c3 = np.c_[c, np.full(B, cfg.geometry.climber_height)]
+        yaw = euler[..., 2]
+        look_error = bearing(pos[..., :2], eye[:, None, :]) - yaw
+        parts = [
+            (pos - c3[:, None, :]) / l,
+            vel / cfg.action.max_speed,
+            euler[..., :2],
+            np.sin(yaw)[..., None],
+            np.cos(yaw)[..., None],
+            rates / np.pi,
+            np.sin(look_error)[..., None],
+            np.cos(look_error)[..., None],
+            np.broadcast_to((vc / cfg.action.max_speed)[:, None, :], (B, N, 2)),
+            ((pos[:, self._others, :] - pos[:, :, None, :]) / l).reshape(B, N, 3 * (N - 1)),
+            self._uav_ranges(idx, pos[..., :2]),
+            np.broadcast_to(self._climber_ranges(idx, eye)[:, None, :], (B, N, len(self._climber_ray_dirs))),
+            self.last_action[idx],
+        ]
+        if cfg.observation.include_shs:
+            parts.append(np.broadcast_to(self._shs_features(idx)[:, None, :], (B, N, 5)))
+        return np.concatenate(parts, axis=-1).astype(np.float32)
+
+    def global_state(self) -> np.ndarray:
+        """(B, state_dim) float32 for centralised critics: the climber, every UAV, the free space."""
+        cfg = self.config
+        B, N = self.num_envs, self.n_agents
+        pos = self.state[:, dynamics.POS].reshape(B, N, 3)
+        vel = self.state[:, dynamics.VEL].reshape(B, N, 3)
+        euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
+        c, vc = self.climber_now()
+        c3 = np.c_[c, np.full(B, cfg.geometry.climber_height)]
+        per_uav = np.concatenate(
+            [(pos - c3[:, None, :]) / cfg.geometry.shs_radius, vel / cfg.action.max_speed,
+             euler[..., :2], np.sin(euler[..., 2:]), np.cos(euler[..., 2:])],
+            axis=-1,
+        ).reshape(B, N * 10)
+        ranges = self._climber_ranges(self._env_index, self.climber_eye())
+        return np.concatenate([vc / cfg.action.max_speed, per_uav, ranges], axis=-1).astype(np.float32)
+
+    def _uav_ranges(self, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        B, N = xy.shape[:2]
+        R = len(self._uav_ray_dirs)
+        if R == 0:
+            return np.zeros((B, N, 0))
+        reach = self.config.sensors.ray_range
+        origins = np.repeat(xy.reshape(B * N, 2), R, axis=0)
+        dirs = np.tile(self._uav_ray_dirs, (B * N, 1))
+        slots = np.repeat(idx, N * R)
+        return (ray_cast(self.bank, slots, origins, dirs, reach) / reach).reshape(B, N, R)
+
+    def _climber_ranges(self, idx: np.ndarray, eye: np.ndarray) -> np.ndarray:
+        B = len(idx)
+        R = len(self._climber_ray_dirs)
+        if R == 0:
+            return np.zeros((B, 0))
+        reach = self.config.sensors.ray_range
+        origins = np.repeat(eye, R, axis=0)
+        dirs = np.tile(self._climber_ray_dirs, (B, 1))
+        slots = np.repeat(idx, R)
+        return (ray_cast(self.bank, slots, origins, dirs, reach) / reach).reshape(B, R)
+
+    def _shs_features(self, idx: np.ndarray) -> np.ndarray:
+        """(len(idx), 5): alpha / 2 pi, (a0 - c) / l, (a_end - c) / l. Computes the SHS, so only on request."""
+        out = np.zeros((len(idx), 5))
+        l = self.config.geometry.shs_radius
+        for k, b in enumerate(idx):
+            s = self.shs(int(b))
+            out[k] = [s.alpha / (2 * np.pi), *((s.a0 - s.climber) / l), *((s.a_end - s.climber) / l)]
+        return out
+
+    def _observation_size(self) -> int:
+        N = self.n_agents
+        size = 3 + 3 + 2 + 2 + 3 + 2 + 2 + 3 * (N - 1)
+        size += len(self._uav_ray_dirs) + len(self._climber_ray_dirs) + ACTION_DIM
+        return size + (5 if self.config.observation.include_shs else 0)
+
+    def _state_size(self) -> int:
+        return 2 + 10 * self.n_agents + len(self._climber_ray_dirs)
+
+
+def _unit_circle(k: int) -> np.ndarray:
+    ang = 2.0 * np.pi * np.arange(k) / max(k, 1)
+    return np.c_[np.cos(ang), np.sin(ang)]
+
+
+def _air_normals(wall: Wall, s: np.ndarray) -> np.ndarray:
+    """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m."""
+    chord = wall.point_at(s + NORMAL_SMOOTHING) - wall.point_at(s - NORMAL_SMOOTHING)
+    chord /= np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)
+    return np.c_[-chord[:, 1], chord[:, 0]]
+

@@ -1,0 +1,186 @@
+"""The PettingZoo parallel environment: N camera quadrotors filming a climber.
+
+### Description
+A climber moves along the horizontal cross-section of a rugged rock face (a
+wall polyline generated from the episode's seed, or loaded from a CSV file) at
+height z_c. Each UAV flies the full quadrotor dynamics (RK4 at the physics
+rate) under the paper's cascade controller at the level `action_type` chooses.
+It must keep the climber in sight, keep `da` from the other UAVs and `dc` from
+the climber, never touch the rock, and stay close and spread around the
+climber. This class is the B = 1 view of the batched `ClimbCore`.
+
+### Action space
+`Box(-1, 1, (4,), float32)` per UAV; out-of-range values are clipped, NaN or
+inf is an error naming the agent. Yaw is always an offset from the bearing to
+the climber, `psi* = bearing + a[3] * max_yaw_offset` (a[3] = 0 looks at it).
+
+| action_type | a[0]                | a[1]               | a[2]                   | a[3]       |
+|-------------|---------------------|--------------------|------------------------|------------|
+| waypoint    | x - x_c / range     | y - y_c / range    | z - z_c / alt. range   | yaw offset |
+| velocity    | v_x / max_speed     | v_y / max_speed    | v_z / max_speed        | yaw offset |
+| attitude    | thrust: m g (1 + thrust_range a) | roll / max_tilt | pitch / max_tilt | yaw offset |
+| rotor       | rotor 1 speed: (a + 1) / 2 w_max | rotor 2     | rotor 3                | rotor 4    |
+
+The waypoint is tracked with the climber's velocity as feed-forward.
+
+### Observation space
+A flat float32 `Box` per UAV, world frame, relative to the climber c:
+
+| slice                 | size     | what                                                     |
+|-----------------------|----------|----------------------------------------------------------|
+| relative position     | 3        | (p - c) / l, with c at height z_c                        |
+| velocity              | 3        | v / max_speed                                            |
+| roll, pitch           | 2        | rad                                                      |
+| sin, cos yaw          | 2        |                                                          |
+| body rates            | 3        | (p, q, r) / pi                                           |
+| sin, cos look error   | 2        | bearing to the climber minus yaw (0 = camera on target)  |
+| climber velocity      | 2        | / max_speed                                              |
+| other UAVs            | 3 (N-1)  | their positions minus this one's, / l, in cyclic order   |
+| UAV range readings    | uav_rays | distance to the rock along evenly spaced rays / range    |
+| climber range readings| climber_rays | the same from the climber: the free space around it  |
+| last action           | 4        |                                                          |
+| SHS (option)          | 5        | alpha / 2 pi, (a0 - c) / l, (a_end - c) / l              |
+
+`state()` gives the centralised critic's view: the climber's velocity, every
+UAV's relative position, velocity, attitude, and the climber's range readings.
+
+### Rewards
+Per UAV, the weighted sum of named terms (weights under `reward:` in the
+config; each unweighted term is in `infos[agent]["terms"]`):
+`line_of_sight` (1 when the segment camera-climber meets no wall),
+`field_of_view` (1 when the climber is within the camera's horizontal FOV),
+`separation` (minus the relative depth below da), `target_distance` (minus
+the relative depth below dc), `wall_contact` (-1 on a contact),
+`compactness` (minus (d - dc) / (l - dc), clipped to [0, 1]), `spread`
+(the angular gap to the nearest neighbour around the climber over
+pi / (n + 1), capped at 1), `smoothness` (minus squared roll/pitch rates and
+squared action change).
+
+### Episode end
+A UAV is terminated when it touches the rock (closer than its radius plus the
+contact margin, or crossing the wall between two steps), is lost (farther than
+`lost_distance` from the climber or `altitude_band` off its height) or flips
+(roll or pitch beyond 75 degrees). The episode ends for every UAV when one
+is terminated (the others are truncated) or at the time limit (all
+truncated). `step` after the end raises.
+
+### Arguments
+`climb_env.parallel_env(config=None, render_mode=None, **overrides)`:
+`config` a YAML path, a mapping or an `EnvConfig`; overrides as in
+`climb_env.config.load_config`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from climb_env.config import EnvConfig, load_config
+from climb_env.core import ACTION_DIM, ClimbCore
+from climb_env.scenario import REWARD_TERMS
+
+
+def validate_actions(actions: np.ndarray, names: list[str]) -> None:
+    """Raise ValueError naming the first agent whose action is not finite."""
+    finite = np.isfinite(actions).all(axis=-1)
+    if not finite.all():
+        bad = int(np.argmax(~finite))
+        raise ValueError(f"action of {names[bad]} is not finite: {actions[bad].tolist()}")
+
+
+class ClimbParallelEnv(ParallelEnv):
+    """PettingZoo ParallelEnv over a one-environment `ClimbCore` (see the module docstring)."""
+
+    metadata = {
+        "name": "climb_formation_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 25,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None) -> None:
+        self.config = config if config is not None else EnvConfig()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.core = ClimbCore(self.config, num_envs=1)
+        self.possible_agents = [f"uav_{i}" for i in range(self.config.n_agents)]
+        self.agents: list[str] = []
+        self._observation_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
+        self._action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float32)
+        self._renderer = None
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_space
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_space
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        self.core.reset(np.array([0]), [seed])
+        self.agents = list(self.possible_agents)
+        obs = self.core.observe()[0]
+        return self._per_agent(obs), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]):
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended: call reset() first")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action for {missing[0]}")
+        stacked = np.zeros((self.config.n_agents, ACTION_DIM))
+        for i, name in enumerate(self.possible_agents):
+            act = np.asarray(actions[name], dtype=np.float64)
+            if act.shape != (ACTION_DIM,):
+                raise ValueError(f"action of {name} must have shape ({ACTION_DIM},), got {act.shape}")
+            stacked[i] = act
+        validate_actions(stacked, self.possible_agents)
+        result = self.core.step(stacked[None])
+        obs = self._per_agent(result.observations[0])
+        rewards = {a: float(r) for a, r in zip(self.agents, result.rewards[0])}
+        terminations = {a: bool(t) for a, t in zip(self.agents, result.terminated[0])}
+        truncations = {a: bool(t) for a, t in zip(self.agents, result.truncated[0])}
+        q = result.quantities
+        infos = {
+            a: {
+                "terms": {k: float(result.terms[k][0, i]) for k in REWARD_TERMS},
+                "occluded": bool(q.occluded[0, i]),
+                "in_fov": bool(q.in_fov[0, i]),
+                "distance_to_climber": float(q.distance_to_climber[0, i]),
+                "nearest_uav": float(q.nearest_uav[0, i]),
+                "wall_clearance": float(q.wall_clearance[0, i]),
+            }
+            for i, a in enumerate(self.agents)
+        }
+        if self.core.needs_reset[0]:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        return self.core.global_state()[0]
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from climb_env.render import render_env
+
+        return render_env(self, human=self.render_mode == "human")
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def _per_agent(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        return {a: rows[i] for i, a in enumerate(self.possible_agents) if a in self.agents}
+
+
+def parallel_env(config: Any = None, render_mode: str | None = None, **overrides: Any) -> ClimbParallelEnv:
+    """The climb-formation ParallelEnv from a YAML path, a mapping or an `EnvConfig`, with overrides."""
+    return ClimbParallelEnv(load_config(config, **overrides), render_mode=render_mode)
