@@ -22,8 +22,6 @@ from climb_env.shs import SHS
 
 #: Constraint slack accepted from the NLP solver, relative to da^2 (eq. 12) or d (eq. 11).
 FEASIBILITY_TOL = 1e-9
-#: Random greedy orders tried as extra NLP starts (deterministic seed).
-N_RANDOM_STARTS = 4
 
 
 # ------------------------------------------------------------------ checks
@@ -104,8 +102,8 @@ def lower_bounds(alpha: float | np.ndarray, n: int, dc: float, margin: float) ->
 
 
 @njit(cache=True)
-def _greedy_kernel(alpha: np.ndarray, n: int, dc: float, da: float, margin: float, order: np.ndarray) -> np.ndarray:
-    """§IV step 2 in placement order `order` (0-based), for each alpha of a flat batch.
+def _greedy_kernel(alpha: np.ndarray, n: int, dc: float, da: float, margin: float, orders: np.ndarray) -> np.ndarray:
+    """§IV step 2 for each row b: sector alpha[b], placement order orders[b] (0-based).
 
     Compiled: the placement is sequential by nature (each agent depends on those
     placed before it) and numpy's per-call overhead on n-element arrays missed
@@ -123,10 +121,10 @@ def _greedy_kernel(alpha: np.ndarray, n: int, dc: float, da: float, margin: floa
             edge_l = margin / np.sin(min(theta_l, half_pi))
             out[b, i] = max(dc, edge_r, edge_l)
         for k in range(1, n):
-            i = order[k]
+            i = orders[b, k]
             d = out[b, i]
             for q in range(k):
-                j = order[q]
+                j = orders[b, q]
                 delta = abs(i - j) * step  # da_ij of eq. 15
                 dj = out[b, j]
                 s = np.sin(delta)
@@ -139,9 +137,10 @@ def _greedy_kernel(alpha: np.ndarray, n: int, dc: float, da: float, margin: floa
 
 
 def _greedy(alpha: np.ndarray, n: int, dc: float, da: float, margin: float, order: np.ndarray) -> np.ndarray:
-    """The greedy placement, batched over alpha: shape alpha.shape + (n,)."""
+    """The greedy placement in one order, batched over alpha: shape alpha.shape + (n,)."""
     flat = np.ascontiguousarray(alpha, dtype=np.float64).reshape(-1)
-    return _greedy_kernel(flat, n, dc, da, margin, order).reshape(alpha.shape + (n,))
+    orders = np.ascontiguousarray(np.broadcast_to(order, (flat.size, n)))
+    return _greedy_kernel(flat, n, dc, da, margin, orders).reshape(alpha.shape + (n,))
 
 
 def heuristic_distances(
@@ -189,15 +188,72 @@ def constraint_values(alpha: float, distances: np.ndarray, dc: float, da: float,
     return np.concatenate([d - lb, pair])
 
 
-def _nlp_starts(alpha: float, n: int, dc: float, da: float, m: float) -> list[np.ndarray]:
-    """Feasible starts: the greedy placement in several orders (the heuristic's first)."""
+@njit(cache=True)
+def _best_greedy_kernel(alpha: float, n: int, dc: float, da: float, margin: float) -> np.ndarray:
+    """The cheapest greedy placement (§IV step 2) over ALL n! orders, by branch and bound.
+
+    Placing an agent only raises the others' candidate distances, so the placed
+    sum plus the unplaced agents' current candidates bounds every completion
+    from below; branches that cannot beat the best so far are cut.
+    """
+    step = alpha / (n + 1)
+    da2 = da * da
+    half_pi = 0.5 * np.pi
+    cos_g = np.empty(n)  # by gap |i - j|
+    sin2_g = np.empty(n)
+    for g in range(n):
+        cos_g[g] = np.cos(g * step)
+        sin2_g[g] = np.sin(g * step) ** 2
+    cand = np.empty((n + 1, n))  # candidate distances at each depth
+    for i in range(n):
+        theta_r = (i + 1) * step
+        cand[0, i] = max(dc, margin / np.sin(min(theta_r, half_pi)), margin / np.sin(min(alpha - theta_r, half_pi)))
+    placed = np.zeros(n, dtype=np.bool_)
+    order = np.empty(n, dtype=np.intp)
+    nxt = np.zeros(n + 1, dtype=np.intp)
+    partial = np.zeros(n + 1)
+    best = np.inf
+    best_d = cand[0].copy()
+    depth = 0
+    while depth >= 0:
+        bound = partial[depth]
+        for k in range(n):
+            if not placed[k]:
+                bound += cand[depth, k]
+        i = nxt[depth]
+        while i < n and placed[i]:
+            i += 1
+        if depth == n or i == n or bound >= best * (1 - 1e-13):
+            if depth == n and bound < best:
+                best = bound
+                best_d[:] = cand[n]
+            depth -= 1  # backtrack
+            if depth >= 0:
+                placed[order[depth]] = False
+            continue
+        nxt[depth] = i + 1
+        di = cand[depth, i]
+        for k in range(n):
+            ck = cand[depth, k]
+            if not placed[k] and k != i:
+                g = abs(k - i)
+                disc = da2 - di * di * sin2_g[g]
+                if disc >= 0:  # the larger root of eq. 15
+                    ck = max(ck, di * cos_g[g] + np.sqrt(disc))
+            cand[depth + 1, k] = ck
+        partial[depth + 1] = partial[depth] + di
+        placed[i] = True
+        order[depth] = i
+        depth += 1
+        nxt[depth] = 0
+    return best_d
+
+
+def _nlp_starts(alpha: float, n: int, dc: float, da: float, m: float) -> np.ndarray:
+    """Feasible starts: the best greedy placement over all orders, and the heuristic's."""
     order, _, _ = _tables(n)
-    ident = np.arange(n)
-    orders = [order, ident[0::2].tolist() + ident[1::2].tolist(), ident[1::2].tolist() + ident[0::2].tolist(), ident, ident[::-1]]
-    rng = np.random.default_rng(0)
-    orders += [rng.permutation(n) for _ in range(N_RANDOM_STARTS)]
-    a = np.asarray(alpha, dtype=np.float64)
-    return [_greedy(a, n, dc, da, m, np.asarray(o, dtype=np.intp)) for o in orders]
+    a = np.array([alpha])
+    return np.vstack([_best_greedy_kernel(alpha, n, dc, da, m), _greedy(a, n, dc, da, m, order)])
 
 
 def optimal_distances(
@@ -205,9 +261,11 @@ def optimal_distances(
 ) -> np.ndarray:
     """The NLP of eqs. 10-14: minimise `J = sum d_i` under eqs. 11-14.
 
-    Non-convex (eq. 12 is reverse-convex): SLSQP from several feasible starts
-    (the heuristic and greedy placements in other orders); the best feasible
-    point is returned. The starts are feasible, so the result always is.
+    Non-convex (eq. 12 is reverse-convex, and local optima abound: each
+    placement order of the heuristic's greedy step ends at one). So the
+    cheapest greedy placement over all n! orders is found by branch and bound,
+    and SLSQP polishes it and the heuristic's; the best feasible point is
+    returned. The greedy points are feasible, so the result always is.
     Arguments as `heuristic_distances`, with a scalar alpha. Returns d, shape (n,).
     """
     n = _check_n(n)

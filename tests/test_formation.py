@@ -222,3 +222,17 @@ def test_bad_method_and_distances():
         plan_formation(shs, 3, 5.0, 3.0, method="qp")
     with pytest.raises(ValueError, match="distances"):
         formation_positions(shs, np.array([5.0, np.nan]))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nlp_no_worse_than_any_sampled_greedy_order_for_large_n(seed):
+    # The NLP's branch and bound claims the cheapest greedy placement over all
+    # n! orders; a plain random sample of orders (no pruning) must not beat it.
+    from agents.formation import _greedy_kernel
+
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(8, 10))
+    alpha, dc, da = rng.uniform(0.2, 1.0), rng.uniform(1, 10), rng.uniform(0.5, 6)
+    orders = np.argsort(rng.random((30_000, n)), axis=1)
+    greedy = _greedy_kernel(np.full(len(orders), alpha), n, dc, da, 0.5 * da, orders).sum(axis=1)
+    assert formation_cost(optimal_distances(alpha, n, dc, da)) <= greedy.min() * (1 + 1e-9)
