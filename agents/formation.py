@@ -3,7 +3,8 @@
 Agents 1..n sit on rays that split the SHS sector evenly (eq. 8), at distances
 `d_i` from the climber chosen either by the paper's two-step heuristic (§IV,
 Fig. 5-6; cheap, runs every control step) or by the nonlinear programme
-(eqs. 10-14; solved with scipy from several starts).
+(eqs. 10-14; branch and bound over the heuristic's placement orders, then
+SLSQP).
 
 Conventions (SPEC §1): angles in the sector are measured CLOCKWISE from
 `a0 - c`, through the air; agent i's ray is at `alpha_i = i/(n+1) alpha`.

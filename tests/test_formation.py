@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from agents.formation import (
     Formation,
+    constraint_values,
     formation_cost,
     formation_positions,
     heuristic_distances,
@@ -144,6 +145,7 @@ def test_nlp_feasible_and_no_worse_than_heuristic(case):
     m = 0.5 * da if margin is None else margin
     o = optimal_distances(alpha, n, dc, da, margin)
     check_geometry(make_shs(alpha), o, dc, da, m)
+    assert constraint_values(alpha, o, dc, da, margin).min() >= -1e-8 * da**2  # eqs. 11-14 as written
     assert formation_cost(o) <= formation_cost(heuristic_distances(alpha, n, dc, da, margin)) + 1e-9
 
 
