@@ -72,15 +72,35 @@ truncated). `step` after the end raises.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from climb_env import dynamics
 from climb_env.config import EnvConfig, load_config
 from climb_env.core import ACTION_DIM, ClimbCore
 from climb_env.scenario import REWARD_TERMS
+from climb_env.wall import Wall
+
+#: Half-width of the strip of wall drawn around the climber, m.
+RENDER_HALF_SPAN = 40.0
+
+
+@dataclass(frozen=True)
+class KnownMap:
+    """What the paper assumes a UAV crew knows: the cartography and the climber's position.
+
+    A read-only snapshot (the `Wall` is immutable; the arrays are copies).
+    """
+
+    wall: Wall  #: the current episode's wall
+    climber: np.ndarray  #: (2,) the climber's position c on the wall
+    climber_velocity: np.ndarray  #: (2,) its velocity, m/s
+    climber_height: float  #: z_c, m
+    time: float  #: seconds since the episode started
 
 
 def validate_actions(actions: np.ndarray, names: list[str]) -> None:
@@ -165,12 +185,69 @@ class ClimbParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         return self.core.global_state()[0]
 
-    def render(self):
+    def known_map(self) -> KnownMap:
+        """The wall and the climber's state now: the known map a scripted planner may use."""
+        core = self.core
+        if core.walls[0] is None:
+            raise RuntimeError("known_map() before reset(): there is no wall yet")
+        c, v = core.climber_now()
+        return KnownMap(
+            wall=core.walls[0],
+            climber=c[0].copy(),
+            climber_velocity=v[0].copy(),
+            climber_height=self.config.geometry.climber_height,
+            time=float(core.step_count[0] * self.config.control_dt),
+        )
+
+    def render(self) -> np.ndarray | None:
+        """A top view: rock, wall, climber, SHS, UAVs with their camera wedges and sight lines."""
         if self.render_mode is None:
             return None
-        from climb_env.render import render_env
+        from climb_env.render import HumanViewer, TopViewRenderer
 
-        return render_env(self, human=self.render_mode == "human")
+        if self._renderer is None:
+            self._renderer = HumanViewer() if self.render_mode == "human" else TopViewRenderer()
+        frame = self.top_view_frame()
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return self._renderer.render(frame)
+
+    def top_view_frame(self, set_points: np.ndarray | None = None):
+        """The current scene as a `climb_env.render.TopViewFrame` (also for videos and figures)."""
+        from climb_env.render import TopViewFrame
+
+        core = self.core
+        if core.walls[0] is None:
+            raise RuntimeError("render() before reset(): there is nothing to draw")
+        wall = core.walls[0]
+        c, _ = core.climber_now()
+        c = c[0]
+        s_c = wall.locate(c).s
+        keep = np.abs(wall.cumulative_length - s_c) <= RENDER_HALF_SPAN * 2
+        strip = wall.points[keep]
+        try:
+            rock = Wall(strip, check_simple=False).rock_polygon(depth=RENDER_HALF_SPAN)
+        except ValueError:
+            rock = None
+        shs = core.shs(0)
+        xy = core.state[:, dynamics.POS][:, :2]
+        q = core.measure()
+        t = core.step_count[0] * self.config.control_dt
+        return TopViewFrame(
+            wall=strip,
+            climber=c,
+            uav_positions=xy,
+            uav_yaws=core.state[:, dynamics.EULER][:, 2],
+            occluded=q.occluded[0],
+            camera_half_fov=np.deg2rad(self.config.camera.fov_deg) / 2,
+            sector_radius=0.0 if shs.empty else shs.radius,
+            sector_a0=shs.a0 - shs.climber,
+            sector_alpha=shs.alpha,
+            rock=rock,
+            set_points=set_points,
+            title=f"t = {t:5.1f} s   SHS alpha = {np.degrees(shs.alpha):5.1f} deg",
+        )
 
     def close(self) -> None:
         if self._renderer is not None:
