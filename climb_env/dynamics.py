@@ -447,3 +447,28 @@ def rk4_step_trig_nb(s, w_cmd, P, dt, k1, k2, k3, k4, y, sf, cf, st, ct, sp, cp)
     if P[P_TAU] == 0.0:
         for i in range(4):
             s[12 + i] = w_cmd[i]
+
+
+def appendix_validation_errors(
+    t: np.ndarray, params: QuadrotorParams, w_g: float = 0.0
+) -> dict[str, np.ndarray]:
+    """The squared errors of Fig. 14 (eq. 43 experiment) at times ``t``.
+
+    eps*(t) = (1, 1, 1) 0.1 atan(150 (t - 0.5)) for every Euler angle; tau* from the exact
+    inverse dynamics (eq. 42); each model (eq. 23 "bouabdallah" -> keys ``*_b``, eq. 24
+    "nadour" -> ``*_c``) gets eps*' and tau*; E = (eps*'' - eps'')^2 per angle. Keys:
+    ``E_phi_b, E_theta_b, E_psi_b, E_phi_c, E_theta_c, E_psi_c``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    u = 150.0 * (t - 0.5)
+    f = 0.1 * np.arctan(u)
+    df = 0.1 * 150.0 / (1.0 + u * u)
+    ddf = -0.1 * 150.0**2 * 2.0 * u / (1.0 + u * u) ** 2
+    eul, rates, acc = (np.repeat(x[..., None], 3, axis=-1) for x in (f, df, ddf))
+    tau = inverse_dynamics_torque(eul, rates, acc, params, w_g)
+    out = {}
+    for model, tag in (("bouabdallah", "b"), ("nadour", "c")):
+        err = (acc - approx_euler_accel(model, rates, tau, params, w_g)) ** 2
+        for i, name in enumerate(("phi", "theta", "psi")):
+            out[f"E_{name}_{tag}"] = err[..., i]
+    return out
