@@ -1,10 +1,43 @@
-"""The safe hovering space (SHS) around the climber, eqs. 1-4 (SPEC §3)."""
+"""The safe hovering space (SHS) around the climber, eqs. 1-4 (SPEC §3).
+
+Two implementations of the same sweep:
+
+- `compute_shs`, the fast one (a numba kernel, O(vertices within the radius)),
+  called every control step;
+- `shs_reference`, a readable pure-numpy transcription of SPEC §3 that unwraps
+  the sight angle along the WHOLE wall and tests every candidate's visibility
+  by brute force, O(m + n^2); the tests compare the two.
+
+Conventions shared by both:
+
+- "W" is the polyline: its vertices within the radius plus the points where
+  its segments cross the circle |p - c| = l (the angle along a segment is
+  monotone, so these points make the sweep exact for the continuous wall
+  rather than for its sampling).
+- "the open segment (c, v) meets no wall segment" is read as: no proper
+  crossing (a contact at a vertex or along a collinear stretch of the wall
+  does not hide v; a wall running along the sight line, such as a straight
+  wall, hides nothing).
+- The climber is snapped to its projection on the wall, and onto a vertex
+  when it lies within `VERTEX_SNAP` of one; at a vertex the tangent u_t is the
+  incoming direction (the result does not depend on it, SPEC §3.5, and the
+  reference takes any tangent between incoming and outgoing to show it).
+- A wall that ends at the climber: the missing side has beta = 0 and its edge
+  along -u_t (resp. u_t), as if the wall went on straight.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
+
+from climb_env.spatial import nearest_segment, segments_within
+from climb_env.wall import ON_WALL_TOLERANCE, Wall, as_wall
+
+#: A climber closer than this (m) to a vertex is taken to stand on it.
+VERTEX_SNAP = 1e-9
 
 
 @dataclass(frozen=True)
@@ -23,3 +56,375 @@ class SHS:
     v_r: np.ndarray  #: (2,) the visible V^r point of largest sight angle (eq. 3)
     v_l: np.ndarray  #: (2,) the visible V^l point of largest sight angle
     empty: bool  #: True when there is no free sector (alpha <= 0)
+
+
+# Layout of the kernel's output vector.
+_STATUS, _ALPHA, _C, _A0, _AE, _VR, _VL = 0, 1, slice(2, 4), slice(4, 6), slice(6, 8), slice(8, 10), slice(10, 12)
+_OUT_LEN = 12
+_OK, _OFF_WALL = 0.0, 1.0
+
+
+def _check_inputs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -> tuple[Wall, np.ndarray, float]:
+    try:
+        w = as_wall(wall)
+    except ValueError as exc:
+        raise ValueError(f"wall: {exc}") from None
+    try:
+        r = float(radius)
+    except (TypeError, ValueError):
+        raise ValueError(f"radius must be a finite number > 0, got {radius!r}") from None
+    if not (np.isfinite(r) and r > 0):
+        raise ValueError(f"radius must be a finite number > 0, got {radius!r}")
+    c = np.asarray(climber, dtype=np.float64)
+    if c.shape != (2,) or not np.isfinite(c).all():
+        raise ValueError(f"climber must be a finite (2,) point, got {climber!r}")
+    return w, c, r
+
+
+def _off_wall(c: np.ndarray, distance: float) -> ValueError:
+    return ValueError(
+        f"climber {c.tolist()} is {distance:.3g} m from the wall (more than {ON_WALL_TOLERANCE:g} m): not on it"
+    )
+
+
+def _shs_from(out: np.ndarray, radius: float) -> SHS:
+    alpha = float(out[_ALPHA])
+    empty = not alpha > 0
+    return SHS(
+        climber=out[_C].copy(), radius=radius, alpha=0.0 if empty else alpha,
+        a0=out[_A0].copy(), a_end=out[_AE].copy(), v_r=out[_VR].copy(), v_l=out[_VL].copy(), empty=empty,
+    )
+
+
+# ------------------------------------------------------------------ fast sweep
+@nb.njit(cache=True, inline="always")
+def _clip(px, py, qx, qy, cx, cy, r2):
+    """Parameters [t0, t1] of segment p->q inside the disk |x - c|^2 <= r2 (t0 > t1: none)."""
+    ux, uy = px - cx, py - cy
+    dx, dy = qx - px, qy - py
+    a = dx * dx + dy * dy
+    b = ux * dx + uy * dy
+    cc = ux * ux + uy * uy - r2
+    p_in = cc <= 0.0
+    q_in = (qx - cx) ** 2 + (qy - cy) ** 2 <= r2
+    if p_in and q_in:
+        return 0.0, 1.0
+    disc = b * b - a * cc
+    if disc < 0.0:
+        return 1.0, 0.0
+    s = np.sqrt(disc)
+    t0 = 0.0 if p_in else (-b - s) / a
+    t1 = 1.0 if q_in else (-b + s) / a
+    if t1 < 0.0 or t0 > 1.0 or t0 > t1:
+        return 1.0, 0.0
+    return max(t0, 0.0), min(t1, 1.0)
+
+
+@nb.njit(cache=True)
+def _walk(pts, cx, cy, r2, sgn, j, c_first, beta0, cont_j, cont_full, xs, ys, bs, n):
+    """Add the in-disk part of segment j (walked forwards if sgn > 0) to the point list.
+
+    The sight angle is accumulated by the principal angle between consecutive
+    points as seen from c: exact along the wall, and across a gap (the wall left
+    the disk and came back) it carries the angle by the shorter arc, which is
+    right unless the excursion outside the disk winds more than half a turn
+    around the climber. Returns (n, entered, full, gap).
+    """
+    if sgn > 0:
+        px, py, qx, qy = pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1]
+    else:
+        px, py, qx, qy = pts[j + 1, 0], pts[j + 1, 1], pts[j, 0], pts[j, 1]
+    if c_first:
+        px, py = cx, cy
+    t0, t1 = _clip(px, py, qx, qy, cx, cy, r2)
+    if t0 > t1:
+        return n, False, False, False
+    gap = False
+    if not c_first and not (cont_j and cont_full and t0 == 0.0):
+        ex, ey = px + t0 * (qx - px), py + t0 * (qy - py)
+        gap = n > 0
+        n = _push(xs, ys, bs, n, ex, ey, cx, cy, sgn)
+    xx = qx if t1 == 1.0 else px + t1 * (qx - px)
+    xy = qy if t1 == 1.0 else py + t1 * (qy - py)
+    if c_first:
+        xs[n], ys[n], bs[n] = xx, xy, beta0
+        n += 1
+    else:
+        n = _push(xs, ys, bs, n, xx, xy, cx, cy, sgn)
+    return n, True, t1 == 1.0, gap
+
+
+@nb.njit(cache=True, inline="always")
+def _push(xs, ys, bs, n, x, y, cx, cy, sgn):
+    ax, ay = xs[n - 1] - cx, ys[n - 1] - cy
+    bx, by = x - cx, y - cy
+    xs[n], ys[n] = x, y
+    bs[n] = bs[n - 1] + sgn * np.arctan2(ax * by - ay * bx, ax * bx + ay * by)
+    return n + 1
+
+
+@nb.njit(cache=True)
+def _side(pts, cx, cy, r2, sgn, j_first, beta0, near, n_near, xs, ys, bs):
+    """Sweep one side (sgn=+1: V^l, forwards; -1: V^r, backwards). Returns (n, has_gap)."""
+    nseg = pts.shape[0] - 1
+    n = 0
+    j = j_first
+    cont = True
+    full = True
+    gap = False
+    while 0 <= j < nseg:  # the piece of wall through c, walked without the grid
+        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, j, j == j_first, beta0, cont, full, xs, ys, bs, n)
+        if not entered:
+            break
+        gap |= g
+        j += sgn
+    # Segments that re-enter the disk further along: from the grid, in walking order.
+    m = 0
+    extra = np.empty(n_near, np.int64)
+    for k in range(n_near):
+        if (near[k] - j) * sgn > 0:
+            extra[m] = near[k]
+            m += 1
+    extra = np.sort(extra[:m])
+    if sgn < 0:
+        extra = extra[::-1]
+    prev = j
+    for k in range(m):
+        jj = extra[k]
+        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, jj, False, 0.0, jj == prev + sgn, full, xs, ys, bs, n)
+        gap |= g or (m > 0)
+        prev = jj
+    return n, gap
+
+
+@nb.njit(cache=True)
+def _visible(pts, near, n_near, cx, cy, vx, vy):
+    """No wall segment near c properly crosses the open segment (c, v)."""
+    for k in range(n_near):
+        j = near[k]
+        ax, ay, bx, by = pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1]
+        d1 = (vx - cx) * (ay - cy) - (vy - cy) * (ax - cx)
+        d2 = (vx - cx) * (by - cy) - (vy - cy) * (bx - cx)
+        d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        d4 = (bx - ax) * (vy - ay) - (by - ay) * (vx - ax)
+        if d1 * d2 < 0.0 and d3 * d4 < 0.0:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def _best(n, bs):
+    k = 0
+    for i in range(1, n):
+        if bs[i] > bs[k]:
+            k = i
+    return k
+
+
+@nb.njit(cache=True)
+def _best_visible(pts, near, n_near, cx, cy, xs, ys, bs, n):
+    order = np.argsort(-bs[:n])
+    for i in order:
+        if _visible(pts, near, n_near, cx, cy, xs[i], ys[i]):
+            return i
+    return order[0]
+
+
+@nb.njit(cache=True)
+def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, cx, cy, radius, out):
+    """The sweep of SPEC §3 (eqs. 2-4) around c; fills `out` (layout _STATUS.._VL)."""
+    nseg = pts.shape[0] - 1
+    i, t, d2 = nearest_segment(pts, origin, cell, nx, ny, start, items, cx, cy)
+    if d2 > 1e-12:  # ON_WALL_TOLERANCE squared
+        out[_STATUS] = _OFF_WALL
+        out[_ALPHA] = np.sqrt(d2)
+        return
+    vx, vy = pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1]
+    cx, cy = pts[i, 0] + t * vx, pts[i, 1] + t * vy
+    vertex = -1
+    if np.hypot(cx - pts[i, 0], cy - pts[i, 1]) <= VERTEX_SNAP:
+        vertex = i
+    elif np.hypot(cx - pts[i + 1, 0], cy - pts[i + 1, 1]) <= VERTEX_SNAP:
+        vertex = i + 1
+    if vertex >= 0:
+        cx, cy = pts[vertex, 0], pts[vertex, 1]
+    # First segment of each side, the tangent u_t, and the first points' angles.
+    beta_l0 = 0.0
+    if vertex < 0:
+        jl, jr = i, i
+    else:
+        jl, jr = vertex, vertex - 1
+        if 0 < vertex < nseg:
+            # u_t = incoming: the first V^l point sits at the corner's turn angle.
+            ix, iy = pts[vertex, 0] - pts[vertex - 1, 0], pts[vertex, 1] - pts[vertex - 1, 1]
+            ox, oy = pts[vertex + 1, 0] - cx, pts[vertex + 1, 1] - cy
+            beta_l0 = np.arctan2(ix * oy - iy * ox, ix * ox + iy * oy)
+    if jr >= 0:
+        ux, uy = pts[jr + 1, 0] - pts[jr, 0], pts[jr + 1, 1] - pts[jr, 1]
+    else:
+        ux, uy = pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1]
+    un = np.hypot(ux, uy)
+    ux, uy = ux / un, uy / un
+    r2 = radius * radius
+    n_near = segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, near)
+    cap = 2 * n_near + 4
+    xl, yl, bl = np.empty(cap), np.empty(cap), np.empty(cap)
+    xr, yr, br = np.empty(cap), np.empty(cap), np.empty(cap)
+    nl, gl = _side(pts, cx, cy, r2, 1, jl, beta_l0, near, n_near, xl, yl, bl) if jl < nseg else (0, False)
+    nr, gr = _side(pts, cx, cy, r2, -1, jr, 0.0, near, n_near, xr, yr, br) if jr >= 0 else (0, False)
+    kl = _best(nl, bl) if nl > 0 else -1
+    kr = _best(nr, br) if nr > 0 else -1
+    beta_l = bl[kl] if kl >= 0 else 0.0
+    beta_r = br[kr] if kr >= 0 else 0.0
+    alpha = np.pi - beta_l - beta_r
+    # alpha > 0 from the maxima over all points implies both maxima are visible;
+    # alpha <= 0 with a single piece per side implies the visible maxima give
+    # alpha <= 0 too. Only re-entering wall needs the explicit visibility test.
+    if alpha <= 0.0 and (gl or gr):
+        if nl > 0:
+            kl = _best_visible(pts, near, n_near, cx, cy, xl, yl, bl, nl)
+            beta_l = bl[kl]
+        if nr > 0:
+            kr = _best_visible(pts, near, n_near, cx, cy, xr, yr, br, nr)
+            beta_r = br[kr]
+        alpha = np.pi - beta_l - beta_r
+    vlx, vly = (xl[kl], yl[kl]) if kl >= 0 else (cx + radius * ux, cy + radius * uy)
+    vrx, vry = (xr[kr], yr[kr]) if kr >= 0 else (cx - radius * ux, cy - radius * uy)
+    out[_STATUS] = _OK
+    out[_ALPHA] = alpha
+    out[2], out[3] = cx, cy
+    s = radius / np.hypot(vrx - cx, vry - cy)
+    out[4], out[5] = cx + s * (vrx - cx), cy + s * (vry - cy)
+    s = radius / np.hypot(vlx - cx, vly - cy)
+    out[6], out[7] = cx + s * (vlx - cx), cy + s * (vly - cy)
+    out[8], out[9], out[10], out[11] = vrx, vry, vlx, vly
+
+
+def compute_shs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -> SHS:
+    """The safe hovering space of radius `radius` around `climber` on `wall` (eqs. 1-4, SPEC §3).
+
+    Viewshed V(c) within the radius, sight angles unwrapped along the wall,
+    v_r / v_l of largest angle (eq. 3), edges a0 / a_{n+1} (eq. 2) and
+    alpha = pi - beta_r - beta_l; an empty SHS (alpha reported as 0) when
+    alpha <= 0. Cost O(vertices within the radius) on a prepared `Wall`.
+
+    Raises:
+        ValueError: naming `wall`, `climber` (not finite, or farther than 1e-6 m
+            from the wall) or `radius` (not finite or <= 0).
+    """
+    w, c, r = _check_inputs(wall, climber, radius)
+    g = w.grid
+    out = np.empty(_OUT_LEN)
+    _shs_kernel(w.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items, w._stamp, w._near_buf,
+                c[0], c[1], r, out)
+    if out[_STATUS] == _OFF_WALL:
+        raise _off_wall(c, float(out[_ALPHA]))
+    return _shs_from(out, r)
+
+
+# ------------------------------------------------------------------ reference
+def _snap(w: Wall, c: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """(snapped c, segment i, vertex index or -1), as the kernel does."""
+    loc = w.locate(c)
+    if loc.distance > ON_WALL_TOLERANCE:
+        raise _off_wall(c, loc.distance)
+    i = loc.segment
+    p = w.points[i] + loc.t * w.segment_vectors[i]
+    for k in (i, i + 1):
+        if np.hypot(*(p - w.points[k])) <= VERTEX_SNAP:
+            return w.points[k].copy(), i, k
+    return p, i, -1
+
+
+def _principal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Signed ccw angle from vectors a to b, in (-pi, pi]."""
+    return np.arctan2(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0], np.einsum("...i,...i->...", a, b))
+
+
+def _side_sequence(chain: np.ndarray, c: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every point of the polyline `chain` (starting at c) in order: its vertices and circle crossings.
+
+    Returns the points and whether each lies in the disk.
+    """
+    p, q = chain[:-1] - c, chain[1:] - c
+    d = q - p
+    a = np.einsum("ij,ij->i", d, d)
+    b = np.einsum("ij,ij->i", p, d)
+    cc = np.einsum("ij,ij->i", p, p) - radius**2
+    root = np.sqrt(np.maximum(b * b - a * cc, 0.0))
+    has = b * b - a * cc > 0
+    # Per segment, in order: the entry crossing, the exit crossing, the end vertex.
+    t = np.stack([(-b - root) / a, (-b + root) / a, np.ones_like(a)], axis=1)
+    keep = np.stack([has & (t[:, 0] > 0) & (t[:, 0] < 1), has & (t[:, 1] > 0) & (t[:, 1] < 1), np.ones_like(has)], 1)
+    pts = (p[:, None, :] + t[..., None] * d[:, None, :])[keep] + c
+    inside = np.stack([keep[:, 0], keep[:, 1], np.einsum("ij,ij->i", q, q) <= radius**2], 1)[keep]
+    return pts, inside
+
+
+def _visible_mask(v: np.ndarray, c: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray) -> np.ndarray:
+    """For each point v, no segment [a, b] properly crosses the open segment (c, v) (brute force)."""
+    cv = (v - c)[:, None, :]
+    ab = (seg_b - seg_a)[None]
+    d1 = _cross(cv, seg_a[None] - c)
+    d2 = _cross(cv, seg_b[None] - c)
+    d3 = _cross(ab, c - seg_a[None])
+    d4 = _cross(ab, v[:, None, :] - seg_a[None])
+    return ~((d1 * d2 < 0) & (d3 * d4 < 0)).any(axis=1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def shs_reference(
+    wall: Wall | np.ndarray, climber: np.ndarray, radius: float, tangent_fraction: float = 0.0
+) -> SHS:
+    """SPEC §3 (eqs. 1-4) literally, in numpy: the reference `compute_shs` is tested against.
+
+    The sight angle is unwrapped along every point of the wall (no gap rule),
+    and each candidate's visibility is tested against every wall segment that
+    reaches the disk. At a vertex, u_t is the incoming direction rotated
+    towards the outgoing one by `tangent_fraction` of the corner's turn.
+    """
+    w, c0, r = _check_inputs(wall, climber, radius)
+    c, i, vertex = _snap(w, c0)
+    pts = w.points
+    m = len(pts)
+    if vertex < 0:
+        right, left = np.vstack([c, pts[i::-1]]), np.vstack([c, pts[i + 1 :]])
+    else:
+        right, left = pts[vertex::-1], pts[vertex:]
+    if vertex < 0 or vertex in (0, m - 1):
+        j = i if vertex < 0 else min(vertex, m - 2)
+        u = w.segment_vectors[j] / w.segment_lengths[j]
+    else:
+        v_in, v_out = w.segment_vectors[vertex - 1], w.segment_vectors[vertex]
+        turn = float(_principal(v_in, v_out))
+        ang = np.arctan2(v_in[1], v_in[0]) + tangent_fraction * turn
+        u = np.array([np.cos(ang), np.sin(ang)])
+    seg_a, seg_b = pts[:-1], pts[1:]
+    d = np.hypot(*(np.clip(np.einsum("ij,ij->i", c - seg_a, seg_b - seg_a) / w.segment_lengths**2, 0, 1)[:, None]
+                   * (seg_b - seg_a) + seg_a - c).T)
+    near_a, near_b = seg_a[d <= r], seg_b[d <= r]
+    best = []
+    for chain, ref, sgn in ((right, -u, -1.0), (left, u, 1.0)):
+        if len(chain) < 2:
+            best.append((0.0, c + sgn * r * u))
+            continue
+        seq, inside = _side_sequence(chain, c, r)
+        # The first point's angle from u_t (resp. -u_t), then the wall's continuity.
+        beta0 = sgn * float(_principal(ref, seq[0] - c))
+        steps = sgn * _principal(seq[:-1] - c, seq[1:] - c)
+        beta = np.concatenate([[beta0], beta0 + np.cumsum(steps)])
+        cand, cand_beta = seq[inside], beta[inside]
+        vis = _visible_mask(cand, c, near_a, near_b)
+        k = int(np.argmax(np.where(vis, cand_beta, -np.inf)))
+        best.append((float(cand_beta[k]), cand[k]))
+    (beta_r, v_r), (beta_l, v_l) = best
+    out = np.empty(_OUT_LEN)
+    out[_ALPHA] = np.pi - beta_r - beta_l
+    out[_C] = c
+    out[_A0] = c + r * (v_r - c) / np.hypot(*(v_r - c))
+    out[_AE] = c + r * (v_l - c) / np.hypot(*(v_l - c))
+    out[_VR], out[_VL] = v_r, v_l
+    return _shs_from(out, r)
