@@ -38,6 +38,8 @@ from climb_env.wall import ON_WALL_TOLERANCE, Wall, as_wall
 
 #: A climber closer than this (m) to a vertex is taken to stand on it.
 VERTEX_SNAP = 1e-9
+#: Relative tolerance of the side tests in the visibility check (|cross| / (|cv| |ab|)).
+CROSS_EPS = 1e-9
 
 
 @dataclass(frozen=True)
@@ -207,7 +209,12 @@ def _visible(pts, near, n_near, cx, cy, vx, vy):
         d2 = (vx - cx) * (by - cy) - (vy - cy) * (bx - cx)
         d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         d4 = (bx - ax) * (vy - ay) - (by - ay) * (vx - ax)
-        if d1 * d2 < 0.0 and d3 * d4 < 0.0:
+        # Round-off puts c and v (which lie on wall segments) a hair off their own
+        # segments: a side test within CROSS_EPS of zero counts as a contact.
+        lv = np.hypot(vx - cx, vy - cy)
+        ls = np.hypot(bx - ax, by - ay)
+        e = CROSS_EPS * lv * ls
+        if ((d1 > e and d2 < -e) or (d1 < -e and d2 > e)) and ((d3 > e and d4 < -e) or (d3 < -e and d4 > e)):
             return False
     return True
 
@@ -369,7 +376,10 @@ def _visible_mask(v: np.ndarray, c: np.ndarray, seg_a: np.ndarray, seg_b: np.nda
     d2 = _cross(cv, seg_b[None] - c)
     d3 = _cross(ab, c - seg_a[None])
     d4 = _cross(ab, v[:, None, :] - seg_a[None])
-    return ~((d1 * d2 < 0) & (d3 * d4 < 0)).any(axis=1)
+    e = CROSS_EPS * np.hypot(cv[..., 0], cv[..., 1]) * np.hypot(ab[..., 0], ab[..., 1])
+    straddle_1 = ((d1 > e) & (d2 < -e)) | ((d1 < -e) & (d2 > e))
+    straddle_2 = ((d3 > e) & (d4 < -e)) | ((d3 < -e) & (d4 > e))
+    return ~(straddle_1 & straddle_2).any(axis=1)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
