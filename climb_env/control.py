@@ -40,6 +40,8 @@ N_GAINS = 14
 
 #: Floor on cos(theta) cos(phi) in eq. 34, so u1 stays finite at any measured tilt.
 TILT_COS_FLOOR = 0.1
+#: Squared rotor speeds below this fraction of w_max^2 are round-off of a saturated rotor: 0.
+MIX_ZERO = 1e-12
 #: Above this many drones, the kernel runs on all cores (prange over chunks).
 PARALLEL_MIN_DRONES = 256
 
@@ -139,22 +141,27 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
 
 
 def mix(u1: np.ndarray, tau: np.ndarray, params: QuadrotorParams) -> np.ndarray:
-    """Rotor speeds (K, 4) for thrust u1 (K,) and body torque tau (K, 3): the inverse of
-    ``dynamics.rotor_wrench``, saturated with priority thrust > roll/pitch > yaw."""
+    """Rotor speeds (K, 4) for thrust u1 (K,) and body torque tau (K, 3): the exact inverse of
+    ``dynamics.rotor_wrench`` wherever that wrench is reachable, else saturated with priority
+    thrust > roll/pitch > yaw (see ``_mix_nb``, the kernel's twin)."""
     kl, smax = params.kl, params.w_max**2
     b = np.clip(u1 / kl, 0.0, 4.0 * smax) / 4.0
     x = tau[:, 0] / (params.arm * kl) / 2.0
     y = tau[:, 1] / (params.arm * kl) / 2.0
-    head = np.minimum(b, smax - b)
-    m_rp = np.maximum(np.abs(x), np.abs(y))
-    scale = np.where(m_rp > head, head / np.where(m_rp > 0, m_rp, 1.0), 1.0)
-    x, y = x * scale, y * scale
-    s1, s2, s3, s4 = b - y, b + x, b + y, b - x
     z = tau[:, 2] / params.kd / 4.0 if params.kd > 0 else np.zeros_like(b)
-    z_hi = np.minimum(np.minimum(smax - s1, smax - s3), np.minimum(s2, s4))
-    z_lo = -np.minimum(np.minimum(s1, s3), np.minimum(smax - s2, smax - s4))
-    z = np.where(z > 0, np.minimum(z, z_hi), np.maximum(z, z_lo))
-    s = np.stack([s1 + z, s2 - z, s3 + z, s4 - z], -1)
+    ax, ay = np.abs(x), np.abs(y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = np.minimum.reduce([
+            np.ones_like(b), np.where(ay > 0, smax / (2 * ay), np.inf), np.where(ax > 0, smax / (2 * ax), np.inf),
+            np.where(ax + ay > 0, 2 * b / (ax + ay), np.inf), np.where(ax + ay > 0, 2 * (smax - b) / (ax + ay), np.inf),
+        ])
+    x, y, ax, ay = x * alpha, y * alpha, ax * alpha, ay * alpha
+    z_lo = np.maximum(ay - b, b + ax - smax)
+    z_hi = np.minimum(smax - b - ay, b - ax)
+    z = np.minimum(np.maximum(z, z_lo), z_hi)
+    s = np.stack([b - y + z, b + x - z, b + y + z, b - x - z], -1)
+    # A saturated rotor is 0 up to round-off; sqrt would blow that up to ~1e-5 rad/s.
+    s = np.where(s < MIX_ZERO * smax, 0.0, s)
     return np.sqrt(np.clip(s, 0.0, smax))
 
 
@@ -236,28 +243,30 @@ def simulate_reference(
 # ----------------------------------------------------------------------------- numba kernel
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True)  # no fast-math: saturated rotors must cancel to exactly 0, as in ``mix``
 def _mix_nb(u1: float, tx: float, ty: float, tz: float, P: np.ndarray, w_out: np.ndarray) -> None:
+    # Per-rotor squared speeds s = b + (-y, x, y, -x) + z (1, -1, 1, -1). For a given roll/pitch
+    # (x, y) the yaw part z is feasible (all s in [0, smax]) on [z_lo, z_hi]; that interval is
+    # non-empty iff (x, y) is scaled by at most alpha_max below. So: thrust b first, then the
+    # largest (x, y) along its direction that some yaw admits, then z clipped to the interval.
     kl, smax = P[P_KL], P[P_WMAX] * P[P_WMAX]
     b = min(max(u1 / kl, 0.0), 4.0 * smax) / 4.0
     x = tx / (P[P_ARM] * kl) / 2.0
     y = ty / (P[P_ARM] * kl) / 2.0
-    head = min(b, smax - b)
-    m_rp = max(abs(x), abs(y))
-    if m_rp > head:
-        scale = head / m_rp
-        x *= scale
-        y *= scale
-    s1, s2, s3, s4 = b - y, b + x, b + y, b - x
     z = tz / P[P_KD] / 4.0 if P[P_KD] > 0.0 else 0.0
-    if z > 0.0:
-        z = min(z, min(min(smax - s1, smax - s3), min(s2, s4)))
-    else:
-        z = max(z, -min(min(s1, s3), min(smax - s2, smax - s4)))
-    w_out[0] = math.sqrt(min(max(s1 + z, 0.0), smax))
-    w_out[1] = math.sqrt(min(max(s2 - z, 0.0), smax))
-    w_out[2] = math.sqrt(min(max(s3 + z, 0.0), smax))
-    w_out[3] = math.sqrt(min(max(s4 - z, 0.0), smax))
+    ax, ay = abs(x), abs(y)
+    alpha = 1.0
+    if ay > 0.0:
+        alpha = min(alpha, smax / (2.0 * ay))
+    if ax > 0.0:
+        alpha = min(alpha, smax / (2.0 * ax))
+    if ax + ay > 0.0:
+        alpha = min(alpha, 2.0 * b / (ax + ay), 2.0 * (smax - b) / (ax + ay))
+    x, y, ax, ay = x * alpha, y * alpha, ax * alpha, ay * alpha
+    z = min(max(z, max(ay - b, b + ax - smax)), min(smax - b - ay, b - ax))
+    w_out[0], w_out[1], w_out[2], w_out[3] = b - y + z, b + x - z, b + y + z, b - x - z
+    for i in range(4):
+        w_out[i] = 0.0 if w_out[i] < MIX_ZERO * smax else math.sqrt(min(w_out[i], smax))
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
