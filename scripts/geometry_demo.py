@@ -22,12 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.formation import Formation, plan_formation  # noqa: E402
 from climb_env.render import TopViewFrame, TopViewRenderer  # noqa: E402
+from climb_env.shs import compute_shs  # noqa: E402
 from climb_env.wall import Wall, generate_wall, segments_intersect  # noqa: E402
-
-try:
-    from climb_env.shs import compute_shs  # noqa: E402
-except ImportError:  # the SHS sweep is being written; see _straight_wall_shs
-    compute_shs = None
 
 
 @dataclass(frozen=True)
@@ -42,15 +38,6 @@ class DemoParams:
     rock_depth: float = 5.0
     #: Sight lines start this far from the climber, who stands on the wall itself.
     sight_clearance: float = 1e-3
-
-
-def _straight_wall_shs(wall: Wall, climber: np.ndarray, radius: float):
-    """Interim stand-in for `compute_shs` until it lands: the half-plane of the local tangent."""
-    from climb_env.shs import SHS
-
-    u = wall.tangent_at(wall.arc_length_of(climber))
-    a0, a_end = climber - radius * u, climber + radius * u
-    return SHS(climber=climber, radius=radius, alpha=np.pi, a0=a0, a_end=a_end, v_r=a0, v_l=a_end, empty=False)
 
 
 def occluded(wall: Wall, climber: np.ndarray, uavs: np.ndarray, clearance: float) -> np.ndarray:
@@ -91,11 +78,7 @@ def main(argv: list[str] | None = None) -> int:
 
     wall = generate_wall(args.seed)
     climber = wall.point_at(0.5 * wall.length)
-    if compute_shs is not None:
-        shs = compute_shs(wall, climber, p.radius)
-    else:
-        print("note: climb_env.shs.compute_shs is not there yet; using the straight-wall SHS stand-in")
-        shs = _straight_wall_shs(wall, climber, p.radius)
+    shs = compute_shs(wall, climber, p.radius)
 
     print(f"wall seed {args.seed}: {wall}; climber at ({climber[0]:.2f}, {climber[1]:.2f})")
     print(f"SHS: alpha = {np.degrees(shs.alpha):.2f} deg, radius {shs.radius:g} m" + (" (EMPTY)" if shs.empty else ""))
