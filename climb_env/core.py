@@ -25,7 +25,7 @@ from climb_env.scenario import (
     total_reward,
     wrap_angle,
 )
-from climb_env.shs import SHS
+from climb_env.shs import SHS, compute_shs
 from climb_env.spatial import WallBank, ray_cast, segment_blocked, signed_distance
 from climb_env.wall import Wall, generate_wall
 
@@ -95,8 +95,13 @@ class ClimbCore:
         self._others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
         self._uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
         self._climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
-        self.obs_dim = self._observation_size()
+        #: Named slices of the observation vector (the table in `env.py`).
+        self.obs_slices = observation_slices(config)
+        self.obs_dim = self.obs_slices["shs"].stop
         self.state_dim = self._state_size()
+        if config.wall_file is not None:
+            # Parse now, so a bad file fails at construction, naming the file and line.
+            self._wall_cache["file"] = Wall.from_csv(config.wall_file, max_spacing=config.wall.e, resample=True)
 
     # ------------------------------------------------------------------ reset
     def reset(self, env_ids: np.ndarray, seeds: list[int | None]) -> None:
@@ -152,8 +157,6 @@ class ClimbCore:
 
     def _wall(self, wall_seed: int) -> Wall:
         if self.config.wall_file is not None:
-            if "file" not in self._wall_cache:
-                self._wall_cache["file"] = Wall.from_csv(self.config.wall_file)
             return self._wall_cache["file"]
         wall = self._wall_cache.get(wall_seed)
         if wall is None:
@@ -171,7 +174,8 @@ class ClimbCore:
         n = self.n_agents
         clearance = 2.0 * (self.config.safety.uav_radius + self.config.safety.contact_margin) + 0.5
         for attempt in range(8):
-            k = 64 * n * (attempt + 1)
+            # Few candidates first: the clearance query is the cost of a reset.
+            k = 8 * n * 2**attempt
             r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, 0.6 * g.shs_radius), k)
             ang = rng.uniform(0.0, 2.0 * np.pi, k)
             cand = c + r[:, None] * np.c_[np.cos(ang), np.sin(ang)]
@@ -180,7 +184,7 @@ class ClimbCore:
             cand = cand[clear]
             chosen: list[np.ndarray] = []
             for p in cand:
-                if all(np.hypot(*(p - q)) >= g.da + 0.5 for q in chosen):
+                if not chosen or np.hypot(*(np.asarray(chosen) - p).T).min() >= g.da + 0.5:
                     chosen.append(p)
                     if len(chosen) == n:
                         return np.array(chosen)
@@ -191,24 +195,40 @@ class ClimbCore:
 
     # ------------------------------------------------------------------- step
     def step(self, actions: np.ndarray) -> StepResult:
-        """Advance every environment by one control step; `actions` is (B, N, 4) in [-1, 1]."""
+        """Advance every environment by one control step; `actions` is (B, N, 4), clipped to [-1, 1].
+
+        Raises ValueError for a wrong shape or a NaN/inf action (naming the
+        environment and UAV), RuntimeError if an environment has ended.
+        """
         if self.needs_reset.any():
             b = int(np.argmax(self.needs_reset))
             raise RuntimeError(f"environment {b} has ended (or never started): call reset before step")
-        a = np.clip(actions, -1.0, 1.0)
         B, N = self.num_envs, self.n_agents
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (B, N, ACTION_DIM):
+            raise ValueError(f"actions must have shape ({B}, {N}, {ACTION_DIM}), got {actions.shape}")
+        finite = np.isfinite(actions).all(axis=2)
+        if not finite.all():
+            b, i = np.argwhere(~finite)[0]
+            raise ValueError(f"action of environment {b}, uav_{i} is not finite: {actions[b, i].tolist()}")
+        a = np.clip(actions, -1.0, 1.0)
         t_next = np.minimum(self.step_count + 1, self.max_steps)
         c_next = self.climber_xy[self._env_index, t_next]
         v_next = self.climber_velocity[self._env_index, t_next]
         command = self._command(a.reshape(B * N, ACTION_DIM), c_next, v_next)
-        prev_xy = self.state[:, 0:2].copy()
+        prev_state = self.state.copy()
+        prev_xy = prev_state[:, 0:2]
         control.simulate(
             self.state, self.integral, command, self.level, self.params, self.gains,
             self.config.physics_dt, self.substeps,
         )
-        if not np.isfinite(self.state).all():
-            row = int(np.argmax(~np.isfinite(self.state).all(axis=1)))
-            raise FloatingPointError(f"non-finite state in environment {row // N}, UAV {row % N}")
+        # Safety net: a UAV whose state diverged inside the step (a tumble through the
+        # Euler singularity) keeps its last finite state and is terminated below.
+        diverged = ~(np.isfinite(self.state).all(axis=1) & np.isfinite(self.integral).all(axis=1))
+        if diverged.any():
+            self.state[diverged] = prev_state[diverged]
+            self.integral[diverged] = 0.0
+        diverged = diverged.reshape(B, N)
         action_change = a - self.last_action
         self.last_action = a
         self.step_count = t_next
@@ -219,7 +239,7 @@ class ClimbCore:
         rewards = total_reward(terms, self.config)
         euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
         flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT)
-        terminated = q.contact | q.lost | flipped
+        terminated = q.contact | q.lost | flipped | diverged
         env_failed = terminated.any(axis=1)
         time_up = (self.step_count >= self.max_steps) & ~env_failed
         truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
@@ -287,8 +307,6 @@ class ClimbCore:
     def shs(self, b: int) -> SHS:
         """The safe hovering space of environment b at the current step (SPEC §3)."""
         c = self.climber_xy[b, self.step_count[b]]
-        from climb_env.shs import compute_shs
-
         return compute_shs(self.walls[b], c, self.config.geometry.shs_radius)
 
     # ------------------------------------------------------------ observation
@@ -374,14 +392,35 @@ class ClimbCore:
             out[k] = [s.alpha / (2 * np.pi), *((s.a0 - s.climber) / l), *((s.a_end - s.climber) / l)]
         return out
 
-    def _observation_size(self) -> int:
-        N = self.n_agents
-        size = 3 + 3 + 2 + 2 + 3 + 2 + 2 + 3 * (N - 1)
-        size += len(self._uav_ray_dirs) + len(self._climber_ray_dirs) + ACTION_DIM
-        return size + (5 if self.config.observation.include_shs else 0)
-
     def _state_size(self) -> int:
         return 2 + 10 * self.n_agents + len(self._climber_ray_dirs)
+
+
+def observation_slices(config: EnvConfig) -> dict[str, slice]:
+    """The named slices of one UAV's observation, in order (the table of `env.py`).
+
+    "shs" is empty unless `observation.include_shs`; its stop is the observation's size.
+    """
+    N, sensors = config.n_agents, config.sensors
+    sizes = {
+        "relative_position": 3,
+        "velocity": 3,
+        "roll_pitch": 2,
+        "sin_cos_yaw": 2,
+        "body_rates": 3,
+        "sin_cos_look_error": 2,
+        "climber_velocity": 2,
+        "other_uavs": 3 * (N - 1),
+        "uav_ranges": sensors.uav_rays,
+        "climber_ranges": sensors.climber_rays,
+        "last_action": ACTION_DIM,
+        "shs": 5 if config.observation.include_shs else 0,
+    }
+    out, start = {}, 0
+    for name, size in sizes.items():
+        out[name] = slice(start, start + size)
+        start += size
+    return out
 
 
 def _unit_circle(k: int) -> np.ndarray:
