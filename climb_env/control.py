@@ -301,14 +301,14 @@ def _control_nb(s, integ, cmd, level, P, G, dt, w_out, sf, cf, st, ct, sp, cp, t
         agx = ax * cp + ay * sp
         agy = -ax * sp + ay * cp
         agz = max(az + g, G[G_MIN_THRUST] * g)
-        h = math.hypot(agx, agy)
+        h = math.sqrt(agx * agx + agy * agy)  # bounded values: no need for hypot's overflow care
         hmax = agz * tan_tilt
         if h > hmax:
             agx *= hmax / h
             agy *= hmax / h
         th_ref = math.atan2(agx, agz)
         # agz / cos(theta*) = hypot(agx, agz) since agz > 0: one transcendental fewer.
-        phi_ref = math.atan2(-agy, math.hypot(agx, agz))
+        phi_ref = math.atan2(-agy, math.sqrt(agx * agx + agz * agz))
         u1 = agz * P[P_MASS] / max(ct * cf, TILT_COS_FLOOR)
     ctk = ct
     if abs(ctk) < 1e-6:

@@ -44,8 +44,11 @@ ROTORS = slice(12, 16)
 STATE_DIM = 16
 
 #: Indices of the packed parameter vector (``QuadrotorParams.pack()``).
-P_MASS, P_IXX, P_IYY, P_IZZ, P_IR, P_ARM, P_KL, P_KD, P_WMAX, P_TAU, P_G = range(11)
-N_PARAMS = 11
+#: The P_INV_* entries are reciprocals (1/tau is 0 without lag): the kernel multiplies, since
+#: divisions dominated its arithmetic.
+(P_MASS, P_IXX, P_IYY, P_IZZ, P_IR, P_ARM, P_KL, P_KD, P_WMAX, P_TAU, P_G,
+ P_INV_MASS, P_INV_IXX, P_INV_IYY, P_INV_IZZ, P_INV_TAU) = range(16)
+N_PARAMS = 16
 
 #: Floor on |cos theta| in the Euler-rate kinematics: theta = +-pi/2 is the ZYX
 #: singularity; the controller keeps tilt far from it, this only prevents inf.
@@ -114,7 +117,8 @@ class QuadrotorParams:
         """The parameters as a read-only float64 vector, indexed by ``P_*``."""
         arr = np.array(
             [self.mass, self.Ixx, self.Iyy, self.Izz, self.Ir, self.arm, self.kl, self.kd,
-             self.w_max, self.motor_time_constant, self.g],
+             self.w_max, self.motor_time_constant, self.g, 1.0 / self.mass, 1.0 / self.Ixx, 1.0 / self.Iyy,
+             1.0 / self.Izz, 1.0 / self.motor_time_constant if self.motor_time_constant > 0 else 0.0],
             dtype=np.float64,
         )
         arr.setflags(write=False)
@@ -356,7 +360,7 @@ def deriv_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, out: np.ndarray) -
                   math.sin(s[8]), math.cos(s[8]))
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
 def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
     """``deriv_nb`` with the sines and cosines of (phi, theta, psi) already computed."""
     lag = P[P_TAU]
@@ -371,7 +375,7 @@ def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: AN
     ty = P[P_ARM] * kl * (s3 - s1)
     tz = P[P_KD] * (s1 - s2 + s3 - s4)
     wg = w1 - w2 + w3 - w4
-    a = u1 / P[P_MASS]
+    a = u1 * P[P_INV_MASS]
     out[0] = s[3]
     out[1] = s[4]
     out[2] = s[5]
@@ -382,17 +386,18 @@ def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: AN
     ctk = ct
     if abs(ctk) < COS_THETA_FLOOR:
         ctk = COS_THETA_FLOOR if ctk >= 0.0 else -COS_THETA_FLOOR
-    b = q * sf + r * cf
-    out[6] = p + b * st / ctk
+    b = (q * sf + r * cf) / ctk
+    out[6] = p + b * st
     out[7] = q * cf - r * sf
-    out[8] = b / ctk
+    out[8] = b
     ixx, iyy, izz, ir = P[P_IXX], P[P_IYY], P[P_IZZ], P[P_IR]
-    out[9] = ((iyy - izz) * q * r + ir * wg * q + tx) / ixx
-    out[10] = ((izz - ixx) * r * p - ir * wg * p + ty) / iyy
-    out[11] = ((ixx - iyy) * p * q + tz) / izz
+    out[9] = ((iyy - izz) * q * r + ir * wg * q + tx) * P[P_INV_IXX]
+    out[10] = ((izz - ixx) * r * p - ir * wg * p + ty) * P[P_INV_IYY]
+    out[11] = ((ixx - iyy) * p * q + tz) * P[P_INV_IZZ]
     if lag > 0.0:
+        inv_lag = P[P_INV_TAU]
         for i in range(4):
-            out[12 + i] = (w_cmd[i] - s[12 + i]) / lag
+            out[12 + i] = (w_cmd[i] - s[12 + i]) * inv_lag
     else:
         for i in range(4):
             out[12 + i] = 0.0
