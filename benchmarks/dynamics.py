@@ -12,6 +12,7 @@ a subset of drones and scaled (its cost is linear in K).
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numba
@@ -45,7 +46,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeats", type=int, default=15)
     args = ap.parse_args(argv)
     params, gains, n = QuadrotorParams(), CascadeGains(), args.substeps
-    print(f"numba threads: {numba.get_num_threads()}, dt = {DT} s, {n} substeps per call")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"numba threads: {numba.get_num_threads()} on {os.cpu_count()} CPUs (load average {load:.2f}), "
+          f"dt = {DT} s, {n} substeps per call")
     header = f"{'K':>6} {'variant':<26} {'median / call':>14} {'drone-substeps/s':>17} {'vs kernel':>10}"
     print(header)
     print("-" * len(header))

@@ -87,6 +87,14 @@ def test_lateral_step_settles(model: str, axis: int) -> None:
     assert np.abs(x[:, 2] - 20.0).max() < 0.05  # altitude held during the step
 
 
+def test_position_hold_at_hover_does_not_drift_for_60_s() -> None:
+    s0 = hover_state(np.array([[3.0, -1.0, 20.0]]), np.array([0.7]), P)
+    s, integ = s0.copy(), np.zeros((1, 3))
+    gains = dataclasses.replace(G, ki=0.5)
+    simulate(s, integ, np.array([[3.0, -1.0, 20.0, 0, 0, 0, 0.7]]), LEVEL_POSITION, P, gains, DT, 30000)
+    np.testing.assert_allclose(s, s0, atol=1e-9)
+
+
 def test_yaw_step_settles() -> None:
     t, x = fly(lambda _t: np.array([0, 0, 20.0, 0, 0, 0, np.pi / 2]), 5.0)
     ts, over = settling(t, x[:, 8], np.pi / 2, np.pi / 2)
