@@ -13,6 +13,12 @@ A gives u1, theta*, phi* (eqs. 30-34); the attitude loop linearises each axis to
 eps'' = w (eqs. 25-26) with w = k1 e - k2 eps' (eq. 27, derivative on the measurement),
 cancelling the couplings of model (23) "bouabdallah", model (24) "nadour", or all of
 them ("exact", the inverse dynamics of eq. 42); the mixer inverts the rotor map.
+
+Measured (tests/test_control.py::linearisation_deviation, 0.4 rad roll/pitch at 1 Hz under a
+3 rad/s yaw ramp, RMS gap to the designed linear loop): cancelling (24) tracks roll and pitch
+3-4x better than (23) (0.006 vs 0.021 rad) but yaw worse (0.13 vs 0.022 rad), because (24)
+holds only near phi = theta = 0; "exact" is best on every axis (< 0.001 rad). In gentle flight
+(the paper's scenario, steps, slow circles) the three are indistinguishable.
 """
 
 from __future__ import annotations

@@ -120,7 +120,8 @@ def test_circle_tracking(model: str) -> None:
     t, x = fly(cmd, 20.0, gains=dataclasses.replace(G, coupling_model=model))
     ref = np.array([cmd(tk - CONTROL_DT)[:3] for tk in t])
     err = np.linalg.norm(x[:, :3] - ref, axis=1)
-    assert err.max() < 0.1
+    assert err.max() < 0.1  # including the start from rest under a moving set point
+    assert err[t > 5].max() < 0.03
 
 
 @pytest.mark.parametrize("rate_hz", [100, 200, 250, 500, 1000])
