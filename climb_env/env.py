@@ -250,9 +250,10 @@ class ClimbParallelEnv(ParallelEnv):
         )
 
     def close(self) -> None:
-        if self._renderer is not None:
+        # Only the human viewer owns a window; the rgb_array renderer's figure is garbage-collected.
+        if self._renderer is not None and hasattr(self._renderer, "close"):
             self._renderer.close()
-            self._renderer = None
+        self._renderer = None
 
     def _per_agent(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         return {a: rows[i] for i, a in enumerate(self.possible_agents) if a in self.agents}
