@@ -388,6 +388,23 @@ def _first_nonfinite_row(a) -> int:  # noqa: ANN001
     return -1
 
 
+@numba.njit(cache=True)
+def _check_and_advance(state, integral, command, level, P, G, dt, n_sub) -> tuple[int, int]:  # noqa: ANN001
+    """Serial path with the finiteness checks in the same call (a call costs ~0.4 us at K = 5):
+    (which array is bad: 0 state, 1 command, 2 integral, -1 none; its first bad row)."""
+    bad = _first_nonfinite_row(state)
+    if bad >= 0:
+        return 0, bad
+    bad = _first_nonfinite_row(command)
+    if bad >= 0:
+        return 1, bad
+    bad = _first_nonfinite_row(integral)
+    if bad >= 0:
+        return 2, bad
+    _advance_range(state, integral, command, level, P, G, dt, n_sub, 0, state.shape[0])
+    return -1, -1
+
+
 def _as_packed(obj: object, cls: type, n: int, name: str) -> np.ndarray:
     if isinstance(obj, cls):
         return obj.packed  # type: ignore[attr-defined]
@@ -422,12 +439,14 @@ def simulate(
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     if isinstance(n_substeps, bool) or not isinstance(n_substeps, (int, np.integer)) or n_substeps < 1:
         raise ValueError(f"n_substeps must be a positive integer, got {n_substeps!r}")
-    for name, arr in (("state", state), ("command", command), ("integral", integral)):
-        bad = _first_nonfinite_row(arr)
-        if bad >= 0:
-            raise ValueError(f"{name} holds NaN or inf (drone {bad})")
     if K >= PARALLEL_MIN_DRONES:
+        for name, arr in (("state", state), ("command", command), ("integral", integral)):
+            bad = _first_nonfinite_row(arr)
+            if bad >= 0:
+                raise ValueError(f"{name} holds NaN or inf (drone {bad})")
         n_chunks = min(K, 8 * numba.get_num_threads())
         _advance_parallel(state, integral, command, level, P, G, float(dt), int(n_substeps), n_chunks)
     else:
-        _advance_range(state, integral, command, level, P, G, float(dt), int(n_substeps), 0, K)
+        which, bad = _check_and_advance(state, integral, command, level, P, G, float(dt), int(n_substeps))
+        if which >= 0:
+            raise ValueError(f"{('state', 'command', 'integral')[which]} holds NaN or inf (drone {bad})")
