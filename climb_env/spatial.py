@@ -104,8 +104,11 @@ def _point_segment(px, py, ax, ay, bx, by):
 
 
 @nb.njit(cache=True)
-def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py):
-    """Nearest segment to p by growing rings of cells: (segment, t, squared distance)."""
+def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0, ib=0):
+    """Nearest segment to p by growing rings of cells: (segment, t, squared distance).
+
+    `pb`, `sb`, `ib` offset a slot's rows in a `WallBank`'s flat arrays.
+    """
     ci = min(max(int((px - origin[0]) / cell), 0), nx - 1)
     cj = min(max(int((py - origin[1]) / cell), 0), ny - 1)
     best = np.inf
@@ -119,10 +122,10 @@ def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py):
             for iy in range(max(j0, 0), min(j1, ny - 1) + 1):
                 if not edge_x and iy != j0 and iy != j1:
                     continue  # inner cells were scanned by earlier rings
-                c = ix * ny + iy
+                c = sb + ix * ny + iy
                 for k in range(start[c], start[c + 1]):
-                    j = items[k]
-                    d2, t = _point_segment(px, py, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
+                    j = items[ib + k]
+                    d2, t = _point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
                     if d2 < best or (d2 == best and j < best_j):
                         best, best_j, best_t = d2, j, t
         # Unscanned segments lie in unscanned cells: at least `gap` away from p.
@@ -174,8 +177,12 @@ def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, sta
 
 
 @nb.njit(cache=True, inline="always")
-def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by):
-    """Ray parameter t >= 0 where o + t d meets segment [a, b] (inf if it does not)."""
+def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by, t_lo, t_hi):
+    """Ray parameter t in [t_lo, t_hi) where o + t d meets segment [a, b], inf if none.
+
+    Division-free rejection (the sign of the denominator folded into the
+    comparisons): most tested segments miss.
+    """
     ex = bx - ax
     ey = by - ay
     den = dx * ey - dy * ex
@@ -183,19 +190,22 @@ def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by):
         return np.inf  # parallel: a grazing contact does not stop a ray
     wx = ax - ox
     wy = ay - oy
-    t = (wx * ey - wy * ex) / den
-    u = (wx * dy - wy * dx) / den
-    if t >= 0.0 and 0.0 <= u <= 1.0:
-        return t
-    return np.inf
+    nt = wx * ey - wy * ex
+    nu = wx * dy - wy * dx
+    if den < 0.0:
+        den, nt, nu = -den, -nt, -nu
+    if nu < 0.0 or nu > den or nt < t_lo * den or nt >= t_hi * den:
+        return np.inf
+    return nt / den
 
 
 @nb.njit(cache=True)
-def _cast(pts, nseg, origin, cell, nx, ny, start, items, ox, oy, dx, dy, tmax, t_open):
+def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, ox, oy, dx, dy, tmax, t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none.
 
     Amanatides-Woo traversal; stops at the first cell whose exit lies beyond
     the best hit found so far. `t_open` > 0 excludes contacts at the origin.
+    `pb`, `sb`, `ib` offset a slot's rows in the bank's flat arrays.
     """
     gx0 = origin[0]
     gy0 = origin[1]
@@ -243,10 +253,10 @@ def _cast(pts, nseg, origin, cell, nx, ny, start, items, ox, oy, dx, dy, tmax, t
     best = np.inf
     while True:
         c = ix * ny + iy
-        for k in range(start[c], start[c + 1]):
-            j = items[k]
-            t = _ray_hit(ox, oy, dx, dy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
-            if t_open <= t < best:
+        for k in range(start[sb + c], start[sb + c + 1]):
+            j = pb + items[ib + k]
+            t = _ray_hit(ox, oy, dx, dy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1], t_open, min(best, tmax))
+            if t < best:
                 best = t
         t_exit = min(tmx, tmy)
         if best <= t_exit or t_exit > t1:
@@ -265,10 +275,10 @@ def _cast(pts, nseg, origin, cell, nx, ny, start, items, ox, oy, dx, dy, tmax, t
 
 
 @nb.njit(cache=True, inline="always")
-def _side_sign(pts, nseg, j, t, px, py):
+def _side_sign(pts, pb, nseg, j, t, px, py):
     """+1 if p is in the air (left) seen from its nearest wall point (segment j, param t), else -1."""
-    ax, ay = pts[j, 0], pts[j, 1]
-    vx, vy = pts[j + 1, 0] - ax, pts[j + 1, 1] - ay
+    ax, ay = pts[pb + j, 0], pts[pb + j, 1]
+    vx, vy = pts[pb + j + 1, 0] - ax, pts[pb + j + 1, 1] - ay
     s_here = vx * (py - ay) - vy * (px - ax)
     # At an interior vertex the nearest point is a corner: p is in the air when
     # it is left of both lines (inside corner) or of either one (ridge).
@@ -279,8 +289,8 @@ def _side_sign(pts, nseg, j, t, px, py):
         k = j + 1
     if k < 0:
         return 1.0 if s_here > 0 else -1.0
-    bx, by = pts[k, 0], pts[k, 1]
-    wx, wy = pts[k + 1, 0] - bx, pts[k + 1, 1] - by
+    bx, by = pts[pb + k, 0], pts[pb + k, 1]
+    wx, wy = pts[pb + k + 1, 0] - bx, pts[pb + k + 1, 1] - by
     s_other = wx * (py - by) - wy * (px - bx)
     d_in_x, d_in_y, d_out_x, d_out_y = (wx, wy, vx, vy) if k < j else (vx, vy, wx, wy)
     turn = d_in_x * d_out_y - d_in_y * d_out_x
@@ -322,8 +332,9 @@ class WallBank:
         self.origin = np.zeros((b, 2))
         self.cells = np.ones(b)
         self.shape = np.ones((b, 2), np.int64)
-        self.start = np.zeros((b, self.max_cells + 1), np.int64)
-        self.items = np.zeros((b, self.max_items), np.int64)
+        # int32 ids: the bank's grids are read cold every step, so halve their bytes.
+        self.start = np.zeros((b, self.max_cells + 1), np.int32)
+        self.items = np.zeros((b, self.max_items), np.int32)
 
     def set_wall(self, slot: int, wall: "Wall | np.ndarray") -> None:
         """Put `wall` (a Wall or (m, 2) array) in `slot`, leaving every other slot untouched."""
@@ -348,25 +359,53 @@ class WallBank:
         self.items[s, : len(grid.items)] = grid.items
 
     def _arrays(self) -> tuple:
-        return (self.points, self.n_points, self.origin, self.cells, self.shape, self.start, self.items)
+        # Flat views: the kernels index a slot by offsets rather than slicing per query.
+        return (self.points.reshape(-1, 2), self.n_points, self.origin, self.cells, self.shape,
+                self.start.reshape(-1), self.items.reshape(-1), self.max_points, self.max_cells + 1, self.max_items)
 
 
-def _check_queries(bank: WallBank, slots: np.ndarray, **arrays: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+@nb.njit(cache=True)
+def _first_bad(slots, n_slots, n_points, a, b, b_nonzero):
+    """(code, index) of the first invalid query: 1 slot out of range, 2 empty slot,
+    3 / 4 non-finite first / second array, 5 zero vector in the second; (0, -1) if none."""
+    for q in range(slots.shape[0]):
+        s = slots[q]
+        if s < 0 or s >= n_slots:
+            return 1, q
+        if n_points[s] < 2:
+            return 2, q
+        if not (np.isfinite(a[q, 0]) and np.isfinite(a[q, 1])):
+            return 3, q
+        if b.shape[0] and not (np.isfinite(b[q, 0]) and np.isfinite(b[q, 1])):
+            return 4, q
+        if b_nonzero and b[q, 0] == 0.0 and b[q, 1] == 0.0:
+            return 5, q
+    return 0, -1
+
+
+def _check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = False,
+                   **arrays: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Validate Q queries in one numba pass; ValueError names the argument and the query."""
     s = np.ascontiguousarray(slots, dtype=np.int64)
     if s.ndim != 1:
         raise ValueError(f"slots must be a 1-D array, got shape {s.shape}")
-    if s.size and (s.min() < 0 or s.max() >= bank.n_slots):
-        raise ValueError(f"slots must lie in [0, {bank.n_slots}), got [{s.min()}, {s.max()}]")
-    if s.size and (bank.n_points[s] < 2).any():
-        raise ValueError(f"slots refers to an empty slot {int(s[bank.n_points[s] < 2][0])} (call set_wall first)")
+    names = list(arrays)
     out = []
-    for name, a in arrays.items():
-        arr = np.ascontiguousarray(a, dtype=np.float64)
+    for name in names:
+        arr = np.ascontiguousarray(arrays[name], dtype=np.float64)
         if arr.shape != (s.size, 2):
             raise ValueError(f"{name} must have shape ({s.size}, 2), got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise ValueError(f"{name} has a NaN or inf entry")
         out.append(arr)
+    second = out[1] if len(out) > 1 else np.empty((0, 2))
+    code, q = _first_bad(s, bank.n_slots, bank.n_points, out[0], second, nonzero_second)
+    if code == 1:
+        raise ValueError(f"slots[{q}] = {s[q]} is not in [0, {bank.n_slots})")
+    if code == 2:
+        raise ValueError(f"slots[{q}] = {s[q]} is an empty slot (call set_wall first)")
+    if code in (3, 4):
+        raise ValueError(f"{names[code - 3]}[{q}] is not finite: {out[code - 3][q].tolist()}")
+    if code == 5:
+        raise ValueError(f"{names[1]}[{q}] is a zero vector")
     return s, out
 
 
@@ -377,11 +416,11 @@ def _check_range(max_range: float) -> float:
 
 
 @nb.njit(cache=True, parallel=True)
-def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, slots, o, d, max_range, out):
+def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, np_, nc_, ni_, slots, o, d, max_range, out):
     for q in nb.prange(slots.shape[0]):
         s = slots[q]
         n = np.hypot(d[q, 0], d[q, 1])
-        t = _cast(points[s], n_points[s] - 1, origin[s], cells[s], shape[s, 0], shape[s, 1], start[s], items[s],
+        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
                   o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
         out[q] = min(t, max_range)
 
@@ -392,16 +431,14 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
     Range sensing for the UAVs (the map of SPEC §8 replaced by sensors).
     Directions need not be unit; a zero direction is an error.
     """
-    s, (o, d) = _check_queries(bank, slots, origins=origins, directions=directions)
-    if (np.hypot(d[:, 0], d[:, 1]) == 0).any():
-        raise ValueError("directions has a zero vector")
+    s, (o, d) = _check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
     out = np.empty(s.size)
     _ray_cast_kernel(*bank._arrays(), s, o, d, _check_range(max_range), out)
     return out
 
 
 @nb.njit(cache=True, parallel=True)
-def _blocked_kernel(points, n_points, origin, cells, shape, start, items, slots, p, q, out):
+def _blocked_kernel(points, n_points, origin, cells, shape, start, items, np_, nc_, ni_, slots, p, q, out):
     for k in nb.prange(slots.shape[0]):
         s = slots[k]
         dx = q[k, 0] - p[k, 0]
@@ -410,7 +447,7 @@ def _blocked_kernel(points, n_points, origin, cells, shape, start, items, slots,
         if length == 0.0:
             out[k] = False
             continue
-        t = _cast(points[s], n_points[s] - 1, origin[s], cells[s], shape[s, 0], shape[s, 1], start[s], items[s],
+        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
                   p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
         out[k] = t < length * (1.0 - 1e-12)
 
@@ -427,13 +464,12 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
 
 
 @nb.njit(cache=True, parallel=True)
-def _sdf_kernel(points, n_points, origin, cells, shape, start, items, slots, x, max_range, out):
+def _sdf_kernel(points, n_points, origin, cells, shape, start, items, np_, nc_, ni_, slots, x, max_range, out):
     for q in nb.prange(slots.shape[0]):
         s = slots[q]
-        pts = points[s]
-        j, t, d2 = nearest_segment(pts, origin[s], cells[s], shape[s, 0], shape[s, 1], start[s], items[s],
-                                   x[q, 0], x[q, 1])
-        sign = _side_sign(pts, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
+        j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
+                                   x[q, 0], x[q, 1], s * np_, s * nc_, s * ni_)
+        sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
         out[q] = sign * min(np.sqrt(d2), max_range)
 
 
