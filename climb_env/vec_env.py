@@ -33,6 +33,7 @@ class ClimbVecEnv(VecEnv):
         self.num_worlds = num_envs
         observation_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
         action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.render_mode = None  # read by VecEnv.__init__ through get_attr
         super().__init__(num_envs * self.n_agents, observation_space, action_space)
         self._actions: np.ndarray | None = None
         #: The last step's result, for callbacks that log reward terms and metrics.
