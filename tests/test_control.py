@@ -13,7 +13,9 @@ from climb_env.control import (
     COUPLING_MODELS, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, PARALLEL_MIN_DRONES,
     CascadeGains, _advance_range, mix, simulate, simulate_reference, wrap_angle,
 )
-from climb_env.dynamics import EULER, RATES, ROTORS, VEL, QuadrotorParams, hover_state, rotor_wrench
+from climb_env.dynamics import (
+    EULER, RATES, ROTORS, VEL, QuadrotorParams, hover_state, load_quadrotor_params, rotor_wrench,
+)
 
 P = QuadrotorParams()
 G = CascadeGains()
@@ -75,13 +77,14 @@ def test_mixer_priority_thrust_then_roll_pitch_then_yaw() -> None:
 # ---------------------------------------------------------------- closed loop
 
 
+@pytest.mark.parametrize("preset", ["hummingbird", "iris"])
 @pytest.mark.parametrize("model", ["bouabdallah", "nadour"])
 @pytest.mark.parametrize("axis", [0, 1])
-def test_lateral_step_settles(model: str, axis: int) -> None:
+def test_lateral_step_settles(model: str, axis: int, preset: str) -> None:
     gains = dataclasses.replace(G, coupling_model=model)
     target = np.array([0.0, 0.0, 20.0])
     target[axis] = 5.0
-    t, x = fly(lambda _t: np.r_[target, 0, 0, 0, 0.0], 6.0, gains=gains)
+    t, x = fly(lambda _t: np.r_[target, 0, 0, 0, 0.0], 6.0, params=load_quadrotor_params(preset), gains=gains)
     ts, over = settling(t, x[:, axis], 5.0, 5.0)
     assert ts < 3.0 and over < 10.0
     assert np.abs(x[:, 2] - 20.0).max() < 0.05  # altitude held during the step
