@@ -83,10 +83,10 @@ def bench_spatial(n_walls: int = 1024, n_uav: int = 5, n_rays: int = 16, max_ran
 def main() -> None:
     bench_shs()
     bench_spatial()
-    if importlib.util.find_spec("benchmarks.formation") is not None or (Path(__file__).parent / "formation.py").exists():
-        sys.path.insert(0, str(Path(__file__).parent))
-        import formation  # noqa: E402
-
+    if (Path(__file__).parent / "formation.py").exists():
+        spec = importlib.util.spec_from_file_location("bench_formation", Path(__file__).parent / "formation.py")
+        formation = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(formation)
         formation.main()
 
 

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
+from scipy.ndimage import distance_transform_cdt
 
 if TYPE_CHECKING:
     from climb_env.wall import Wall
@@ -200,12 +201,15 @@ def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by, t_lo, t_hi):
 
 
 @nb.njit(cache=True)
-def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, ox, oy, dx, dy, tmax, t_open):
+def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none.
 
     Amanatides-Woo traversal; stops at the first cell whose exit lies beyond
     the best hit found so far. `t_open` > 0 excludes contacts at the origin.
-    `pb`, `sb`, `ib` offset a slot's rows in the bank's flat arrays.
+    `pb`, `sb`, `ib`, `kb` offset a slot's rows in the bank's flat arrays.
+    Empty space is crossed in jumps: `skip[c]` is the chessboard distance (in
+    cells) from cell c to the nearest non-empty cell, so a ray can advance
+    (skip - 1) cells' length without missing a segment.
     """
     gx0 = origin[0]
     gy0 = origin[1]
@@ -251,9 +255,23 @@ def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, ox, oy, dx, dy, t
         tmy = np.inf
         tdy = np.inf
     best = np.inf
+    t_in = t0
     while True:
         c = ix * ny + iy
-        for k in range(start[sb + c], start[sb + c + 1]):
+        k0 = start[sb + c]
+        k1 = start[sb + c + 1]
+        if k0 == k1 and skip[kb + c] >= 2:
+            t_in += (skip[kb + c] - 1) * cell
+            if t_in > t1:
+                break
+            ix = min(max(int((ox + t_in * dx - gx0) / cell), 0), nx - 1)
+            iy = min(max(int((oy + t_in * dy - gy0) / cell), 0), ny - 1)
+            if dx != 0.0:
+                tmx = (gx0 + (ix + (1 if dx > 0 else 0)) * cell - ox) / dx
+            if dy != 0.0:
+                tmy = (gy0 + (iy + (1 if dy > 0 else 0)) * cell - oy) / dy
+            continue
+        for k in range(k0, k1):
             j = pb + items[ib + k]
             t = _ray_hit(ox, oy, dx, dy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1], t_open, min(best, tmax))
             if t < best:
@@ -261,6 +279,7 @@ def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, ox, oy, dx, dy, t
         t_exit = min(tmx, tmy)
         if best <= t_exit or t_exit > t1:
             break
+        t_in = t_exit
         if tmx < tmy:
             ix += step_x
             tmx += tdx
@@ -335,6 +354,7 @@ class WallBank:
         # int32 ids: the bank's grids are read cold every step, so halve their bytes.
         self.start = np.zeros((b, self.max_cells + 1), np.int32)
         self.items = np.zeros((b, self.max_items), np.int32)
+        self.skip = np.zeros((b, self.max_cells), np.int32)
 
     def set_wall(self, slot: int, wall: "Wall | np.ndarray") -> None:
         """Put `wall` (a Wall or (m, 2) array) in `slot`, leaving every other slot untouched."""
@@ -357,11 +377,15 @@ class WallBank:
         self.shape[s] = grid.shape
         self.start[s, : len(grid.start)] = grid.start
         self.items[s, : len(grid.items)] = grid.items
+        nx, ny = grid.shape
+        empty = (np.diff(grid.start) == 0).reshape(nx, ny)
+        self.skip[s, : nx * ny] = distance_transform_cdt(empty, metric="chessboard").reshape(-1) if (~empty).any() else 0
 
     def _arrays(self) -> tuple:
         # Flat views: the kernels index a slot by offsets rather than slicing per query.
         return (self.points.reshape(-1, 2), self.n_points, self.origin, self.cells, self.shape,
-                self.start.reshape(-1), self.items.reshape(-1), self.max_points, self.max_cells + 1, self.max_items)
+                self.start.reshape(-1), self.items.reshape(-1), self.skip.reshape(-1),
+                self.max_points, self.max_cells + 1, self.max_items, self.max_cells)
 
 
 @nb.njit(cache=True)
@@ -416,11 +440,12 @@ def _check_range(max_range: float) -> float:
 
 
 @nb.njit(cache=True, parallel=True)
-def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, np_, nc_, ni_, slots, o, d, max_range, out):
+def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slots, o, d,
+                     max_range, out):
     for q in nb.prange(slots.shape[0]):
         s = slots[q]
         n = np.hypot(d[q, 0], d[q, 1])
-        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
         out[q] = min(t, max_range)
 
@@ -438,7 +463,7 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
 
 
 @nb.njit(cache=True, parallel=True)
-def _blocked_kernel(points, n_points, origin, cells, shape, start, items, np_, nc_, ni_, slots, p, q, out):
+def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slots, p, q, out):
     for k in nb.prange(slots.shape[0]):
         s = slots[k]
         dx = q[k, 0] - p[k, 0]
@@ -447,7 +472,7 @@ def _blocked_kernel(points, n_points, origin, cells, shape, start, items, np_, n
         if length == 0.0:
             out[k] = False
             continue
-        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
         out[k] = t < length * (1.0 - 1e-12)
 
@@ -464,7 +489,8 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
 
 
 @nb.njit(cache=True, parallel=True)
-def _sdf_kernel(points, n_points, origin, cells, shape, start, items, np_, nc_, ni_, slots, x, max_range, out):
+def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slots, x, max_range,
+                out):
     for q in nb.prange(slots.shape[0]):
         s = slots[q]
         j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
