@@ -32,7 +32,7 @@ import numpy as np
 
 from .dynamics import (
     P_ARM, P_G, P_IR, P_IXX, P_IYY, P_IZZ, P_KD, P_KL, P_MASS, P_WMAX, N_PARAMS, STATE_DIM,
-    _FASTMATH, QuadrotorParams, coupling_coefficients, rk4_step, rk4_step_trig_nb,
+    KERNEL_FASTMATH, QuadrotorParams, coupling_coefficients, rk4_step, rk4_step_trig_nb,
 )
 
 LEVEL_POSITION, LEVEL_VELOCITY, LEVEL_ATTITUDE, LEVEL_ROTOR = 0, 1, 2, 3
@@ -275,7 +275,7 @@ def _mix_nb(u1: float, tx: float, ty: float, tz: float, P: np.ndarray, w_out: np
         w_out[i] = 0.0 if w_out[i] < MIX_ZERO * smax else math.sqrt(min(w_out[i], smax))
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=KERNEL_FASTMATH)
 def _control_nb(s, integ, cmd, level, P, G, dt, w_out, sf, cf, st, ct, sp, cp, tan_tilt) -> None:  # noqa: ANN001
     if level == LEVEL_ROTOR:
         for i in range(4):

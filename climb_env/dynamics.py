@@ -28,7 +28,7 @@ with 0 they equal the saturated command.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
 
@@ -55,7 +55,7 @@ N_PARAMS = 16
 COS_THETA_FLOOR = 1e-6
 #: LLVM fast-math flags for the kernels: reassociation and contraction, but NaN/inf
 #: semantics kept (a NaN must never be optimised away).
-_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+KERNEL_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "quadrotors"
 DEFAULT_PRESET = "hummingbird"
@@ -128,9 +128,6 @@ class QuadrotorParams:
         """The float64 vector the numba kernels take (see ``P_*``)."""
         return self.packed
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> QuadrotorParams:
     """Load a preset ``configs/quadrotors/<name>.yaml`` or a YAML file path.
@@ -164,15 +161,6 @@ def substeps_per_control(control_dt: float, physics_dt: float) -> int:
             f"(ratio {control_dt / physics_dt:.6g} is not an integer)"
         )
     return int(n)
-
-
-def check_state(state: np.ndarray, name: str = "state") -> np.ndarray:
-    """Validate a (K, 16) finite float64 state array (returned as is)."""
-    if not isinstance(state, np.ndarray) or state.ndim != 2 or state.shape[1] != STATE_DIM:
-        raise ValueError(f"{name} must be a (K, {STATE_DIM}) array, got {getattr(state, 'shape', type(state))}")
-    if not np.isfinite(state).all():
-        raise ValueError(f"{name} holds NaN or inf (drone {int(np.argmax(~np.isfinite(state).all(axis=1)))})")
-    return state
 
 
 def hover_state(positions: np.ndarray, yaws: np.ndarray, params: QuadrotorParams) -> np.ndarray:
@@ -353,16 +341,10 @@ def inverse_dynamics_torque(
 # ----------------------------------------------------------------------------- numba scalar core
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def deriv_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, out: np.ndarray) -> None:
-    """``state_derivative`` for one drone: s (16,), saturated command w_cmd (4,), into out (16,)."""
-    deriv_trig_nb(s, w_cmd, P, out, math.sin(s[6]), math.cos(s[6]), math.sin(s[7]), math.cos(s[7]),
-                  math.sin(s[8]), math.cos(s[8]))
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
 def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
-    """``deriv_nb`` with the sines and cosines of (phi, theta, psi) already computed."""
+    """``state_derivative`` for one drone: s (16,), saturated command w_cmd (4,), into out (16,),
+    given the sines and cosines of s's (phi, theta, psi)."""
     lag = P[P_TAU]
     if lag > 0.0:
         w1, w2, w3, w4 = s[12], s[13], s[14], s[15]
@@ -403,16 +385,7 @@ def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: AN
             out[12 + i] = 0.0
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def rk4_step_nb(s: np.ndarray, w_cmd: np.ndarray, P: np.ndarray, dt: float, work: np.ndarray) -> None:
-    """``rk4_step`` for one drone, in place on s (16,); w_cmd (4,) is saturated here.
-
-    ``work`` is a (5, 16) scratch array (k1..k4 and the stage state)."""
-    rk4_step_trig_nb(s, w_cmd, P, dt, work[0], work[1], work[2], work[3], work[4],
-                     math.sin(s[6]), math.cos(s[6]), math.sin(s[7]), math.cos(s[7]), math.sin(s[8]), math.cos(s[8]))
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
 def _shifted_sincos(a: float, sa: float, ca: float, d: float) -> tuple[float, float]:
     """(sin(a + d), cos(a + d)) from sin a, cos a: for the small stage increments d of RK4,
     by the addition formulas with d's Taylor series (truncation < 1e-18), else directly."""
@@ -424,7 +397,7 @@ def _shifted_sincos(a: float, sa: float, ca: float, d: float) -> tuple[float, fl
     return math.sin(a + d), math.cos(a + d)
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
 def _stage_nb(s, k, h, w_cmd, P, out, y, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
     """out = f(s + h k): one RK4 stage, the stage's trigonometry shifted from s's."""
     for i in range(STATE_DIM):
@@ -435,11 +408,12 @@ def _stage_nb(s, k, h, w_cmd, P, out, y, sf, cf, st, ct, sp, cp) -> None:  # noq
     deriv_trig_nb(y, w_cmd, P, out, sf2, cf2, st2, ct2, sp2, cp2)
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=KERNEL_FASTMATH)
 def rk4_step_trig_nb(s, w_cmd, P, dt, k1, k2, k3, k4, y, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001
-    """``rk4_step_nb`` with scratch arrays k1..k4, y (16,) each (separate arrays, not views: a
-    view costs reference counting in the hot loop), reusing the caller's sines and cosines of
-    s's Euler angles for stage 1 (the controller has computed them)."""
+    """``rk4_step`` for one drone, in place on s (16,); w_cmd (4,) is saturated here. Scratch
+    arrays k1..k4, y (16,) each (separate arrays, not views: a view costs reference counting in
+    the hot loop); sf..cp are the sines and cosines of s's Euler angles (the controller has
+    computed them)."""
     wmax = P[P_WMAX]
     for i in range(4):
         w_cmd[i] = min(max(w_cmd[i], 0.0), wmax)
