@@ -262,3 +262,17 @@ def test_hover_state_validates() -> None:
         hover_state(np.zeros((2, 2)), np.zeros(2), P)
     with pytest.raises(ValueError, match="yaws"):
         hover_state(np.zeros((2, 3)), np.zeros(3), P)
+
+
+def test_appendix_script_writes_the_figure(tmp_path, capsys) -> None:  # noqa: ANN001
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "appendix_fig14.py"
+    spec = importlib.util.spec_from_file_location("appendix_fig14", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "fig14.png"
+    module.main(["--out", str(out), "--preset", "iris"])
+    assert out.stat().st_size > 10_000
+    assert "E_phi_b: at t=0.5 50625" in capsys.readouterr().out
