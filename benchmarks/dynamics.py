@@ -18,7 +18,7 @@ import time
 import numba
 import numpy as np
 
-from climb_env.control import LEVEL_POSITION, CascadeGains, simulate, simulate_reference
+from climb_env.control import LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, simulate, simulate_reference
 from climb_env.dynamics import QuadrotorParams, hover_state
 
 DT = 0.002
@@ -31,12 +31,12 @@ def setup(K: int, params: QuadrotorParams, seed: int = 0) -> tuple[np.ndarray, n
     return state, np.zeros((K, 3)), command
 
 
-def median_time(fn, repeats: int) -> float:  # noqa: ANN001
+def median_time(fn, repeats: int, clock=time.perf_counter) -> float:  # noqa: ANN001
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
 
 
@@ -77,7 +77,14 @@ def main(argv: list[str] | None = None) -> None:
         verdict = "meets" if rate >= target else "MISSES"
         print(f"{'':>6} kernel {verdict} the target {target:.0e}/s ({rate / target:.2f}x); "
               f"{t_kernel / n * 1e6:.2f} us per substep for {K} drones")
-    print("(The kernel medians move with other load on the machine; rerun on an idle one.)")
+        # CPU time over all threads is less sensitive to other load than wall time (it also
+        # counts the worker threads' spin-waiting, so it overstates the kernel's cost).
+        cpu = median_time(lambda: simulate(state, integ, cmd, LEVEL_POSITION, params, gains, DT, n), reps,
+                          clock=time.process_time)
+        cores = 1 if K < PARALLEL_MIN_DRONES else min(numba.get_num_threads(), os.cpu_count() or 1)
+        print(f"{'':>6} kernel CPU time {cpu / (K * n) * 1e9:.0f} ns per drone-substep, i.e. "
+              f">= {cores * K * n / cpu:.3e}/s on {cores} otherwise idle core(s)")
+    print("(Wall-time medians move with other load on the machine; rerun on an idle one.)")
 
 
 if __name__ == "__main__":
