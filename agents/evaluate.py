@@ -324,7 +324,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         env, policy = prepare(args)
     except UsageError as exc:
-        print(f"climb-eval: error: {exc}", file=sys.stderr)
+        lines = str(exc).strip().splitlines() or [""]
+        # One line: a library's multi-line message keeps its first line only.
+        print(f"climb-eval: error: {lines[0][:400]}", file=sys.stderr)
         return 2
     out: Path = args.out
     csv_path = out / "steps.csv"
