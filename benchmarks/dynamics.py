@@ -18,7 +18,9 @@ import time
 import numba
 import numpy as np
 
-from climb_env.control import LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, simulate, simulate_reference
+from climb_env.control import (
+    LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, _advance_range, simulate, simulate_reference,
+)
 from climb_env.dynamics import QuadrotorParams, hover_state
 
 DT = 0.002
@@ -77,13 +79,13 @@ def main(argv: list[str] | None = None) -> None:
         verdict = "meets" if rate >= target else "MISSES"
         print(f"{'':>6} kernel {verdict} the target {target:.0e}/s ({rate / target:.2f}x); "
               f"{t_kernel / n * 1e6:.2f} us per substep for {K} drones")
-        # CPU time over all threads is less sensitive to other load than wall time (it also
-        # counts the worker threads' spin-waiting, so it overstates the kernel's cost).
-        cpu = median_time(lambda: simulate(state, integ, cmd, LEVEL_POSITION, params, gains, DT, n), reps,
-                          clock=time.process_time)
+        # The calling thread's CPU time of the serial kernel is nearly immune to other load;
+        # the drones are independent, so cores x that rate is what an idle machine gives.
+        serial = median_time(lambda: _advance_range(state, integ, cmd, LEVEL_POSITION, params.pack(), gains.pack(),
+                                                    DT, n, 0, K), max(3, reps // 4), clock=time.thread_time)
         cores = 1 if K < PARALLEL_MIN_DRONES else min(numba.get_num_threads(), os.cpu_count() or 1)
-        print(f"{'':>6} kernel CPU time {cpu / (K * n) * 1e9:.0f} ns per drone-substep, i.e. "
-              f">= {cores * K * n / cpu:.3e}/s on {cores} otherwise idle core(s)")
+        print(f"{'':>6} serial kernel thread CPU time {serial / (K * n) * 1e9:.0f} ns per drone-substep -> "
+              f"{cores * K * n / serial:.3e}/s on {cores} idle core(s)")
     print("(Wall-time medians move with other load on the machine; rerun on an idle one.)")
 
 
