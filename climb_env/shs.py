@@ -123,7 +123,7 @@ def _clip(px, py, qx, qy, cx, cy, r2):
 
 
 @nb.njit(cache=True)
-def _walk(pts, cx, cy, r2, sgn, j, c_first, beta0, cont_j, cont_full, xs, ys, bs, n):
+def _walk(pts, cx, cy, r2, sgn, j, c_first, cont_j, cont_full, xs, ys, bs, n):
     """Add the in-disk part of segment j (walked forwards if sgn > 0) to the point list.
 
     The sight angle is accumulated by the principal angle between consecutive
@@ -149,7 +149,7 @@ def _walk(pts, cx, cy, r2, sgn, j, c_first, beta0, cont_j, cont_full, xs, ys, bs
     xx = qx if t1 == 1.0 else px + t1 * (qx - px)
     xy = qy if t1 == 1.0 else py + t1 * (qy - py)
     if c_first:
-        xs[n], ys[n], bs[n] = xx, xy, beta0
+        xs[n], ys[n], bs[n] = xx, xy, sgn * _diamond(xx - cx, xy - cy)
         n += 1
     else:
         n = _push(xs, ys, bs, n, xx, xy, cx, cy, sgn)
@@ -157,16 +157,57 @@ def _walk(pts, cx, cy, r2, sgn, j, c_first, beta0, cont_j, cont_full, xs, ys, bs
 
 
 @nb.njit(cache=True, inline="always")
+def _diamond(x, y):
+    """A pseudo-angle in [0, 4), increasing with atan2(y, x) mod 2 pi; one division, no atan2."""
+    if y >= 0.0:
+        return y / (x + y) if x >= 0.0 else 1.0 - x / (y - x)
+    return 2.0 - y / (-x - y) if x < 0.0 else 3.0 + x / (x - y)
+
+
+@nb.njit(cache=True, inline="always")
 def _push(xs, ys, bs, n, x, y, cx, cy, sgn):
-    ax, ay = xs[n - 1] - cx, ys[n - 1] - cy
-    bx, by = x - cx, y - cy
+    """Append a point with its unwrapped order key sgn * (4 w + diamond angle), w the winding count.
+
+    Consecutive points are less than pi apart as seen from c, i.e. less than 2
+    in pseudo-angle, so a jump of more than 2 is a crossing of the branch cut.
+    The key orders points as the sight angle does; atan2 is left to the winner.
+    """
+    u_old = sgn * bs[n - 1]
+    w = np.floor(u_old / 4.0)
+    dp = _diamond(x - cx, y - cy) - (u_old - 4.0 * w)
+    if dp < -2.0:
+        w += 1.0
+    elif dp > 2.0:
+        w -= 1.0
     xs[n], ys[n] = x, y
-    bs[n] = bs[n - 1] + sgn * np.arctan2(ax * by - ay * bx, ax * bx + ay * by)
+    bs[n] = sgn * (4.0 * w + _diamond(x - cx, y - cy))
     return n + 1
 
 
 @nb.njit(cache=True)
-def _side(pts, cx, cy, r2, sgn, j_first, beta0, near, n_near, xs, ys, bs):
+def _unwrapped(xs, ys, bs, i, cx, cy, sgn):
+    """Point i's absolute unwrapped angle 2 pi w + theta, theta on the branch of its pseudo-angle."""
+    u = sgn * bs[i]
+    w = np.floor(u / 4.0)
+    p = u - 4.0 * w
+    t = np.arctan2(ys[i] - cy, xs[i] - cx)
+    if t < 0.0:
+        t += 2.0 * np.pi
+    if p < 1.0 and t > 1.5 * np.pi:  # round-off put atan2 and the pseudo-angle across the cut
+        t -= 2.0 * np.pi
+    elif p > 3.0 and t < 0.5 * np.pi:
+        t += 2.0 * np.pi
+    return 2.0 * np.pi * w + t
+
+
+@nb.njit(cache=True)
+def _sight_angle(xs, ys, bs, k, cx, cy, sgn, beta0):
+    """The sight angle of point k: beta0 (the first point's) plus the unwrapped turn to it."""
+    return beta0 + sgn * (_unwrapped(xs, ys, bs, k, cx, cy, sgn) - _unwrapped(xs, ys, bs, 0, cx, cy, sgn))
+
+
+@nb.njit(cache=True)
+def _side(pts, cx, cy, r2, sgn, j_first, near, n_near, xs, ys, bs):
     """Sweep one side (sgn=+1: V^l, forwards; -1: V^r, backwards). Returns (n, has_gap)."""
     nseg = pts.shape[0] - 1
     n = 0
@@ -175,7 +216,7 @@ def _side(pts, cx, cy, r2, sgn, j_first, beta0, near, n_near, xs, ys, bs):
     full = True
     gap = False
     while 0 <= j < nseg:  # the piece of wall through c, walked without the grid
-        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, j, j == j_first, beta0, cont, full, xs, ys, bs, n)
+        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, j, j == j_first, cont, full, xs, ys, bs, n)
         if not entered:
             break
         gap |= g
@@ -193,7 +234,7 @@ def _side(pts, cx, cy, r2, sgn, j_first, beta0, near, n_near, xs, ys, bs):
     prev = j
     for k in range(m):
         jj = extra[k]
-        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, jj, False, 0.0, jj == prev + sgn, full, xs, ys, bs, n)
+        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, jj, False, jj == prev + sgn, full, xs, ys, bs, n)
         gap |= g or (m > 0)
         prev = jj
     return n, gap
@@ -277,12 +318,12 @@ def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, cx, cy, ra
     cap = 2 * n_near + 4
     xl, yl, bl = np.empty(cap), np.empty(cap), np.empty(cap)
     xr, yr, br = np.empty(cap), np.empty(cap), np.empty(cap)
-    nl, gl = _side(pts, cx, cy, r2, 1, jl, beta_l0, near, n_near, xl, yl, bl) if jl < nseg else (0, False)
-    nr, gr = _side(pts, cx, cy, r2, -1, jr, 0.0, near, n_near, xr, yr, br) if jr >= 0 else (0, False)
+    nl, gl = _side(pts, cx, cy, r2, 1, jl, near, n_near, xl, yl, bl) if jl < nseg else (0, False)
+    nr, gr = _side(pts, cx, cy, r2, -1, jr, near, n_near, xr, yr, br) if jr >= 0 else (0, False)
     kl = _best(nl, bl) if nl > 0 else -1
     kr = _best(nr, br) if nr > 0 else -1
-    beta_l = bl[kl] if kl >= 0 else 0.0
-    beta_r = br[kr] if kr >= 0 else 0.0
+    beta_l = _sight_angle(xl, yl, bl, kl, cx, cy, 1.0, beta_l0) if kl >= 0 else 0.0
+    beta_r = _sight_angle(xr, yr, br, kr, cx, cy, -1.0, 0.0) if kr >= 0 else 0.0
     alpha = np.pi - beta_l - beta_r
     # alpha > 0 from the maxima over all points implies both maxima are visible;
     # alpha <= 0 with a single piece per side implies the visible maxima give
@@ -290,10 +331,10 @@ def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, cx, cy, ra
     if alpha <= 0.0 and (gl or gr):
         if nl > 0:
             kl = _best_visible(pts, near, n_near, cx, cy, xl, yl, bl, nl)
-            beta_l = bl[kl]
+            beta_l = _sight_angle(xl, yl, bl, kl, cx, cy, 1.0, beta_l0)
         if nr > 0:
             kr = _best_visible(pts, near, n_near, cx, cy, xr, yr, br, nr)
-            beta_r = br[kr]
+            beta_r = _sight_angle(xr, yr, br, kr, cx, cy, -1.0, 0.0)
         alpha = np.pi - beta_l - beta_r
     vlx, vly = (xl[kl], yl[kl]) if kl >= 0 else (cx + radius * ux, cy + radius * uy)
     vrx, vry = (xr[kr], yr[kr]) if kr >= 0 else (cx - radius * ux, cy - radius * uy)
