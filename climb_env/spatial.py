@@ -25,6 +25,9 @@ if TYPE_CHECKING:
 
 #: Default grid cell edge (m): ~20 segments of a 0.05 m wall per cell.
 DEFAULT_CELL = 1.0
+#: Below this many queries the kernels run serially: waking numba's thread pool costs more
+#: than it saves (and on a loaded machine, milliseconds per call).
+PARALLEL_MIN_QUERIES = 512
 
 
 @dataclass(frozen=True)
@@ -450,6 +453,10 @@ def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip,
         out[q] = min(t, max_range)
 
 
+# Not cached: it would share its parallel twin's cache key.
+_ray_cast_kernel_serial = nb.njit(cache=False)(_ray_cast_kernel.py_func)
+
+
 def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
     """(Q,) distance from each origin along its direction to the first wall hit, `max_range` if none.
 
@@ -458,7 +465,8 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
     """
     s, (o, d) = _check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
     out = np.empty(s.size)
-    _ray_cast_kernel(*bank._arrays(), s, o, d, _check_range(max_range), out)
+    kernel = _ray_cast_kernel if s.size >= PARALLEL_MIN_QUERIES else _ray_cast_kernel_serial
+    kernel(*bank._arrays(), s, o, d, _check_range(max_range), out)
     return out
 
 
@@ -477,6 +485,10 @@ def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, 
         out[k] = t < length * (1.0 - 1e-12)
 
 
+# Not cached: it would share its parallel twin's cache key.
+_blocked_kernel_serial = nb.njit(cache=False)(_blocked_kernel.py_func)
+
+
 def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """(Q,) bool: the open segment p-q meets the wall (a blocked sight line; a UAV tunnelling).
 
@@ -484,7 +496,8 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
     """
     s, (pp, qq) = _check_queries(bank, slots, p=p, q=q)
     out = np.empty(s.size, np.bool_)
-    _blocked_kernel(*bank._arrays(), s, pp, qq, out)
+    kernel = _blocked_kernel if s.size >= PARALLEL_MIN_QUERIES else _blocked_kernel_serial
+    kernel(*bank._arrays(), s, pp, qq, out)
     return out
 
 
@@ -499,6 +512,10 @@ def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_,
         out[q] = sign * min(np.sqrt(d2), max_range)
 
 
+# Not cached: it would share its parallel twin's cache key.
+_sdf_kernel_serial = nb.njit(cache=False)(_sdf_kernel.py_func)
+
+
 def signed_distance(bank: WallBank, slots: np.ndarray, points: np.ndarray, max_range: float) -> np.ndarray:
     """(Q,) distance to the wall, positive in the air (left), negative in the rock, capped at +-max_range.
 
@@ -507,5 +524,6 @@ def signed_distance(bank: WallBank, slots: np.ndarray, points: np.ndarray, max_r
     """
     s, (x,) = _check_queries(bank, slots, points=points)
     out = np.empty(s.size)
-    _sdf_kernel(*bank._arrays(), s, x, _check_range(max_range), out)
+    kernel = _sdf_kernel if s.size >= PARALLEL_MIN_QUERIES else _sdf_kernel_serial
+    kernel(*bank._arrays(), s, x, _check_range(max_range), out)
     return out
