@@ -1,0 +1,176 @@
+"""The training run's settings: one validated dataclass, read from YAML with `--set` overrides.
+
+Every hyperparameter of a run lives here (and in `configs/train/*.yaml`);
+the run's full, resolved config is saved as `config.yaml` beside its
+checkpoints, so `--resume` and `load_policy` see exactly what was trained.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from climb_env.config import EnvConfig, load_config
+from climb_env.configuration import (
+    ConfigError,
+    load_dataclass,
+    merge_overrides,
+    parse_set_option,
+    read_yaml,
+    to_plain_dict,
+)
+
+#: Held-out walls: seeds far beyond any training pool.
+HELD_OUT_WALL_OFFSET = 1_000_000
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Periodic evaluation on held-out walls."""
+
+    interval: int = 2_000_000  #: agent-steps between evaluations (0: never)
+    episodes: int = 8  #: episodes per evaluation (run in parallel, one environment each)
+    wall_pool_size: int = 64  #: held-out walls drawn from this many seeds
+    wall_seed_offset: int = HELD_OUT_WALL_OFFSET  #: the held-out walls' seed offset
+    seconds: float | None = None  #: episode length for evaluation; None = the env's
+
+    def __post_init__(self) -> None:
+        if self.interval < 0:
+            raise ValueError(f"eval.interval must be >= 0, got {self.interval}")
+        if self.episodes < 1:
+            raise ValueError(f"eval.episodes must be >= 1, got {self.episodes}")
+        if self.wall_pool_size < 0:
+            raise ValueError(f"eval.wall_pool_size must be >= 0, got {self.wall_pool_size}")
+        if self.seconds is not None and not (math.isfinite(self.seconds) and self.seconds > 0):
+            raise ValueError(f"eval.seconds must be > 0, got {self.seconds}")
+
+
+@dataclass(frozen=True)
+class SacSettings:
+    """Only read when algorithm is sac."""
+
+    buffer_size: int = 1_000_000
+    learning_starts: int = 10_000
+    batch_size: int = 1024
+    tau: float = 0.005
+    train_freq: int = 1
+    gradient_steps: int = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (PPO by default, SAC as an option), one policy shared by all UAVs."""
+
+    env_config: str = "configs/paper.yaml"  #: the scenario YAML (relative to the working directory)
+    env_overrides: dict = field(default_factory=dict)  #: dotted or nested env keys, e.g. {"reward.separation": 4}
+    algorithm: Literal["ppo", "sac"] = "ppo"
+    n_envs: int = 128  #: environments; the VecEnv has n_envs * n_agents slots
+    total_timesteps: int = 20_000_000  #: agent-steps (SB3 counts one per slot per step)
+    learning_rate: float = 3e-4
+    lr_schedule: Literal["constant", "linear"] = "constant"
+    n_steps: int = 64  #: rollout length per slot (PPO)
+    batch_size: int = 8192  #: minibatch (PPO)
+    n_epochs: int = 4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    log_std_init: float = -0.5
+    net_arch: list[int] = field(default_factory=lambda: [64, 64])
+    activation: Literal["tanh", "relu"] = "tanh"
+    normalize_obs: bool = True  #: VecNormalize on observations (stats saved with checkpoints)
+    normalize_reward: bool = True  #: VecNormalize on rewards (training only)
+    seed: int = 0
+    checkpoint_interval: int = 1_000_000  #: agent-steps between checkpoints
+    device: Literal["cpu", "cuda", "auto"] = "cpu"
+    torch_threads: int = 2
+    progress_bar: bool = True
+    eval: EvalSettings = field(default_factory=EvalSettings)
+    sac: SacSettings = field(default_factory=SacSettings)
+
+    def __post_init__(self) -> None:
+        for name in ("n_envs", "total_timesteps", "n_steps", "batch_size", "n_epochs", "torch_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("learning_rate", "clip_range"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        for name in ("ent_coef", "vf_coef", "max_grad_norm"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.net_arch or any(w < 1 for w in self.net_arch):
+            raise ValueError(f"net_arch must be a non-empty list of positive widths, got {self.net_arch}")
+        if self.checkpoint_interval < 0:
+            raise ValueError(f"checkpoint_interval must be >= 0, got {self.checkpoint_interval}")
+
+    def env(self) -> EnvConfig:
+        """The training scenario: `env_config` with `env_overrides` (errors name the env key)."""
+        return load_config(self.env_config, **_flat(self.env_overrides))
+
+    def eval_env(self) -> EnvConfig:
+        """The evaluation scenario: the training one on held-out walls."""
+        extra: dict[str, Any] = {
+            "wall_pool_size": self.eval.wall_pool_size,
+            "wall_seed_offset": self.eval.wall_seed_offset,
+        }
+        if self.eval.seconds is not None:
+            extra["episode_seconds"] = self.eval.seconds
+        return load_config(self.env(), **extra)
+
+
+def _flat(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Env overrides as `load_config` keywords (dots become '__')."""
+    return {str(k).replace(".", "__"): v for k, v in overrides.items()}
+
+
+def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...] = ()) -> TrainConfig:
+    """A validated `TrainConfig` from YAML plus `--set key=value` options.
+
+    Keys under `env_overrides.` are checked against the scenario (`EnvConfig`),
+    so an unknown or bad key, train or env, raises `ConfigError` naming it
+    before anything is built.
+    """
+    data = read_yaml(path) if path is not None else {}
+    source = str(path) if path is not None else "<defaults>"
+    overrides: dict[str, Any] = {}
+    env_sets: dict[str, Any] = {}
+    for text in sets:
+        key, value = parse_set_option(text)
+        if key.startswith("env_overrides."):
+            env_sets[key[len("env_overrides."):]] = value
+        else:
+            overrides[key] = value
+    if overrides:
+        data = merge_overrides(data, overrides)
+        source += " (with --set)"
+    if env_sets:
+        # Env keys stay flat dotted strings inside env_overrides (the env config validates them).
+        base = dict(data.get("env_overrides") or {})
+        base.update(env_sets)
+        data["env_overrides"] = base
+    config = load_dataclass(TrainConfig, data, source)
+    try:
+        config.eval_env()
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: env_overrides: {exc}") from exc
+    return config
+
+
+def save_train_config(config: TrainConfig, path: str | Path) -> None:
+    """Write the run's full config (every key, resolved) as YAML, atomically."""
+    import os
+
+    import yaml
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(yaml.safe_dump(to_plain_dict(config), sort_keys=False))
+    os.replace(tmp, path)
