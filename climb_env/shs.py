@@ -207,44 +207,50 @@ def _sight_angle(xs, ys, bs, k, cx, cy, sgn, beta0):
 
 
 @nb.njit(cache=True)
-def _side(pts, cx, cy, r2, sgn, j_first, near, n_near, xs, ys, bs):
-    """Sweep one side (sgn=+1: V^l, forwards; -1: V^r, backwards). Returns (n, has_gap)."""
+def _first_piece(pts, cx, cy, r2, sgn, j_first, xs, ys, bs):
+    """Walk the piece of wall through c (sgn=+1: V^l, forwards; -1: V^r, backwards) without the grid.
+
+    Returns (n points, first segment not entered, whether the last ended at its vertex, gap).
+    """
     nseg = pts.shape[0] - 1
     n = 0
     j = j_first
-    cont = True
     full = True
     gap = False
-    while 0 <= j < nseg:  # the piece of wall through c, walked without the grid
-        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, j, j == j_first, cont, full, xs, ys, bs, n)
+    while 0 <= j < nseg:
+        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, j, j == j_first, True, full, xs, ys, bs, n)
         if not entered:
             break
         gap |= g
         j += sgn
-    # Segments that re-enter the disk further along: from the grid, in walking order.
+    return n, j, full, gap
+
+
+@nb.njit(cache=True)
+def _extras(pts, cx, cy, r2, sgn, j_end, full, near, n_near, xs, ys, bs, n):
+    """Add the segments beyond the first piece that re-enter the disk, in walking order. Returns (n, any)."""
     m = 0
     extra = np.empty(n_near, np.int64)
     for k in range(n_near):
-        if (near[k] - j) * sgn > 0:
+        if (near[k] - j_end) * sgn > 0:
             extra[m] = near[k]
             m += 1
     extra = np.sort(extra[:m])
     if sgn < 0:
         extra = extra[::-1]
-    prev = j
+    prev = j_end
     for k in range(m):
         jj = extra[k]
-        n, entered, full, g = _walk(pts, cx, cy, r2, sgn, jj, False, jj == prev + sgn, full, xs, ys, bs, n)
-        gap |= g or (m > 0)
+        n, _, full, _ = _walk(pts, cx, cy, r2, sgn, jj, False, jj == prev + sgn, full, xs, ys, bs, n)
         prev = jj
-    return n, gap
+    return n, m > 0
 
 
 @nb.njit(cache=True)
-def _visible(pts, near, n_near, cx, cy, vx, vy):
-    """No wall segment near c properly crosses the open segment (c, v)."""
-    for k in range(n_near):
-        j = near[k]
+def _visible(pts, near, n_near, lo, hi, cx, cy, vx, vy):
+    """No wall segment near c (the `near` list and segments lo..hi) properly crosses the open segment (c, v)."""
+    for k in range(n_near + max(hi - lo + 1, 0)):
+        j = near[k] if k < n_near else lo + k - n_near
         ax, ay, bx, by = pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1]
         d1 = (vx - cx) * (ay - cy) - (vy - cy) * (ax - cx)
         d2 = (vx - cx) * (by - cy) - (vy - cy) * (bx - cx)
@@ -270,16 +276,16 @@ def _best(n, bs):
 
 
 @nb.njit(cache=True)
-def _best_visible(pts, near, n_near, cx, cy, xs, ys, bs, n):
+def _best_visible(pts, near, n_near, lo, hi, cx, cy, xs, ys, bs, n):
     order = np.argsort(-bs[:n])
     for i in order:
-        if _visible(pts, near, n_near, cx, cy, xs[i], ys[i]):
+        if _visible(pts, near, n_near, lo, hi, cx, cy, xs[i], ys[i]):
             return i
     return order[0]
 
 
 @nb.njit(cache=True)
-def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, cx, cy, radius, out):
+def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, buf, cx, cy, radius, out):
     """The sweep of SPEC §3 (eqs. 2-4) around c; fills `out` (layout _STATUS.._VL)."""
     nseg = pts.shape[0] - 1
     i, t, d2 = nearest_segment(pts, origin, cell, nx, ny, start, items, cx, cy)
@@ -314,12 +320,19 @@ def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, cx, cy, ra
     un = np.hypot(ux, uy)
     ux, uy = ux / un, uy / un
     r2 = radius * radius
-    n_near = segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, near)
-    cap = 2 * n_near + 4
-    xl, yl, bl = np.empty(cap), np.empty(cap), np.empty(cap)
-    xr, yr, br = np.empty(cap), np.empty(cap), np.empty(cap)
-    nl, gl = _side(pts, cx, cy, r2, 1, jl, near, n_near, xl, yl, bl) if jl < nseg else (0, False)
-    nr, gr = _side(pts, cx, cy, r2, -1, jr, near, n_near, xr, yr, br) if jr >= 0 else (0, False)
+    xl, yl, bl, xr, yr, br = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5]
+    nl, jl_end, full_l, gl = _first_piece(pts, cx, cy, r2, 1, jl, xl, yl, bl) if jl < nseg else (0, nseg, True, False)
+    nr, jr_end, full_r, gr = _first_piece(pts, cx, cy, r2, -1, jr, xr, yr, br) if jr >= 0 else (0, -1, True, False)
+    # The grid only has to find the wall re-entering the disk: the pieces through
+    # c (segments jr_end+1 .. jl_end-1) are skipped before any distance test.
+    lo, hi = jr_end + 1, jl_end - 1
+    n_near = segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, near, lo, hi)
+    if jl < nseg:
+        nl, g = _extras(pts, cx, cy, r2, 1, jl_end, full_l, near, n_near, xl, yl, bl, nl)
+        gl |= g
+    if jr >= 0:
+        nr, g = _extras(pts, cx, cy, r2, -1, jr_end, full_r, near, n_near, xr, yr, br, nr)
+        gr |= g
     kl = _best(nl, bl) if nl > 0 else -1
     kr = _best(nr, br) if nr > 0 else -1
     beta_l = _sight_angle(xl, yl, bl, kl, cx, cy, 1.0, beta_l0) if kl >= 0 else 0.0
@@ -330,10 +343,10 @@ def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, cx, cy, ra
     # alpha <= 0 too. Only re-entering wall needs the explicit visibility test.
     if alpha <= 0.0 and (gl or gr):
         if nl > 0:
-            kl = _best_visible(pts, near, n_near, cx, cy, xl, yl, bl, nl)
+            kl = _best_visible(pts, near, n_near, lo, hi, cx, cy, xl, yl, bl, nl)
             beta_l = _sight_angle(xl, yl, bl, kl, cx, cy, 1.0, beta_l0)
         if nr > 0:
-            kr = _best_visible(pts, near, n_near, cx, cy, xr, yr, br, nr)
+            kr = _best_visible(pts, near, n_near, lo, hi, cx, cy, xr, yr, br, nr)
             beta_r = _sight_angle(xr, yr, br, kr, cx, cy, -1.0, 0.0)
         alpha = np.pi - beta_l - beta_r
     vlx, vly = (xl[kl], yl[kl]) if kl >= 0 else (cx + radius * ux, cy + radius * uy)
@@ -364,7 +377,7 @@ def compute_shs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -> 
     g = w.grid
     out = np.empty(_OUT_LEN)
     _shs_kernel(w.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items, w._stamp, w._near_buf,
-                c[0], c[1], r, out)
+                w._sweep_buf, c[0], c[1], r, out)
     if out[_STATUS] == _OFF_WALL:
         raise _off_wall(c, float(out[_ALPHA]))
     return _shs_from(out, r)

@@ -148,8 +148,10 @@ def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0,
 
 
 @nb.njit(cache=True)
-def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, out):
+def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, out, lo=0, hi=-1):
     """Ids of segments within `radius` of c into `out` (unsorted, unique); returns the count.
+
+    Ids in [lo, hi] are left out (the caller has them already).
 
     `stamp` (one int per segment, zero on entry) marks ids already taken and is
     reset before returning, so the call allocates nothing.
@@ -165,7 +167,7 @@ def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, sta
             c = ix * ny + iy
             for k in range(start[c], start[c + 1]):
                 j = items[k]
-                if stamp[j]:
+                if stamp[j] or lo <= j <= hi:
                     continue
                 stamp[j] = 1
                 d2, _ = _point_segment(cx, cy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])

@@ -94,6 +94,8 @@ class Wall:
         self.grid = build_grid(pts, max(DEFAULT_CELL, 1.001 * float(seg_len.max())), max_cells=4 * len(pts) + 16)
         self._stamp = np.zeros(len(pts) - 1, np.int8)
         self._near_buf = np.empty(len(pts) - 1, np.int64)
+        # Scratch for the SHS sweep (x, y, order key of each side's points).
+        self._sweep_buf = np.empty((6, 2 * len(pts) + 4))
         if check_simple:
             crossing = self.find_self_intersection()
             if crossing is not None:
