@@ -108,10 +108,12 @@ def _point_segment(px, py, ax, ay, bx, by):
 
 
 @nb.njit(cache=True)
-def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0, ib=0):
+def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0, ib=0, skip=None, kb=0):
     """Nearest segment to p by growing rings of cells: (segment, t, squared distance).
 
-    `pb`, `sb`, `ib` offset a slot's rows in a `WallBank`'s flat arrays.
+    `pb`, `sb`, `ib` offset a slot's rows in a `WallBank`'s flat arrays; with
+    its chessboard distance field `skip` (offset `kb`) the rings known to be
+    empty are not scanned.
     """
     ci = min(max(int((px - origin[0]) / cell), 0), nx - 1)
     cj = min(max(int((py - origin[1]) / cell), 0), ny - 1)
@@ -119,6 +121,8 @@ def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0,
     best_j = -1
     best_t = 0.0
     r = 0
+    if skip is not None:
+        r = max(skip[kb + ci * ny + cj], 0)
     while True:
         i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
         for ix in range(max(i0, 0), min(i1, nx - 1) + 1):
@@ -509,7 +513,7 @@ def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_,
     for q in nb.prange(slots.shape[0]):
         s = slots[q]
         j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
-                                   x[q, 0], x[q, 1], s * np_, s * nc_, s * ni_)
+                                   x[q, 0], x[q, 1], s * np_, s * nc_, s * ni_, skip, s * nk_)
         sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
         out[q] = sign * min(np.sqrt(d2), max_range)
 
