@@ -177,3 +177,20 @@ def test_bad_queries_name_the_argument(call, name):
     bank.set_wall(0, np.c_[np.arange(5.0), np.zeros(5)])
     with pytest.raises(ValueError, match=name):
         call(bank)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), radius=st.floats(0.0, 20.0))
+def test_wall_segments_near_and_locate_match_brute_force(seed, radius):
+    w = random_wall(seed)
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(w.points.min(0) - 10, w.points.max(0) + 10)
+    a, v = w.points[:-1], w.segment_vectors
+    t = np.clip(np.einsum("ij,ij->i", p - a, v) / w.segment_lengths**2, 0, 1)
+    d = np.hypot(*(a + t[:, None] * v - p).T)
+    near = w.segments_near(p, radius)
+    # Exact up to round-off at the boundary of the disk.
+    assert set(np.flatnonzero(d <= radius - 1e-9)) <= set(near.tolist()) <= set(np.flatnonzero(d <= radius + 1e-9))
+    loc = w.locate(p)
+    assert loc.distance == pytest.approx(d.min(), abs=1e-12)
+    assert d[loc.segment] == pytest.approx(d.min(), abs=1e-12)
