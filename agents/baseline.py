@@ -65,11 +65,16 @@ class BaselineParams:
     method: str = "heuristic"  #: "heuristic" (§IV) or "nlp" (eqs. 10-14)
     assignment: str = "matched"  #: "index", "matched_once" or "matched" (see the module docstring)
     yaw: str = "formation"  #: "formation": psi*_i of eq. 17; "climber": look at the climber from where the UAV is
+    #: m added to dc and da when planning. The paper's formation sits ON its constraints (eqs. 11-12 active),
+    #: so any tracking error is a violation; a buffer trades compactness for margin.
+    buffer: float = 0.0
 
     def __post_init__(self) -> None:
         for name, allowed in (("method", METHODS), ("assignment", ASSIGNMENTS), ("yaw", YAW_MODES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"BaselineParams.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
+        if not (np.isfinite(self.buffer) and self.buffer >= 0):
+            raise ValueError(f"BaselineParams.buffer must be finite and >= 0, got {self.buffer!r}")
 
 
 def last_action_slice(obs_dim: int, include_shs: bool) -> slice:
@@ -186,7 +191,8 @@ class FormationBaseline:
         g = self.config.geometry
         shs = compute_shs(self.env.known_map().wall, c, g.shs_radius)
         self.shs = shs
-        form = plan_formation(shs, self.n, g.dc, g.da, self.params.method, g.margin)
+        b = self.params.buffer
+        form = plan_formation(shs, self.n, g.dc + b, g.da + b, self.params.method, g.margin)
         self.formation = form
         if shs.empty:
             if self.offsets is None:  # nothing planned yet: hold where we are

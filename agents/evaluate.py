@@ -54,15 +54,28 @@ class PolicyRunner:
     offsets: Callable[[], np.ndarray | None]
 
 
-def make_policy(name: str, env: Any) -> PolicyRunner:
-    """The named policy (or a checkpoint at the path `name`) for `env`; UsageError on bad input."""
+def make_policy(name: str, env: Any, options: dict[str, Any] | None = None) -> PolicyRunner:
+    """The named policy (or a checkpoint at the path `name`) for `env`; UsageError on bad input.
+
+    `options` are `agents.baseline.BaselineParams` fields, for the baselines only.
+    """
     names = env.possible_agents
+    options = options or {}
+    if options and name not in ("baseline", "baseline-nlp"):
+        raise UsageError(f"--policy-option applies to the baselines only, not to {name!r}")
     if name in ("baseline", "baseline-nlp"):
+        from dataclasses import fields
+
         from agents.baseline import BaselineParams, FormationBaseline
 
+        known = {f.name for f in fields(BaselineParams)} - {"method"}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise UsageError(f"--policy-option {unknown[0]}: unknown (allowed: {', '.join(sorted(known))})")
         try:
-            base = FormationBaseline(env, BaselineParams(method="nlp" if name == "baseline-nlp" else "heuristic"))
-        except ValueError as exc:
+            params = BaselineParams(method="nlp" if name == "baseline-nlp" else "heuristic", **options)
+            base = FormationBaseline(env, params)
+        except (ValueError, TypeError) as exc:
             raise UsageError(f"--policy {name}: {exc}") from None
         return PolicyRunner(name, base.act, lambda seed: base.reset(), lambda: base.offsets)
     if name == "random":
@@ -197,7 +210,8 @@ def append_csv_atomic(path: Path, rows: np.ndarray, episode: int) -> None:
 def results_document(args: argparse.Namespace, episodes: list[dict]) -> dict:
     summary = summarize([e["metrics"] for e in episodes])
     return {
-        "policy": args.policy, "config": str(args.config), "overrides": list(args.set), "seed": args.seed,
+        "policy": args.policy, "policy_options": list(args.policy_option), "config": str(args.config),
+        "overrides": list(args.set), "seed": args.seed,
         "episodes_requested": args.episodes, "episodes_done": len(episodes),
         "metrics": {k: summary[k]["mean"] for k in METRIC_KEYS},
         "intervals": summary,
@@ -278,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true", help="write the first episode's top view as a GIF")
     p.add_argument("--json", type=Path, default=None, help="also write metrics.json here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
+    p.add_argument("--policy-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a BaselineParams field for the baselines, e.g. buffer=0.5 or assignment=index")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -302,7 +318,14 @@ def prepare(args: argparse.Namespace) -> tuple[Any, PolicyRunner]:
         env = climb_env.parallel_env(str(args.config), **overrides)
     except (ValueError, TypeError, OSError) as exc:
         raise UsageError(f"--config {args.config}: {exc}") from None
-    policy = make_policy(args.policy, env)
+    options = {}
+    for item in args.policy_option:
+        try:
+            key, value = parse_set_option(item)
+        except ValueError as exc:
+            raise UsageError(str(exc).replace("--set", "--policy-option")) from None
+        options[key] = value
+    policy = make_policy(args.policy, env, options)
     for target in [args.out] + ([args.json.parent] if args.json is not None else []):
         try:
             target.mkdir(parents=True, exist_ok=True)

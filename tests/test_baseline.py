@@ -27,6 +27,8 @@ def paper_env(**overrides):
 def test_params_are_checked():
     with pytest.raises(ValueError, match="assignment"):
         BaselineParams(assignment="nearest")
+    with pytest.raises(ValueError, match="buffer"):
+        BaselineParams(buffer=-0.5)
     with pytest.raises(ValueError, match="velocity"):
         FormationBaseline(paper_env(action_type="velocity"))
 
@@ -153,3 +155,16 @@ def test_rotor_level_variant_tracks_the_formation():
     err = np.linalg.norm(env.core.state[:, :2] - (km.climber + pol.offsets[:, :2]), axis=1)
     assert err.max() < 0.5
     assert np.abs(env.core.state[:, 2] - km.climber_height).max() < 0.2
+
+
+def test_buffer_widens_the_formation_by_the_margin():
+    env = paper_env()
+    obs, _ = env.reset(seed=0)
+    plain, padded = FormationBaseline(env), FormationBaseline(env, BaselineParams(buffer=0.5))
+    plain.act(obs)
+    padded.act(obs)
+    r = np.linalg.norm(padded.offsets[:, :2], axis=1)
+    assert r.min() >= env.config.geometry.dc + 0.5 - 1e-9
+    d = np.linalg.norm(padded.offsets[:, None, :2] - padded.offsets[None, :, :2], axis=-1)
+    assert d[np.triu_indices(5, 1)].min() >= env.config.geometry.da + 0.5 - 1e-6
+    assert np.linalg.norm(plain.offsets[:, :2], axis=1).sum() < r.sum()

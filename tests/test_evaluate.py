@@ -52,6 +52,8 @@ def test_random_policy_has_no_tracking_error(tmp_path):
         (["--policy", "baseline", "--set", "geometry.dc=-1"], "geometry.dc"),
         (["--policy", "baseline", "--set", "nonsense"], "key=value"),
         (["--policy", "baseline", "--episodes", "0"], "--episodes"),
+        (["--policy", "baseline", "--policy-option", "speed=2"], "speed"),
+        (["--policy", "random", "--policy-option", "buffer=1"], "random"),
     ],
 )
 def test_bad_input_is_one_line_before_any_episode(tmp_path, capsys, args, culprit):
