@@ -98,6 +98,13 @@ class ClimbCore:
         #: Named slices of the observation vector (the table in `env.py`).
         self.obs_slices = observation_slices(config)
         self.obs_dim = self.obs_slices["shs"].stop
+        # Query index arrays for the all-environments case, made once (step is called far more than reset).
+        R_uav, R_cl = len(self._uav_ray_dirs), len(self._climber_ray_dirs)
+        self._uav_slots = np.repeat(self._env_index, N)
+        self._uav_ray_slots = np.repeat(self._env_index, N * R_uav)
+        self._uav_ray_dirs_all = np.tile(self._uav_ray_dirs, (B * N, 1))
+        self._climber_ray_slots = np.repeat(self._env_index, R_cl)
+        self._climber_ray_dirs_all = np.tile(self._climber_ray_dirs, (B, 1))
         self.state_dim = self._state_size()
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
@@ -255,15 +262,22 @@ class ClimbCore:
         yaw = bearing(xy, c) + a[:, 3] * np.deg2rad(act.max_yaw_offset_deg)
         z_c = cfg.geometry.climber_height
         if self.level == control.LEVEL_POSITION:
-            target = np.c_[c + act.waypoint_range * a[:, :2], z_c + act.altitude_range * a[:, 2]]
-            feed_forward = np.c_[np.repeat(v_next, N, axis=0), np.zeros(len(a))]
-            return np.c_[target, feed_forward, yaw]
+            cmd = np.zeros((len(a), 7))  # target xyz, feed-forward velocity xyz, yaw
+            cmd[:, 0:2] = c + act.waypoint_range * a[:, :2]
+            cmd[:, 2] = z_c + act.altitude_range * a[:, 2]
+            cmd[:, 3:5] = np.repeat(v_next, N, axis=0)
+            cmd[:, 6] = yaw
+            return cmd
+        cmd = np.empty((len(a), 4))
+        cmd[:, 3] = yaw
         if self.level == control.LEVEL_VELOCITY:
-            return np.c_[act.max_speed * a[:, :3], yaw]
+            cmd[:, :3] = act.max_speed * a[:, :3]
+            return cmd
         if self.level == control.LEVEL_ATTITUDE:
             tilt = np.deg2rad(act.max_tilt_deg)
-            thrust = self.params.mass * self.params.g * (1.0 + act.thrust_range * a[:, 0])
-            return np.c_[thrust, tilt * a[:, 1], tilt * a[:, 2], yaw]
+            cmd[:, 0] = self.params.mass * self.params.g * (1.0 + act.thrust_range * a[:, 0])
+            cmd[:, 1:3] = tilt * a[:, 1:3]
+            return cmd
         return 0.5 * (a + 1.0) * self.params.w_max
 
     # ------------------------------------------------------------ measurement
@@ -284,8 +298,10 @@ class ClimbCore:
         pos = self.state[:, dynamics.POS].reshape(B, N, 3)
         xy = pos[..., :2]
         eye = self.climber_eye()
-        eye3 = np.c_[eye, np.full(B, cfg.geometry.climber_height)]
-        slots = np.repeat(self._env_index, N)
+        eye3 = np.empty((B, 3))
+        eye3[:, :2] = eye
+        eye3[:, 2] = cfg.geometry.climber_height
+        slots = self._uav_slots
         flat_xy = xy.reshape(B * N, 2)
         eye_rep = np.repeat(eye, N, axis=0)
         occluded = segment_blocked(self.bank, slots, eye_rep, flat_xy).reshape(B, N)
@@ -322,7 +338,9 @@ class ClimbCore:
         t = self.step_count[idx]
         c, vc = self.climber_xy[idx, t], self.climber_velocity[idx, t]
         eye = self.climber_eye()[idx]
-        c3 = np.c_[c, np.full(B, cfg.geometry.climber_height)]
+        c3 = np.empty((B, 3))
+        c3[:, :2] = c
+        c3[:, 2] = cfg.geometry.climber_height
         yaw = euler[..., 2]
         look_error = bearing(pos[..., :2], eye[:, None, :]) - yaw
         parts = [
@@ -352,7 +370,7 @@ class ClimbCore:
         vel = self.state[:, dynamics.VEL].reshape(B, N, 3)
         euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
         c, vc = self.climber_now()
-        c3 = np.c_[c, np.full(B, cfg.geometry.climber_height)]
+        c3 = np.column_stack([c, np.full(B, cfg.geometry.climber_height)])
         per_uav = np.concatenate(
             [(pos - c3[:, None, :]) / cfg.geometry.shs_radius, vel / cfg.action.max_speed,
              euler[..., :2], np.sin(euler[..., 2:]), np.cos(euler[..., 2:])],
@@ -368,8 +386,10 @@ class ClimbCore:
             return np.zeros((B, N, 0))
         reach = self.config.sensors.ray_range
         origins = np.repeat(xy.reshape(B * N, 2), R, axis=0)
-        dirs = np.tile(self._uav_ray_dirs, (B * N, 1))
-        slots = np.repeat(idx, N * R)
+        if idx is self._env_index:  # all environments, in order: the cached index arrays
+            dirs, slots = self._uav_ray_dirs_all, self._uav_ray_slots
+        else:
+            dirs, slots = np.tile(self._uav_ray_dirs, (B * N, 1)), np.repeat(idx, N * R)
         return (ray_cast(self.bank, slots, origins, dirs, reach) / reach).reshape(B, N, R)
 
     def _climber_ranges(self, idx: np.ndarray, eye: np.ndarray) -> np.ndarray:
@@ -379,8 +399,10 @@ class ClimbCore:
             return np.zeros((B, 0))
         reach = self.config.sensors.ray_range
         origins = np.repeat(eye, R, axis=0)
-        dirs = np.tile(self._climber_ray_dirs, (B, 1))
-        slots = np.repeat(idx, R)
+        if idx is self._env_index:  # all environments, in order: the cached index arrays
+            dirs, slots = self._climber_ray_dirs_all, self._climber_ray_slots
+        else:
+            dirs, slots = np.tile(self._climber_ray_dirs, (B, 1)), np.repeat(idx, R)
         return (ray_cast(self.bank, slots, origins, dirs, reach) / reach).reshape(B, R)
 
     def _shs_features(self, idx: np.ndarray) -> np.ndarray:

@@ -1,0 +1,130 @@
+"""Environment throughput, side by side with PettingZoo's MPE and VMAS in one run.
+
+1. env-steps/s of the ParallelEnv (paper scenario, random actions from the
+   action spaces, resets when an episode ends) and of MPE's `simple_spread`
+   with N = 5 (package `mpe2`) under the same loop. Target: >= 3x MPE.
+2. agent-steps/s of the batched `ClimbCore` at B = 256 and 1,024 (random
+   actions, ended environments reset in place) and of VMAS's `navigation`
+   with 5 agents at the same B on CPU. Target: >= VMAS at B = 1,024.
+
+mpe2 and vmas are benchmark-only extras (`pip install mpe2 vmas`).
+Run: `.venv/bin/python benchmarks/env.py [--repeats 5] [--quick]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
+
+
+def median_rate(run: Callable[[], int], repeats: int) -> float:
+    """Median over `repeats` of (units done by `run`) / seconds."""
+    rates = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        units = run()
+        rates.append(units / (time.perf_counter() - t))
+    return statistics.median(rates)
+
+
+def parallel_loop(env, steps: int) -> Callable[[], int]:
+    """The same loop for any ParallelEnv: sample every live agent's action, reset on episode end."""
+    spaces = {a: env.action_space(a) for a in env.possible_agents}
+
+    def run() -> int:
+        for _ in range(steps):
+            if not env.agents:
+                env.reset()
+            env.step({a: spaces[a].sample() for a in env.agents})
+        return steps
+
+    env.reset(seed=0)
+    run()  # warm-up: JIT compilation, caches
+    return run
+
+
+def climb_parallel(steps: int) -> Callable[[], int]:
+    import climb_env
+
+    return parallel_loop(climb_env.parallel_env(CONFIG), steps)
+
+
+def mpe_parallel(steps: int) -> Callable[[], int]:
+    from mpe2 import simple_spread_v3
+
+    return parallel_loop(simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=25), steps)
+
+
+def climb_batched(B: int, steps: int) -> Callable[[], int]:
+    from climb_env.config import load_config
+    from climb_env.core import ClimbCore
+
+    core = ClimbCore(load_config(CONFIG, wall_pool_size=64), num_envs=B)
+    core.reset(np.arange(B), list(range(B)))
+    rng = np.random.default_rng(0)
+    shape = (B, core.n_agents, 4)
+
+    def run() -> int:
+        for _ in range(steps):
+            ended = np.flatnonzero(core.needs_reset)
+            if len(ended):
+                core.reset(ended, [None] * len(ended))
+            core.step(rng.uniform(-1.0, 1.0, shape))
+        return steps * B * core.n_agents
+
+    run()
+    return run
+
+
+def vmas_batched(B: int, steps: int) -> Callable[[], int]:
+    import torch
+    import vmas
+
+    env = vmas.make_env("navigation", num_envs=B, device="cpu", continuous_actions=True, n_agents=5, seed=0)
+    env.reset()
+
+    def run() -> int:
+        for _ in range(steps):
+            env.step([env.get_random_action(a) for a in env.agents])
+        return steps * B * len(env.agents)
+
+    with torch.no_grad():
+        run()
+    return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="fewer steps per repeat")
+    args = parser.parse_args()
+    k = 4 if args.quick else 1
+    import torch
+
+    print(f"threads: torch {torch.get_num_threads()}, numba {__import__('numba').get_num_threads()}")
+    print("\n== single environment, ParallelEnv API, random actions (env-steps/s, median) ==")
+    ours = median_rate(climb_parallel(1000 // k), args.repeats)
+    mpe = median_rate(mpe_parallel(1000 // k), args.repeats)
+    print(f"climb-formation paper  {ours:10.0f}")
+    print(f"MPE simple_spread N=5  {mpe:10.0f}")
+    print(f"ratio                  {ours / mpe:10.2f}   (target >= 3)")
+
+    print("\n== batched, CPU, random actions (agent-steps/s, median) ==")
+    print(f"{'B':>6} {'ClimbCore':>12} {'VMAS nav':>12} {'ratio':>7}")
+    with torch.no_grad():
+        for B in (256, 1024):
+            steps = max(40 // k, 5)
+            core = median_rate(climb_batched(B, steps), args.repeats)
+            vm = median_rate(vmas_batched(B, steps), args.repeats)
+            print(f"{B:>6} {core:12.0f} {vm:12.0f} {core / vm:7.2f}" + ("   (target >= 1)" if B == 1024 else ""))
+
+
+if __name__ == "__main__":
+    main()
