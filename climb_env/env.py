@@ -24,7 +24,9 @@ the climber, `psi* = bearing + a[3] * max_yaw_offset` (a[3] = 0 looks at it).
 The waypoint is tracked with the climber's velocity as feed-forward.
 
 ### Observation space
-A flat float32 `Box` per UAV, world frame, relative to the climber c:
+A flat float32 `Box` per UAV, world frame, relative to the climber c; the
+rows are `climb_env.core.observation_slices(config)` (also `core.obs_slices`),
+in order:
 
 | slice                 | size     | what                                                     |
 |-----------------------|----------|----------------------------------------------------------|
@@ -60,7 +62,8 @@ squared action change).
 A UAV is terminated when it touches the rock (closer than its radius plus the
 contact margin, or crossing the wall between two steps), is lost (farther than
 `lost_distance` from the climber or `altitude_band` off its height) or flips
-(roll or pitch beyond 75 degrees). The episode ends for every UAV when one
+(roll or pitch beyond 75 degrees, or a state that diverged within the step:
+it keeps its last finite state). The episode ends for every UAV when one
 is terminated (the others are truncated) or at the time limit (all
 truncated). `step` after the end raises.
 
