@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench figures clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,14 +16,22 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# The main job: the paper's baseline (SHS + formation + cascade) evaluated on the paper's scenario.
 demo: $(STAMP)
-	$(PY) scripts/geometry_demo.py --out demo_out
+	$(VENV)/bin/climb-eval --policy baseline --config configs/paper.yaml --episodes 3 --seed 0 --out demo_out
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2
 
 bench: $(STAMP)
 	$(PY) benchmarks/geometry.py
+	$(PY) benchmarks/dynamics.py
+	$(PY) benchmarks/env.py
+
+figures: $(STAMP)
+	$(PY) scripts/geometry_demo.py --out docs/figures
+	$(PY) scripts/appendix_fig14.py --out docs/figures/appendix_fig14.png
+	$(PY) scripts/paper_figures.py --out docs/figures
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache .hypothesis
