@@ -30,8 +30,10 @@ Choices the paper leaves open (measured in the report of issue 5):
   formation needs"): the distances are clipped to l. The SHS is the only region
   certified free of rock; outside it a UAV may meet the wall (terminal), while
   a clipped formation only gives up some of the da spacing in narrow places.
-- an empty SHS (no free sector): the last formation's offsets are held; before
-  any formation exists, each UAV holds its offset from the climber.
+- an empty SHS (no free sector): the last set points are held fixed in the
+  world (holding them relative to the moving climber drags them into the rock
+  that closed the sector); before any formation exists, each UAV holds its
+  position.
 """
 
 from __future__ import annotations
@@ -151,6 +153,8 @@ class FormationBaseline:
         self.shs: SHS | None = None
         self.formation = None
         self._integral = np.zeros((self.n, 3))
+        self._held: np.ndarray | None = None  #: world set points held while the SHS is empty
+        self._planned_at = np.zeros(2)  #: the climber position of the last formation
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions for every live agent from their observations (eqs. 1-17, then 25-34 at the rotor level)."""
@@ -195,10 +199,15 @@ class FormationBaseline:
         form = plan_formation(shs, self.n, g.dc + b, g.da + b, self.params.method, g.margin)
         self.formation = form
         if shs.empty:
-            if self.offsets is None:  # nothing planned yet: hold where we are
-                self.offsets = np.c_[rel_xy, np.zeros(self.n)]
-                self.yaw_set_points = bearing(rel_xy, np.zeros(2))
+            # Hold the last set points fixed in the world (not relative to the moving climber, which
+            # would drag them into the rock that closes the sector); before any plan, hold position.
+            if self._held is None:
+                self._held = c + rel_xy if self.offsets is None else self._planned_at + self.offsets[:, :2]
+            self.offsets = np.c_[self._held - c, np.zeros(self.n)]
+            self.yaw_set_points = bearing(self._held, c)
             return
+        self._held = None
+        self._planned_at = c
         slots, yaws = form.positions, form.yaws
         if not form.feasible:
             slots, yaws = formation_positions(shs, np.minimum(form.distances, shs.radius))

@@ -121,12 +121,12 @@ def test_infeasible_formation_is_clipped_to_the_radius(monkeypatch):
     np.testing.assert_allclose(np.sort(r), np.sort(np.minimum(pol.formation.distances, 20.0)))
 
 
-def test_empty_shs_holds_the_last_offsets(monkeypatch):
+def test_empty_shs_holds_the_last_set_points_in_the_world(monkeypatch):
     env = paper_env()
     obs, _ = env.reset(seed=0)
     pol = FormationBaseline(env)
     pol.act(obs)
-    before = pol.offsets.copy()
+    held = env.known_map().climber + pol.offsets[:, :2]
     real = bl.compute_shs
 
     def empty(wall, c, radius):
@@ -134,13 +134,15 @@ def test_empty_shs_holds_the_last_offsets(monkeypatch):
         return type(s)(s.climber, s.radius, 0.0, s.a0, s.a_end, s.v_r, s.v_l, True)
 
     monkeypatch.setattr(bl, "compute_shs", empty)
-    act = pol.act(obs)
-    np.testing.assert_array_equal(pol.offsets, before)
-    assert all(np.isfinite(a).all() for a in act.values())
-    # Before any formation exists, each UAV holds its own offset from the climber.
-    pol.reset()
+    for _ in range(10):  # the climber moves on; the set points stay put
+        obs, *_ = env.step(pol.act(obs))
     pol.act(obs)
     km = env.known_map()
+    np.testing.assert_allclose(km.climber + pol.offsets[:, :2], held, atol=1e-9)
+    np.testing.assert_allclose(pol.yaw_set_points, bearing(held, km.climber))
+    # Before any formation exists, each UAV holds its position.
+    pol.reset()
+    pol.act(obs)
     np.testing.assert_allclose(pol.offsets[:, :2], env.core.state[:, :2] - km.climber, atol=1e-4)
 
 
