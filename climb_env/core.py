@@ -304,14 +304,21 @@ class ClimbCore:
         slots = self._uav_slots
         flat_xy = xy.reshape(B * N, 2)
         eye_rep = np.repeat(eye, N, axis=0)
-        occluded = segment_blocked(self.bank, slots, eye_rep, flat_xy).reshape(B, N)
+        if prev_xy is None:
+            occluded = segment_blocked(self.bank, slots, eye_rep, flat_xy).reshape(B, N)
+            crossed = np.zeros((B, N), dtype=bool)
+        else:
+            # One query batch for both: the sight lines, and the paths flown during the step (tunnelling).
+            blocked = segment_blocked(
+                self.bank, np.concatenate([slots, slots]), np.concatenate([eye_rep, prev_xy]),
+                np.concatenate([flat_xy, flat_xy]),
+            ).reshape(2, B, N)
+            occluded, crossed = blocked[0], blocked[1]
         yaw = self.state[:, dynamics.EULER][:, 2].reshape(B, N)
         off_axis = np.abs(wrap_angle(bearing(xy, eye[:, None, :]) - yaw))
         in_fov = off_axis <= 0.5 * np.deg2rad(cfg.camera.fov_deg)
         clearance = signed_distance(self.bank, slots, flat_xy, cfg.sensors.ray_range).reshape(B, N)
-        contact = clearance < cfg.safety.uav_radius + cfg.safety.contact_margin
-        if prev_xy is not None:
-            contact |= segment_blocked(self.bank, slots, prev_xy, flat_xy).reshape(B, N)
+        contact = (clearance < cfg.safety.uav_radius + cfg.safety.contact_margin) | crossed
         rel = pos - eye3[:, None, :]
         distance = np.sqrt(np.einsum("bnk,bnk->bn", rel, rel))
         planar = np.hypot(rel[..., 0], rel[..., 1])
@@ -343,24 +350,23 @@ class ClimbCore:
         c3[:, 2] = cfg.geometry.climber_height
         yaw = euler[..., 2]
         look_error = bearing(pos[..., :2], eye[:, None, :]) - yaw
-        parts = [
-            (pos - c3[:, None, :]) / l,
-            vel / cfg.action.max_speed,
-            euler[..., :2],
-            np.sin(yaw)[..., None],
-            np.cos(yaw)[..., None],
-            rates / np.pi,
-            np.sin(look_error)[..., None],
-            np.cos(look_error)[..., None],
-            np.broadcast_to((vc / cfg.action.max_speed)[:, None, :], (B, N, 2)),
-            ((pos[:, self._others, :] - pos[:, :, None, :]) / l).reshape(B, N, 3 * (N - 1)),
-            self._uav_ranges(idx, pos[..., :2]),
-            np.broadcast_to(self._climber_ranges(idx, eye)[:, None, :], (B, N, len(self._climber_ray_dirs))),
-            self.last_action[idx],
-        ]
+        sl = self.obs_slices
+        out = np.empty((B, N, self.obs_dim), dtype=np.float32)
+        out[..., sl["relative_position"]] = (pos - c3[:, None, :]) / l
+        out[..., sl["velocity"]] = vel / cfg.action.max_speed
+        out[..., sl["roll_pitch"]] = euler[..., :2]
+        out[..., sl["sin_cos_yaw"]] = np.stack([np.sin(yaw), np.cos(yaw)], axis=-1)
+        out[..., sl["body_rates"]] = rates / np.pi
+        out[..., sl["sin_cos_look_error"]] = np.stack([np.sin(look_error), np.cos(look_error)], axis=-1)
+        out[..., sl["climber_velocity"]] = (vc / cfg.action.max_speed)[:, None, :]
+        out[..., sl["other_uavs"]] = ((pos[:, self._others, :] - pos[:, :, None, :]) / l).reshape(B, N, 3 * (N - 1))
+        uav_ranges, climber_ranges = self._ranges(idx, pos[..., :2], eye)
+        out[..., sl["uav_ranges"]] = uav_ranges
+        out[..., sl["climber_ranges"]] = climber_ranges[:, None, :]
+        out[..., sl["last_action"]] = self.last_action[idx]
         if cfg.observation.include_shs:
-            parts.append(np.broadcast_to(self._shs_features(idx)[:, None, :], (B, N, 5)))
-        return np.concatenate(parts, axis=-1).astype(np.float32)
+            out[..., sl["shs"]] = self._shs_features(idx)[:, None, :]
+        return out
 
     def global_state(self) -> np.ndarray:
         """(B, state_dim) float32 for centralised critics: the climber, every UAV, the free space."""
@@ -376,34 +382,33 @@ class ClimbCore:
              euler[..., :2], np.sin(euler[..., 2:]), np.cos(euler[..., 2:])],
             axis=-1,
         ).reshape(B, N * 10)
-        ranges = self._climber_ranges(self._env_index, self.climber_eye())
+        ranges = self._ranges(self._env_index, None, self.climber_eye())[1]
         return np.concatenate([vc / cfg.action.max_speed, per_uav, ranges], axis=-1).astype(np.float32)
 
-    def _uav_ranges(self, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        B, N = xy.shape[:2]
-        R = len(self._uav_ray_dirs)
-        if R == 0:
-            return np.zeros((B, N, 0))
+    def _ranges(self, idx: np.ndarray, xy: np.ndarray | None, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Range readings / ray_range, in one ray-cast batch: (B, N, uav_rays) from the UAVs at xy
+        (None: skipped), (B, climber_rays) from the climber's eye."""
+        B, N = len(idx), self.n_agents
+        R_u = len(self._uav_ray_dirs) if xy is not None else 0
+        R_c = len(self._climber_ray_dirs)
         reach = self.config.sensors.ray_range
-        origins = np.repeat(xy.reshape(B * N, 2), R, axis=0)
         if idx is self._env_index:  # all environments, in order: the cached index arrays
-            dirs, slots = self._uav_ray_dirs_all, self._uav_ray_slots
+            u_dirs, u_slots = self._uav_ray_dirs_all, self._uav_ray_slots
+            c_dirs, c_slots = self._climber_ray_dirs_all, self._climber_ray_slots
         else:
-            dirs, slots = np.tile(self._uav_ray_dirs, (B * N, 1)), np.repeat(idx, N * R)
-        return (ray_cast(self.bank, slots, origins, dirs, reach) / reach).reshape(B, N, R)
-
-    def _climber_ranges(self, idx: np.ndarray, eye: np.ndarray) -> np.ndarray:
-        B = len(idx)
-        R = len(self._climber_ray_dirs)
-        if R == 0:
-            return np.zeros((B, 0))
-        reach = self.config.sensors.ray_range
-        origins = np.repeat(eye, R, axis=0)
-        if idx is self._env_index:  # all environments, in order: the cached index arrays
-            dirs, slots = self._climber_ray_dirs_all, self._climber_ray_slots
+            u_dirs, u_slots = np.tile(self._uav_ray_dirs, (B * N, 1)), np.repeat(idx, N * R_u)
+            c_dirs, c_slots = np.tile(self._climber_ray_dirs, (B, 1)), np.repeat(idx, R_c)
+        if R_u == 0:
+            u_dirs, u_slots = u_dirs[:0], u_slots[:0]
+            origins = np.repeat(eye, R_c, axis=0)
         else:
-            dirs, slots = np.tile(self._climber_ray_dirs, (B, 1)), np.repeat(idx, R)
-        return (ray_cast(self.bank, slots, origins, dirs, reach) / reach).reshape(B, R)
+            origins = np.concatenate([np.repeat(xy.reshape(B * N, 2), R_u, axis=0), np.repeat(eye, R_c, axis=0)])
+        if len(origins) == 0:
+            return np.zeros((B, N, 0)), np.zeros((B, 0))
+        hits = ray_cast(self.bank, np.concatenate([u_slots, c_slots]), origins,
+                        np.concatenate([u_dirs, c_dirs]), reach) / reach
+        split = B * N * R_u
+        return hits[:split].reshape(B, N, R_u), hits[split:].reshape(B, R_c)
 
     def _shs_features(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), 5): alpha / 2 pi, (a0 - c) / l, (a_end - c) / l. Computes the SHS, so only on request."""
