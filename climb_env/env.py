@@ -155,29 +155,27 @@ class ClimbParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action for {missing[0]}")
-        stacked = np.zeros((self.config.n_agents, ACTION_DIM))
-        for i, name in enumerate(self.possible_agents):
-            act = np.asarray(actions[name], dtype=np.float64)
-            if act.shape != (ACTION_DIM,):
-                raise ValueError(f"action of {name} must have shape ({ACTION_DIM},), got {act.shape}")
-            stacked[i] = act
+        rows = [actions[name] for name in self.possible_agents]
+        for name, act in zip(self.possible_agents, rows):
+            if np.shape(act) != (ACTION_DIM,):
+                raise ValueError(f"action of {name} must have shape ({ACTION_DIM},), got {np.shape(act)}")
+        stacked = np.array(rows, dtype=np.float64)
         validate_actions(stacked, self.possible_agents)
         result = self.core.step(stacked[None])
         obs = self._per_agent(result.observations[0])
-        rewards = {a: float(r) for a, r in zip(self.agents, result.rewards[0])}
-        terminations = {a: bool(t) for a, t in zip(self.agents, result.terminated[0])}
-        truncations = {a: bool(t) for a, t in zip(self.agents, result.truncated[0])}
+        names = self.agents
+        # Plain Python values, converted once per array (tolist) rather than per element.
+        rewards = dict(zip(names, result.rewards[0].tolist()))
+        terminations = dict(zip(names, result.terminated[0].tolist()))
+        truncations = dict(zip(names, result.truncated[0].tolist()))
         q = result.quantities
+        terms = [dict(zip(REWARD_TERMS, row)) for row in np.stack([result.terms[k][0] for k in REWARD_TERMS], 1).tolist()]
+        measured = zip(q.occluded[0].tolist(), q.in_fov[0].tolist(), q.distance_to_climber[0].tolist(),
+                       q.nearest_uav[0].tolist(), q.wall_clearance[0].tolist())
         infos = {
-            a: {
-                "terms": {k: float(result.terms[k][0, i]) for k in REWARD_TERMS},
-                "occluded": bool(q.occluded[0, i]),
-                "in_fov": bool(q.in_fov[0, i]),
-                "distance_to_climber": float(q.distance_to_climber[0, i]),
-                "nearest_uav": float(q.nearest_uav[0, i]),
-                "wall_clearance": float(q.wall_clearance[0, i]),
-            }
-            for i, a in enumerate(self.agents)
+            a: {"terms": t, "occluded": occ, "in_fov": fov, "distance_to_climber": d, "nearest_uav": near,
+                "wall_clearance": clear}
+            for a, t, (occ, fov, d, near, clear) in zip(names, terms, measured)
         }
         if self.core.needs_reset[0]:
             self.agents = []
