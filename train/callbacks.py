@@ -127,11 +127,18 @@ class EvalCallback(PeriodicCallback):
         for name, value in metrics.items():
             self.logger.record(f"eval/{name}", value)
         self.logger.dump(timesteps)
+        header = ["timesteps", *metrics]
+        if self.metrics_path.exists():
+            with open(self.metrics_path, newline="") as f:
+                old = next(csv.reader(f), None)
+            if old != header:
+                # A resumed run whose metrics changed: keep the old rows under their own header.
+                self.metrics_path.replace(self.metrics_path.with_suffix(f".before_{timesteps}.csv"))
         new = not self.metrics_path.exists()
         with open(self.metrics_path, "a", newline="") as f:
             writer = csv.writer(f)
             if new:
-                writer.writerow(["timesteps", *metrics])
+                writer.writerow(header)
             writer.writerow([timesteps, *metrics.values()])
 
 

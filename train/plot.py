@@ -1,6 +1,6 @@
 """The training curve of a run: episode return (curve.csv) and held-out metrics (eval.csv).
 
-    python -m train.plot RUN_DIR OUT.png
+    python -m train.plot RUN_DIR OUT.png [STEPS=LABEL ...]   (vertical marks, e.g. a resume with new weights)
 """
 
 from __future__ import annotations
@@ -21,8 +21,11 @@ def _read(path: Path) -> dict[str, list[float]]:
     return {k: [float(r[k]) for r in rows] for k in (rows[0] if rows else {})}
 
 
-def plot_run(run_dir: str | Path, out: str | Path) -> None:
-    """Plot the per-UAV episode return during training and the held-out evaluation metrics."""
+def plot_run(run_dir: str | Path, out: str | Path, marks: dict[int, str] | None = None) -> None:
+    """Plot the per-UAV episode return during training and the held-out evaluation metrics.
+
+    `marks` draws a labelled vertical line at those agent-steps on every panel.
+    """
     run_dir = Path(run_dir)
     curve = _read(run_dir / "curve.csv")
     eval_file = run_dir / "eval.csv"
@@ -47,10 +50,14 @@ def plot_run(run_dir: str | Path, out: str | Path) -> None:
         ax.set_title("held-out walls (deterministic policy)")
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
+    for ax in axes.ravel():
+        for steps, label in (marks or {}).items():
+            ax.axvline(steps / 1e6, color="gray", ls="--", lw=1)
+            ax.text(steps / 1e6, ax.get_ylim()[1], f" {label}", va="top", fontsize=7, color="gray")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     plt.close(fig)
 
 
 if __name__ == "__main__":
-    plot_run(sys.argv[1], sys.argv[2])
+    plot_run(sys.argv[1], sys.argv[2], {int(k): v for k, v in (m.split("=", 1) for m in sys.argv[3:])})
