@@ -49,12 +49,6 @@ from climb_env.env import ClimbParallelEnv
 from climb_env.scenario import bearing, wrap_angle
 from climb_env.shs import SHS, compute_shs
 
-# Named slices of the observation vector (the env's observation table).
-OBS_REL_POS = slice(0, 3)  #: (p - c) / l
-OBS_VEL = slice(3, 6)  #: v / max_speed
-OBS_ROLL_PITCH = slice(6, 8)  #: rad
-OBS_SIN_YAW, OBS_COS_YAW = 8, 9
-OBS_RATES = slice(10, 13)  #: body rates / pi
 ASSIGNMENTS = ("index", "matched_once", "matched")
 METHODS = ("heuristic", "nlp")
 YAW_MODES = ("formation", "climber")
@@ -79,15 +73,9 @@ class BaselineParams:
             raise ValueError(f"BaselineParams.buffer must be finite and >= 0, got {self.buffer!r}")
 
 
-def last_action_slice(obs_dim: int, include_shs: bool) -> slice:
-    """Where the last action sits in the observation (before the optional SHS block)."""
-    end = obs_dim - (5 if include_shs else 0)
-    return slice(end - 4, end)
-
-
 def reconstruct_state(
     obs: np.ndarray, climber_xyz: np.ndarray, shs_radius: float, max_speed: float,
-    w_max: float, last_action: slice, rotor_level: bool,
+    w_max: float, slices: dict[str, slice], rotor_level: bool,
 ) -> np.ndarray:
     """(N, 16) quadrotor states (`climb_env.dynamics` layout) from (N, obs_dim) observations.
 
@@ -96,18 +84,20 @@ def reconstruct_state(
     the known map. Rotor speeds are not observed: at the rotor level the last
     action's commanded speeds stand in for them (they differ by the motor lag);
     otherwise the hover value is irrelevant and set to 0. They enter the
-    controller only through the small gyroscopic term (eq. 20).
+    controller only through the small gyroscopic term (eq. 20). `slices` are
+    the observation's rows, `climb_env.core.observation_slices(config)`.
     """
     o = np.asarray(obs, dtype=np.float64)
     state = np.zeros((o.shape[0], dynamics.STATE_DIM))
-    state[:, dynamics.POS] = climber_xyz + o[:, OBS_REL_POS] * shs_radius
-    state[:, dynamics.VEL] = o[:, OBS_VEL] * max_speed
+    state[:, dynamics.POS] = climber_xyz + o[:, slices["relative_position"]] * shs_radius
+    state[:, dynamics.VEL] = o[:, slices["velocity"]] * max_speed
     euler = state[:, dynamics.EULER]
-    euler[:, :2] = o[:, OBS_ROLL_PITCH]
-    euler[:, 2] = np.arctan2(o[:, OBS_SIN_YAW], o[:, OBS_COS_YAW])
-    state[:, dynamics.RATES] = o[:, OBS_RATES] * np.pi
+    euler[:, :2] = o[:, slices["roll_pitch"]]
+    sin_yaw, cos_yaw = o[:, slices["sin_cos_yaw"]].T
+    euler[:, 2] = np.arctan2(sin_yaw, cos_yaw)
+    state[:, dynamics.RATES] = o[:, slices["body_rates"]] * np.pi
     if rotor_level:
-        state[:, dynamics.ROTORS] = 0.5 * (o[:, last_action] + 1.0) * w_max
+        state[:, dynamics.ROTORS] = 0.5 * (o[:, slices["last_action"]] + 1.0) * w_max
     return state
 
 
@@ -142,7 +132,7 @@ class FormationBaseline:
         self.n = cfg.n_agents
         self.rotor_level = cfg.action_type == "rotor"
         self.quad = dynamics.load_quadrotor_params(cfg.quadrotor)
-        self._last_action = last_action_slice(env.core.obs_dim, cfg.observation.include_shs)
+        self.obs_slices = env.core.obs_slices
         self.reset()
 
     def reset(self) -> None:
@@ -173,7 +163,7 @@ class FormationBaseline:
         c_next = c + km.climber_velocity * dt
         c3 = np.r_[c, km.climber_height]
         state = reconstruct_state(
-            obs, c3, g.shs_radius, act.max_speed, self.quad.w_max, self._last_action, self.rotor_level
+            obs, c3, g.shs_radius, act.max_speed, self.quad.w_max, self.obs_slices, self.rotor_level
         )
         xy = state[:, 0:2]
         self._plan(c, xy - c)

@@ -53,7 +53,7 @@ def test_state_reconstruction_matches_the_simulator():
     stacked = np.stack([obs[a] for a in env.possible_agents])
     cfg = env.config
     est = reconstruct_state(stacked, np.r_[km.climber, km.climber_height], cfg.geometry.shs_radius,
-                            cfg.action.max_speed, pol.quad.w_max, pol._last_action, rotor_level=False)
+                            cfg.action.max_speed, pol.quad.w_max, pol.obs_slices, rotor_level=False)
     true = env.core.state
     np.testing.assert_allclose(est[:, :12], true[:, :12], atol=2e-5 * cfg.geometry.shs_radius)
 
