@@ -13,10 +13,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from climb_env import control, dynamics
+from climb_env import control, dynamics, step_kernels
 from climb_env.climber import climber_trajectory
 from climb_env.config import EnvConfig
 from climb_env.scenario import (
+    REWARD_TERMS,
     StepQuantities,
     angular_gaps,
     bearing,
@@ -98,6 +99,8 @@ class ClimbCore:
         #: Named slices of the observation vector (the table in `env.py`).
         self.obs_slices = observation_slices(config)
         self.obs_dim = self.obs_slices["shs"].stop
+        self._obs_start = np.array([self.obs_slices[name].start for name in step_kernels.OBS_ORDER], dtype=np.int64)
+        self._constants = step_kernels.pack_constants(config, MAX_TILT, CLIMBER_STANDOFF)
         # Query index arrays for the all-environments case, made once (step is called far more than reset).
         R_uav, R_cl = len(self._uav_ray_dirs), len(self._climber_ray_dirs)
         self._uav_slots = np.repeat(self._env_index, N)
@@ -240,6 +243,33 @@ class ClimbCore:
         self.last_action = a
         self.step_count = t_next
 
+        # measure(), reward_terms(), total_reward() and observe() fused into one kernel call.
+        obs, f, flags, term_rows, rewards = step_kernels.post_step(
+            self.bank._arrays(), self.state, prev_xy, diverged.reshape(-1), self.climber_xy, self.climber_normal,
+            self.climber_velocity, self.step_count, self.last_action, action_change, self._others,
+            self._uav_ray_dirs, self._climber_ray_dirs, self._obs_start, self._constants, self.obs_dim,
+        )
+        if self.config.observation.include_shs:
+            obs[..., self.obs_slices["shs"]] = self._shs_features(self._env_index)[:, None, :]
+        q = StepQuantities(
+            f[step_kernels.F_DISTANCE], flags[step_kernels.B_OCCLUDED], flags[step_kernels.B_IN_FOV],
+            f[step_kernels.F_NEAREST], f[step_kernels.F_CLEARANCE], flags[step_kernels.B_CONTACT],
+            flags[step_kernels.B_LOST], f[step_kernels.F_GAP],
+        )
+        terms = dict(zip(REWARD_TERMS, term_rows))
+        terminated = flags[step_kernels.B_TERMINATED]
+        env_failed = terminated.any(axis=1)
+        time_up = (self.step_count >= self.max_steps) & ~env_failed
+        truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
+        self.needs_reset |= env_failed | time_up
+        return StepResult(obs, rewards, terminated, truncated, terms, q)
+
+    def reference_post_step(
+        self, prev_xy: np.ndarray, action_change: np.ndarray, diverged: np.ndarray
+    ) -> tuple[StepQuantities, dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+        """The numpy reference of the fused `step_kernels.post_step`: (quantities, terms, rewards,
+        terminated, observations) of the current state, the UAVs having flown from prev_xy (B*N, 2)."""
+        B, N = self.num_envs, self.n_agents
         q = self.measure(prev_xy)
         rates = self.state[:, dynamics.RATES].reshape(B, N, 3)[..., :2]
         terms = reward_terms(q, rates, action_change, self.config)
@@ -247,11 +277,7 @@ class ClimbCore:
         euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
         flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT)
         terminated = q.contact | q.lost | flipped | diverged
-        env_failed = terminated.any(axis=1)
-        time_up = (self.step_count >= self.max_steps) & ~env_failed
-        truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
-        self.needs_reset |= env_failed | time_up
-        return StepResult(self.observe(), rewards, terminated, truncated, terms, q)
+        return q, terms, rewards, terminated, self.observe()
 
     def _command(self, a: np.ndarray, c_next: np.ndarray, v_next: np.ndarray) -> np.ndarray:
         """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4)."""

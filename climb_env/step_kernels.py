@@ -1,0 +1,248 @@
+"""Fused numba kernels for the per-step work of `ClimbCore.step` after the dynamics.
+
+`post_step` computes, per environment and in one call, what `ClimbCore.measure`,
+`scenario.reward_terms`, `scenario.total_reward` and `ClimbCore.observe` compute
+with numpy (those stay the readable reference; tests/test_step_kernels.py
+compares the two): the sight lines (eq. 1-3), the tunnelling test, the
+clearance (eqs. 11-14), the range readings, the reward terms and the
+observation rows. At B = 1 the numpy path is ~100 small array calls; here
+it is one call, and for large B the environments run in parallel.
+
+The wall queries call the same numba routines as `climb_env.spatial`
+(`_cast`, `nearest_segment`, `_side_sign`) on the bank's flat arrays, without
+the per-query validation: the positions are finite by construction (a
+diverged UAV keeps its last finite state) and every slot holds a wall.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from climb_env.config import EnvConfig
+from climb_env.scenario import REWARD_TERMS
+from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _side_sign, nearest_segment
+
+# Indices of the packed float constants (`pack_constants`).
+K_REACH, K_L, K_ZC, K_MAX_SPEED, K_HALF_FOV, K_CONTACT, K_LOST, K_BAND = range(8)
+K_DA, K_DC, K_SLACK, K_SPREAD_UNIT, K_MAX_TILT, K_STANDOFF = range(8, 14)
+K_WEIGHTS = 14  #: the reward weights, in REWARD_TERMS order, follow
+N_CONSTANTS = K_WEIGHTS + len(REWARD_TERMS)
+# Rows of the float / bool measurement outputs.
+F_DISTANCE, F_NEAREST, F_CLEARANCE, F_GAP = range(4)
+B_OCCLUDED, B_IN_FOV, B_CONTACT, B_LOST, B_TERMINATED = range(5)
+# The observation's slices, in the order of `core.observation_slices` (starts only).
+OBS_ORDER = ("relative_position", "velocity", "roll_pitch", "sin_cos_yaw", "body_rates", "sin_cos_look_error",
+             "climber_velocity", "other_uavs", "uav_ranges", "climber_ranges", "last_action")
+
+
+def pack_constants(config: EnvConfig, max_tilt: float, standoff: float) -> np.ndarray:
+    """The scenario's scalars as one float64 array, indexed by the K_* constants."""
+    g, s = config.geometry, config.safety
+    out = np.empty(N_CONSTANTS)
+    out[K_REACH] = config.sensors.ray_range
+    out[K_L] = g.shs_radius
+    out[K_ZC] = g.climber_height
+    out[K_MAX_SPEED] = config.action.max_speed
+    out[K_HALF_FOV] = 0.5 * np.deg2rad(config.camera.fov_deg)
+    out[K_CONTACT] = s.uav_radius + s.contact_margin
+    out[K_LOST] = s.lost_distance
+    out[K_BAND] = s.altitude_band
+    out[K_DA] = g.da
+    out[K_DC] = g.dc
+    out[K_SLACK] = max(g.shs_radius - g.dc, 1e-9)
+    out[K_SPREAD_UNIT] = np.pi / (config.n_agents + 1)
+    out[K_MAX_TILT] = max_tilt
+    out[K_STANDOFF] = standoff
+    out[K_WEIGHTS:] = [getattr(config.reward, name) for name in REWARD_TERMS]
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def _wrap(a):
+    """As scenario.wrap_angle: [-pi, pi)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@nb.njit(cache=True, inline="always")
+def _clip01(x):
+    return min(max(x, 0.0), 1.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _ray(bank, s, ox, oy, dx, dy, reach):
+    """As spatial._ray_cast_kernel for one query: distance to the first hit, capped at reach."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
+    n = np.hypot(dx, dy)
+    t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+              skip, s * nk_, ox, oy, dx / n, dy / n, reach, 0.0)
+    return min(t, reach)
+
+
+@nb.njit(cache=True, inline="always")
+def _blocked(bank, s, px, py, qx, qy):
+    """As spatial._blocked_kernel for one query: the open segment p-q meets the wall."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
+    dx = qx - px
+    dy = qy - py
+    length = np.hypot(dx, dy)
+    if length == 0.0:
+        return False
+    t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+              skip, s * nk_, px, py, dx / length, dy / length, length, 1e-12 * max(length, 1.0))
+    return t < length * (1.0 - 1e-12)
+
+
+@nb.njit(cache=True, inline="always")
+def _clearance(bank, s, x, y, reach):
+    """As spatial._sdf_kernel for one query: signed distance to the wall, capped at +-reach."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
+    j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
+                               x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
+    sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
+    return sign * min(np.sqrt(d2), reach)
+
+
+@nb.njit(cache=True)
+def _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
+                   others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards):
+    """Environment b of `post_step` (one row of every output)."""
+    N = last_action.shape[1]
+    R_u = uav_dirs.shape[0]
+    R_c = climber_dirs.shape[0]
+    reach = K[K_REACH]
+    l = K[K_L]
+    zc = K[K_ZC]
+    vmax = K[K_MAX_SPEED]
+    cx = climber[b, t[b], 0]
+    cy = climber[b, t[b], 1]
+    ex = cx + K[K_STANDOFF] * normal[b, t[b], 0]
+    ey = cy + K[K_STANDOFF] * normal[b, t[b], 1]
+    o_rel, o_vel, o_rp, o_yaw, o_rates, o_look, o_cv, o_oth, o_ur, o_cr, o_act = (
+        obs_start[0], obs_start[1], obs_start[2], obs_start[3], obs_start[4], obs_start[5], obs_start[6],
+        obs_start[7], obs_start[8], obs_start[9], obs_start[10])
+    # The climber's range readings, shared by the env's UAVs.
+    for r in range(R_c):
+        h = _ray(bank, b, ex, ey, climber_dirs[r, 0], climber_dirs[r, 1], reach) / reach
+        for i in range(N):
+            obs[b, i, o_cr + r] = h
+    for i in range(N):
+        k = b * N + i
+        x, y, z = state[k, 0], state[k, 1], state[k, 2]
+        roll, pitch, yaw = state[k, 6], state[k, 7], state[k, 8]
+        # measure()
+        occluded = _blocked(bank, b, ex, ey, x, y)
+        crossed = _blocked(bank, b, prev_xy[k, 0], prev_xy[k, 1], x, y)
+        look = math.atan2(ey - y, ex - x) - yaw
+        in_fov = abs(_wrap(look)) <= K[K_HALF_FOV]
+        clear = _clearance(bank, b, x, y, reach)
+        contact = clear < K[K_CONTACT] or crossed
+        rx, ry, rz = x - ex, y - ey, z - zc
+        dist = np.sqrt(rx * rx + ry * ry + rz * rz)
+        lost = np.hypot(rx, ry) > K[K_LOST] or abs(rz) > K[K_BAND]
+        nearest = np.inf
+        gap = np.pi
+        if N > 1:
+            gap = np.inf
+            own = math.atan2(ry, rx)
+            for j in range(N):
+                if j == i:
+                    continue
+                m = b * N + j
+                dx, dy, dz = state[m, 0] - x, state[m, 1] - y, state[m, 2] - z
+                nearest = min(nearest, np.sqrt(dx * dx + dy * dy + dz * dz))
+                gap = min(gap, abs(_wrap(own - math.atan2(state[m, 1] - ey, state[m, 0] - ex))))
+        flipped = abs(roll) > K[K_MAX_TILT] or abs(pitch) > K[K_MAX_TILT]
+        f[F_DISTANCE, b, i] = dist
+        f[F_NEAREST, b, i] = nearest
+        f[F_CLEARANCE, b, i] = clear
+        f[F_GAP, b, i] = gap
+        flags[B_OCCLUDED, b, i] = occluded
+        flags[B_IN_FOV, b, i] = in_fov
+        flags[B_CONTACT, b, i] = contact
+        flags[B_LOST, b, i] = lost
+        flags[B_TERMINATED, b, i] = contact or lost or flipped or diverged[k]
+        # reward_terms() and total_reward(), in REWARD_TERMS order
+        smooth = state[k, 9] ** 2 + state[k, 10] ** 2
+        change = 0.0
+        for a in range(last_action.shape[2]):
+            change += action_change[b, i, a] ** 2
+        terms[0, b, i] = 0.0 if occluded else 1.0
+        terms[1, b, i] = 1.0 if in_fov else 0.0
+        terms[2, b, i] = -_clip01((K[K_DA] - nearest) / K[K_DA])
+        terms[3, b, i] = -_clip01((K[K_DC] - dist) / K[K_DC])
+        terms[4, b, i] = -1.0 if contact else -0.0
+        terms[5, b, i] = -_clip01((dist - K[K_DC]) / K[K_SLACK])
+        terms[6, b, i] = min(gap / K[K_SPREAD_UNIT], 1.0)
+        terms[7, b, i] = -(smooth + change)
+        total = 0.0
+        for n in range(terms.shape[0]):
+            total += K[K_WEIGHTS + n] * terms[n, b, i]
+        rewards[b, i] = total
+        # observe()
+        obs[b, i, o_rel] = (x - cx) / l
+        obs[b, i, o_rel + 1] = (y - cy) / l
+        obs[b, i, o_rel + 2] = (z - zc) / l
+        for a in range(3):
+            obs[b, i, o_vel + a] = state[k, 3 + a] / vmax
+            obs[b, i, o_rates + a] = state[k, 9 + a] / np.pi
+        obs[b, i, o_rp] = roll
+        obs[b, i, o_rp + 1] = pitch
+        obs[b, i, o_yaw] = np.sin(yaw)
+        obs[b, i, o_yaw + 1] = np.cos(yaw)
+        obs[b, i, o_look] = np.sin(look)
+        obs[b, i, o_look + 1] = np.cos(look)
+        obs[b, i, o_cv] = velocity[b, t[b], 0] / vmax
+        obs[b, i, o_cv + 1] = velocity[b, t[b], 1] / vmax
+        for n in range(N - 1):
+            m = b * N + others[i, n]
+            for a in range(3):
+                obs[b, i, o_oth + 3 * n + a] = (state[m, a] - state[k, a]) / l
+        for r in range(R_u):
+            obs[b, i, o_ur + r] = _ray(bank, b, x, y, uav_dirs[r, 0], uav_dirs[r, 1], reach) / reach
+        for a in range(last_action.shape[2]):
+            obs[b, i, o_act + a] = last_action[b, i, a]
+
+
+@nb.njit(cache=True, parallel=True)
+def _post_step_parallel(bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
+                        others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards):
+    for b in nb.prange(last_action.shape[0]):
+        _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
+                       others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards)
+
+
+@nb.njit(cache=True)
+def _post_step_serial(bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
+                      others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards):
+    for b in range(last_action.shape[0]):
+        _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
+                       others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards)
+
+
+def post_step(
+    bank: tuple, state: np.ndarray, prev_xy: np.ndarray, diverged: np.ndarray, climber: np.ndarray,
+    normal: np.ndarray, velocity: np.ndarray, t: np.ndarray, last_action: np.ndarray, action_change: np.ndarray,
+    others: np.ndarray, uav_dirs: np.ndarray, climber_dirs: np.ndarray, obs_start: np.ndarray, constants: np.ndarray,
+    obs_dim: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Measurements (SPEC §3.1 sight lines, eqs. 11-14 clearance), reward terms and observations of all B
+    environments at step indices `t`, after the dynamics moved the UAVs from `prev_xy` to `state`.
+
+    `bank` is `WallBank._arrays()`; `diverged` (B*N,) flags UAVs whose state was restored. Returns
+    observations (B, N, obs_dim) float32 (columns past the last slice are left for the caller: the SHS),
+    floats (4, B, N) [F_*], flags (5, B, N) [B_*], terms (8, B, N) in REWARD_TERMS order, rewards (B, N).
+    """
+    B, N = last_action.shape[:2]
+    obs = np.empty((B, N, obs_dim), np.float32)
+    f = np.empty((4, B, N))
+    flags = np.empty((5, B, N), np.bool_)
+    terms = np.empty((len(REWARD_TERMS), B, N))
+    rewards = np.empty((B, N))
+    queries = B * (N * (len(uav_dirs) + 3) + len(climber_dirs))
+    kernel = _post_step_parallel if queries >= PARALLEL_MIN_QUERIES else _post_step_serial
+    kernel(bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
+           others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, terms, rewards)
+    return obs, f, flags, terms, rewards
