@@ -101,6 +101,8 @@ class ClimbCore:
         self.obs_dim = self.obs_slices["shs"].stop
         self._obs_start = np.array([self.obs_slices[name].start for name in step_kernels.OBS_ORDER], dtype=np.int64)
         self._constants = step_kernels.pack_constants(config, MAX_TILT, CLIMBER_STANDOFF)
+        self._command_scales = step_kernels.pack_command_scales(config, self.params.mass, self.params.g,
+                                                                self.params.w_max)
         # Query index arrays for the all-environments case, made once (step is called far more than reset).
         R_uav, R_cl = len(self._uav_ray_dirs), len(self._climber_ray_dirs)
         self._uav_slots = np.repeat(self._env_index, N)
@@ -217,16 +219,14 @@ class ClimbCore:
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (B, N, ACTION_DIM):
             raise ValueError(f"actions must have shape ({B}, {N}, {ACTION_DIM}), got {actions.shape}")
-        finite = np.isfinite(actions).all(axis=2)
-        if not finite.all():
-            b, i = np.argwhere(~finite)[0]
+        if not np.isfinite(actions).all():
+            b, i = np.argwhere(~np.isfinite(actions).all(axis=2))[0]
             raise ValueError(f"action of environment {b}, uav_{i} is not finite: {actions[b, i].tolist()}")
-        a = np.clip(actions, -1.0, 1.0)
-        t_next = np.minimum(self.step_count + 1, self.max_steps)
-        c_next = self.climber_xy[self._env_index, t_next]
-        v_next = self.climber_velocity[self._env_index, t_next]
-        command = self._command(a.reshape(B * N, ACTION_DIM), c_next, v_next)
-        prev_state = self.state.copy()
+        # One kernel call for the clip, the step index and `_command` (its numpy reference).
+        a, t_next, prev_state, command = step_kernels.pre_step(
+            actions, self.state, self.climber_xy, self.climber_velocity, self.step_count, self.max_steps,
+            self.level, self._command_scales,
+        )
         prev_xy = prev_state[:, 0:2]
         control.simulate(
             self.state, self.integral, command, self.level, self.params, self.gains,
@@ -234,11 +234,13 @@ class ClimbCore:
         )
         # Safety net: a UAV whose state diverged inside the step (a tumble through the
         # Euler singularity) keeps its last finite state and is terminated below.
-        diverged = ~(np.isfinite(self.state).all(axis=1) & np.isfinite(self.integral).all(axis=1))
-        if diverged.any():
+        if np.isfinite(self.state).all() and np.isfinite(self.integral).all():
+            diverged = np.zeros((B, N), dtype=bool)
+        else:
+            diverged = ~(np.isfinite(self.state).all(axis=1) & np.isfinite(self.integral).all(axis=1))
             self.state[diverged] = prev_state[diverged]
             self.integral[diverged] = 0.0
-        diverged = diverged.reshape(B, N)
+            diverged = diverged.reshape(B, N)
         action_change = a - self.last_action
         self.last_action = a
         self.step_count = t_next
@@ -280,7 +282,9 @@ class ClimbCore:
         return q, terms, rewards, terminated, self.observe()
 
     def _command(self, a: np.ndarray, c_next: np.ndarray, v_next: np.ndarray) -> np.ndarray:
-        """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4)."""
+        """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4).
+
+        The numpy reference of `step_kernels.pre_step` (tested against it)."""
         cfg, act = self.config, self.config.action
         N = self.n_agents
         c = np.repeat(c_next, N, axis=0)

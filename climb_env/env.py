@@ -108,6 +108,8 @@ class KnownMap:
 
 def validate_actions(actions: np.ndarray, names: list[str]) -> None:
     """Raise ValueError naming the first agent whose action is not finite."""
+    if np.isfinite(actions).all():
+        return
     finite = np.isfinite(actions).all(axis=-1)
     if not finite.all():
         bad = int(np.argmax(~finite))
@@ -152,30 +154,37 @@ class ClimbParallelEnv(ParallelEnv):
     def step(self, actions: dict[str, np.ndarray]):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended: call reset() first")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"no action for {missing[0]}")
-        rows = [actions[name] for name in self.possible_agents]
-        for name, act in zip(self.possible_agents, rows):
-            if np.shape(act) != (ACTION_DIM,):
-                raise ValueError(f"action of {name} must have shape ({ACTION_DIM},), got {np.shape(act)}")
-        stacked = np.array(rows, dtype=np.float64)
+        try:
+            rows = [actions[name] for name in self.possible_agents]
+        except KeyError:
+            missing = [a for a in self.agents if a not in actions]
+            raise ValueError(f"no action for {missing[0]}") from None
+        try:
+            stacked = np.array(rows, dtype=np.float64)
+            well_shaped = stacked.shape == (len(rows), ACTION_DIM)
+        except (ValueError, TypeError):  # ragged rows: the loop below names the bad one
+            well_shaped = False
+        if not well_shaped:
+            for name, act in zip(self.possible_agents, rows):
+                if np.shape(act) != (ACTION_DIM,):
+                    raise ValueError(f"action of {name} must have shape ({ACTION_DIM},), got {np.shape(act)}")
+            stacked = np.array(rows, dtype=np.float64)  # well-shaped but not numeric: numpy's ValueError
         validate_actions(stacked, self.possible_agents)
         result = self.core.step(stacked[None])
-        obs = self._per_agent(result.observations[0])
         names = self.agents
+        obs = dict(zip(names, result.observations[0]))
         # Plain Python values, converted once per array (tolist) rather than per element.
         rewards = dict(zip(names, result.rewards[0].tolist()))
         terminations = dict(zip(names, result.terminated[0].tolist()))
         truncations = dict(zip(names, result.truncated[0].tolist()))
         q = result.quantities
-        terms = [dict(zip(REWARD_TERMS, row)) for row in np.stack([result.terms[k][0] for k in REWARD_TERMS], 1).tolist()]
-        measured = zip(q.occluded[0].tolist(), q.in_fov[0].tolist(), q.distance_to_climber[0].tolist(),
-                       q.nearest_uav[0].tolist(), q.wall_clearance[0].tolist())
+        terms = np.stack([result.terms[k][0] for k in REWARD_TERMS], 1).tolist()
+        measured = np.stack([q.occluded[0], q.in_fov[0]], 1).tolist()
+        values = np.stack([q.distance_to_climber[0], q.nearest_uav[0], q.wall_clearance[0]], 1).tolist()
         infos = {
-            a: {"terms": t, "occluded": occ, "in_fov": fov, "distance_to_climber": d, "nearest_uav": near,
-                "wall_clearance": clear}
-            for a, t, (occ, fov, d, near, clear) in zip(names, terms, measured)
+            a: {"terms": dict(zip(REWARD_TERMS, t)), "occluded": occ, "in_fov": fov, "distance_to_climber": d,
+                "nearest_uav": near, "wall_clearance": clear}
+            for a, t, (occ, fov), (d, near, clear) in zip(names, terms, measured, values)
         }
         if self.core.needs_reset[0]:
             self.agents = []

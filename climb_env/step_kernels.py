@@ -22,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from climb_env.config import EnvConfig
+from climb_env.control import COMMAND_WIDTH
 from climb_env.scenario import REWARD_TERMS
 from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _side_sign, nearest_segment
 
@@ -36,6 +37,70 @@ B_OCCLUDED, B_IN_FOV, B_CONTACT, B_LOST, B_TERMINATED = range(5)
 # The observation's slices, in the order of `core.observation_slices` (starts only).
 OBS_ORDER = ("relative_position", "velocity", "roll_pitch", "sin_cos_yaw", "body_rates", "sin_cos_look_error",
              "climber_velocity", "other_uavs", "uav_ranges", "climber_ranges", "last_action")
+
+
+# Indices of the packed command scales (`pack_command_scales`).
+C_WAYPOINT, C_ALTITUDE, C_ZC, C_YAW_OFFSET, C_MAX_SPEED, C_TILT, C_WEIGHT, C_THRUST, C_W_MAX = range(9)
+
+
+def pack_command_scales(config: EnvConfig, mass: float, g: float, w_max: float) -> np.ndarray:
+    """The action-to-command scales as one float64 array, indexed by the C_* constants."""
+    act = config.action
+    return np.array([act.waypoint_range, act.altitude_range, config.geometry.climber_height,
+                     np.deg2rad(act.max_yaw_offset_deg), act.max_speed, np.deg2rad(act.max_tilt_deg),
+                     mass * g, act.thrust_range, w_max])
+
+
+@nb.njit(cache=True)
+def _pre_step(actions, state, climber, velocity, step_count, max_steps, level, C, a, t_next, prev_state, cmd):
+    """Clip, the next step index, the commands (as ClimbCore._command), the state before the step."""
+    B, N, D = actions.shape
+    for b in range(B):
+        t = min(step_count[b] + 1, max_steps)
+        t_next[b] = t
+        cx, cy = climber[b, t, 0], climber[b, t, 1]
+        for i in range(N):
+            k = b * N + i
+            for j in range(D):
+                a[b, i, j] = min(max(actions[b, i, j], -1.0), 1.0)
+            for j in range(state.shape[1]):
+                prev_state[k, j] = state[k, j]
+            yaw = math.atan2(cy - state[k, 1], cx - state[k, 0]) + a[b, i, 3] * C[C_YAW_OFFSET]
+            if level == 0:  # waypoint: target xyz, feed-forward velocity xyz, yaw
+                cmd[k, 0] = cx + C[C_WAYPOINT] * a[b, i, 0]
+                cmd[k, 1] = cy + C[C_WAYPOINT] * a[b, i, 1]
+                cmd[k, 2] = C[C_ZC] + C[C_ALTITUDE] * a[b, i, 2]
+                cmd[k, 3] = velocity[b, t, 0]
+                cmd[k, 4] = velocity[b, t, 1]
+                cmd[k, 5] = 0.0
+                cmd[k, 6] = yaw
+            elif level == 1:  # velocity
+                for j in range(3):
+                    cmd[k, j] = C[C_MAX_SPEED] * a[b, i, j]
+                cmd[k, 3] = yaw
+            elif level == 2:  # attitude: thrust, roll, pitch
+                cmd[k, 0] = C[C_WEIGHT] * (1.0 + C[C_THRUST] * a[b, i, 0])
+                cmd[k, 1] = C[C_TILT] * a[b, i, 1]
+                cmd[k, 2] = C[C_TILT] * a[b, i, 2]
+                cmd[k, 3] = yaw
+            else:  # rotor speeds
+                for j in range(4):
+                    cmd[k, j] = 0.5 * (a[b, i, j] + 1.0) * C[C_W_MAX]
+
+
+def pre_step(
+    actions: np.ndarray, state: np.ndarray, climber: np.ndarray, velocity: np.ndarray, step_count: np.ndarray,
+    max_steps: int, level: int, scales: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The control inputs of one step (the action scalings of the env's action table):
+    clipped actions (B, N, 4), next step indices (B,), a copy of `state`, commands (B*N, width)."""
+    B, N, D = actions.shape
+    a = np.empty((B, N, D))
+    t_next = np.empty(B, np.int64)
+    prev_state = np.empty_like(state)
+    cmd = np.empty((B * N, COMMAND_WIDTH[level]))
+    _pre_step(actions, state, climber, velocity, step_count, max_steps, level, scales, a, t_next, prev_state, cmd)
+    return a, t_next, prev_state, cmd
 
 
 def pack_constants(config: EnvConfig, max_tilt: float, standoff: float) -> np.ndarray:

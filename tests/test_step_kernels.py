@@ -92,3 +92,24 @@ def test_parallel_and_serial_kernels_agree() -> None:
         outs.append((obs, f, flags, terms, rewards))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("action_type", ["waypoint", "velocity", "attitude", "rotor"])
+def test_pre_step_matches_numpy_command(action_type: str) -> None:
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, action_type=action_type)
+    core = ClimbCore(cfg, num_envs=3)
+    core.reset(np.arange(3), [1, 2, 3])
+    rng = np.random.default_rng(2)
+    _scramble(core, rng)
+    core.step_count[0] = core.max_steps  # the last step: the index stays in range
+    actions = rng.uniform(-1.5, 1.5, (3, core.n_agents, 4))
+    a, t_next, prev_state, cmd = step_kernels.pre_step(
+        actions, core.state, core.climber_xy, core.climber_velocity, core.step_count, core.max_steps,
+        core.level, core._command_scales,
+    )
+    np.testing.assert_array_equal(a, np.clip(actions, -1.0, 1.0))
+    np.testing.assert_array_equal(t_next, np.minimum(core.step_count + 1, core.max_steps))
+    np.testing.assert_array_equal(prev_state, core.state)
+    idx = np.arange(3)
+    expected = core._command(a.reshape(-1, 4), core.climber_xy[idx, t_next], core.climber_velocity[idx, t_next])
+    np.testing.assert_allclose(cmd, expected, rtol=1e-12, atol=1e-9)
