@@ -487,7 +487,8 @@ def _unit_circle(k: int) -> np.ndarray:
 
 def _air_normals(wall: Wall, s: np.ndarray) -> np.ndarray:
     """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m."""
-    chord = wall.point_at(s + NORMAL_SMOOTHING) - wall.point_at(s - NORMAL_SMOOTHING)
+    ends = wall.point_at(np.concatenate([s + NORMAL_SMOOTHING, s - NORMAL_SMOOTHING]))  # one batched lookup
+    chord = ends[: len(s)] - ends[len(s):]
     chord /= np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)
     return np.c_[-chord[:, 1], chord[:, 0]]
 

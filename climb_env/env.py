@@ -178,13 +178,13 @@ class ClimbParallelEnv(ParallelEnv):
         terminations = dict(zip(names, result.terminated[0].tolist()))
         truncations = dict(zip(names, result.truncated[0].tolist()))
         q = result.quantities
-        terms = np.stack([result.terms[k][0] for k in REWARD_TERMS], 1).tolist()
-        measured = np.stack([q.occluded[0], q.in_fov[0]], 1).tolist()
-        values = np.stack([q.distance_to_climber[0], q.nearest_uav[0], q.wall_clearance[0]], 1).tolist()
+        terms = zip(*[result.terms[k][0].tolist() for k in REWARD_TERMS])
+        measured = [x[0].tolist() for x in (q.occluded, q.in_fov, q.distance_to_climber, q.nearest_uav,
+                                            q.wall_clearance)]
         infos = {
             a: {"terms": dict(zip(REWARD_TERMS, t)), "occluded": occ, "in_fov": fov, "distance_to_climber": d,
                 "nearest_uav": near, "wall_clearance": clear}
-            for a, t, (occ, fov), (d, near, clear) in zip(names, terms, measured, values)
+            for a, t, occ, fov, d, near, clear in zip(names, terms, *measured)
         }
         if self.core.needs_reset[0]:
             self.agents = []

@@ -13,6 +13,7 @@ Side convention (SPEC §1): air to the left of increasing index.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -28,6 +29,8 @@ DEFAULT_CELL = 1.0
 #: Below this many queries the kernels run serially: waking numba's thread pool costs more
 #: than it saves (and on a loaded machine, milliseconds per call).
 PARALLEL_MIN_QUERIES = 512
+#: Walls whose slot grids a WallBank keeps (by identity) for repeated set_wall calls.
+GRID_CACHE_SIZE = 256
 
 
 @dataclass(frozen=True)
@@ -364,20 +367,32 @@ class WallBank:
         self.start = np.zeros((b, self.max_cells + 1), np.int32)
         self.items = np.zeros((b, self.max_items), np.int32)
         self.skip = np.zeros((b, self.max_cells), np.int32)
+        self._grid_cache: OrderedDict[int, tuple] = OrderedDict()
 
     def set_wall(self, slot: int, wall: "Wall | np.ndarray") -> None:
-        """Put `wall` (a Wall or (m, 2) array) in `slot`, leaving every other slot untouched."""
-        from climb_env.wall import as_wall
+        """Put `wall` (a Wall or (m, 2) array) in `slot`, leaving every other slot untouched.
+
+        A `Wall` (immutable) seen before is not re-binned: its grid and skip field come from a
+        small cache (an environment that resets onto a wall of its pool costs a copy).
+        """
+        from climb_env.wall import Wall, as_wall
 
         if not 0 <= int(slot) < self.n_slots:
             raise ValueError(f"slot must be in [0, {self.n_slots}), got {slot}")
-        pts = as_wall(wall).points
+        w = as_wall(wall)
+        pts = w.points
         if len(pts) > self.max_points:
             raise ValueError(f"wall has {len(pts)} points, more than the bank's max_points={self.max_points}")
-        cell = max(self.cell, 1.001 * float(np.hypot(*np.diff(pts, axis=0).T).max()))
-        grid = build_grid(pts, cell, self.max_cells)
-        if len(grid.items) > self.max_items:
-            raise ValueError(f"wall needs {len(grid.items)} grid entries, more than {self.max_items}")
+        entry = self._grid_cache.get(id(w))
+        if entry is None or entry[0] is not w:
+            entry = (w, *self._slot_grid(w))
+            if isinstance(wall, Wall):  # an array's Wall is new every call: nothing to reuse
+                self._grid_cache[id(w)] = entry
+                if len(self._grid_cache) > GRID_CACHE_SIZE:
+                    self._grid_cache.popitem(last=False)
+        else:
+            self._grid_cache.move_to_end(id(w))
+        _, grid, skip = entry
         s = int(slot)
         self.points[s, : len(pts)] = pts
         self.n_points[s] = len(pts)
@@ -386,9 +401,23 @@ class WallBank:
         self.shape[s] = grid.shape
         self.start[s, : len(grid.start)] = grid.start
         self.items[s, : len(grid.items)] = grid.items
-        nx, ny = grid.shape
+        self.skip[s, : len(skip)] = skip
+
+    def _slot_grid(self, wall: "Wall") -> tuple[SegmentGrid, np.ndarray]:
+        """The wall's grid at this bank's cell and cell budget (the wall's own when they agree) and
+        its chessboard skip field."""
+        pts = wall.points
+        cell = max(self.cell, 1.001 * wall.max_segment_length)
+        origin, cell, nx, ny = grid_shape_for(pts, cell, self.max_cells)
+        own = wall.grid
+        # Same cell and shape: the binning (a function of the points and the grid) is the same.
+        same = own.cell == cell and own.shape == (nx, ny) and np.array_equal(own.origin, origin)
+        grid = own if same else build_grid(pts, cell, self.max_cells)
+        if len(grid.items) > self.max_items:
+            raise ValueError(f"wall needs {len(grid.items)} grid entries, more than {self.max_items}")
         empty = (np.diff(grid.start) == 0).reshape(nx, ny)
-        self.skip[s, : nx * ny] = distance_transform_cdt(empty, metric="chessboard").reshape(-1) if (~empty).any() else 0
+        skip = distance_transform_cdt(empty, metric="chessboard").reshape(-1) if (~empty).any() else np.zeros(nx * ny)
+        return grid, skip.astype(np.int32)
 
     def _arrays(self) -> tuple:
         # Flat views: the kernels index a slot by offsets rather than slicing per query.
