@@ -36,7 +36,8 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert main(["--config", "configs/train/ppo.yaml", "--out", str(out), *sum((["--set", s] for s in TINY), [])]) == 0
     first = json.loads((out / "state.json").read_text())["timesteps"]
     (out / "first_timesteps").write_text(str(first))
-    assert main(["--resume", str(out), "--set", "total_timesteps=1280"]) == 0
+    assert main(["--resume", str(out), "--set", "total_timesteps=1280", "--set", "learning_rate=0.0001",
+                 "--set", "n_epochs=2"]) == 0
     return out
 
 
@@ -60,6 +61,8 @@ def test_resume_continues_timesteps(run_dir: Path) -> None:
     assert json.loads((run_dir / "state.json").read_text())["timesteps"] == 1280
     model = PPO.load(str(run_dir / CHECKPOINT_DIR / MODEL_FILE), device="cpu")
     assert model.num_timesteps == 1280
+    # --set on resume reaches the model (not the hyperparameters frozen in model.zip).
+    assert model.learning_rate == pytest.approx(1e-4) and model.n_epochs == 2
     steps = [int(line.split(",")[0]) for line in (run_dir / "curve.csv").read_text().splitlines()[1:]]
     assert steps == sorted(steps) and steps[-1] == 1280
 

@@ -71,9 +71,7 @@ def _make_env(config: TrainConfig, vecnorm_file: Path | None) -> VecEnv:
 
 
 def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> Any:
-    lr: Any = config.learning_rate
-    if config.lr_schedule == "linear":
-        lr = lambda progress, base=config.learning_rate: base * progress  # noqa: E731
+    lr = _learning_rate(config)
     kwargs = dict(activation_fn=_ACTIVATIONS[config.activation])
     if config.algorithm == "ppo":
         kwargs.update(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
@@ -93,6 +91,22 @@ def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> Any:
         gradient_steps=s.gradient_steps, policy_kwargs=kwargs, tensorboard_log=str(tb_dir),
         seed=config.seed, device=config.device, verbose=0,
     )
+
+
+def _learning_rate(config: TrainConfig) -> Any:
+    if config.lr_schedule == "linear":
+        return lambda progress, base=config.learning_rate: base * progress  # noqa: E731
+    return config.learning_rate
+
+
+def _resumable(config: TrainConfig) -> dict[str, Any]:
+    """Hyperparameters a resumed model takes from the (possibly --set) config, not from model.zip."""
+    common = {"learning_rate": _learning_rate(config), "gamma": config.gamma}
+    if config.algorithm == "sac":
+        return common
+    return {**common, "n_epochs": config.n_epochs, "batch_size": config.batch_size,
+            "gae_lambda": config.gae_lambda, "clip_range": config.clip_range, "ent_coef": config.ent_coef,
+            "vf_coef": config.vf_coef, "max_grad_norm": config.max_grad_norm}
 
 
 class Checkpointer:
@@ -139,7 +153,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
     model_file = ckpt_dir / MODEL_FILE
     if resume:
         algo = PPO if config.algorithm == "ppo" else SAC
-        model = algo.load(str(model_file), env=env, device=config.device)
+        model = algo.load(str(model_file), env=env, device=config.device, custom_objects=_resumable(config))
         model.tensorboard_log = str(tb_dir)
     else:
         model = _new_model(config, env, tb_dir)
