@@ -227,30 +227,22 @@ class ClimbCore:
             actions, self.state, self.climber_xy, self.climber_velocity, self.step_count, self.max_steps,
             self.level, self._command_scales,
         )
-        prev_xy = prev_state[:, 0:2]
         control.simulate(
             self.state, self.integral, command, self.level, self.params, self.gains,
             self.config.physics_dt, self.substeps,
         )
-        # Safety net: a UAV whose state diverged inside the step (a tumble through the
-        # Euler singularity) keeps its last finite state and is terminated below.
-        if np.isfinite(self.state).all() and np.isfinite(self.integral).all():
-            diverged = np.zeros((B, N), dtype=bool)
-        else:
-            diverged = ~(np.isfinite(self.state).all(axis=1) & np.isfinite(self.integral).all(axis=1))
-            self.state[diverged] = prev_state[diverged]
-            self.integral[diverged] = 0.0
-            diverged = diverged.reshape(B, N)
-        action_change = a - self.last_action
-        self.last_action = a
         self.step_count = t_next
-
-        # measure(), reward_terms(), total_reward() and observe() fused into one kernel call.
+        # The rest in one kernel call (numpy reference: `reference_post_step`): the safety net for a
+        # UAV whose state diverged inside the step (a tumble through the Euler singularity: it keeps
+        # its last finite state and is terminated), measure(), reward_terms(), total_reward(), the
+        # episode ends (updating needs_reset) and observe().
         obs, f, flags, term_rows, rewards = step_kernels.post_step(
-            self.bank._arrays(), self.state, prev_xy, diverged.reshape(-1), self.climber_xy, self.climber_normal,
-            self.climber_velocity, self.step_count, self.last_action, action_change, self._others,
+            self.bank._arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
+            self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
             self._uav_ray_dirs, self._climber_ray_dirs, self._obs_start, self._constants, self.obs_dim,
+            self.needs_reset,
         )
+        self.last_action = a
         if self.config.observation.include_shs:
             obs[..., self.obs_slices["shs"]] = self._shs_features(self._env_index)[:, None, :]
         q = StepQuantities(
@@ -259,27 +251,33 @@ class ClimbCore:
             flags[step_kernels.B_LOST], f[step_kernels.F_GAP],
         )
         terms = dict(zip(REWARD_TERMS, term_rows))
-        terminated = flags[step_kernels.B_TERMINATED]
-        env_failed = terminated.any(axis=1)
-        time_up = (self.step_count >= self.max_steps) & ~env_failed
-        truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
-        self.needs_reset |= env_failed | time_up
-        return StepResult(obs, rewards, terminated, truncated, terms, q)
+        return StepResult(obs, rewards, flags[step_kernels.B_TERMINATED], flags[step_kernels.B_TRUNCATED], terms, q)
 
-    def reference_post_step(
-        self, prev_xy: np.ndarray, action_change: np.ndarray, diverged: np.ndarray
-    ) -> tuple[StepQuantities, dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
-        """The numpy reference of the fused `step_kernels.post_step`: (quantities, terms, rewards,
-        terminated, observations) of the current state, the UAVs having flown from prev_xy (B*N, 2)."""
+    def reference_post_step(self, prev_state: np.ndarray, action: np.ndarray) -> tuple[StepResult, np.ndarray]:
+        """The numpy reference of the fused `step_kernels.post_step`, from the state the dynamics
+        reached (restoring diverged rows in place, as step does), the step index already advanced.
+
+        Returns the step's result and the (B, N) environments' ends; `needs_reset` is not touched.
+        """
         B, N = self.num_envs, self.n_agents
-        q = self.measure(prev_xy)
+        diverged = ~(np.isfinite(self.state).all(axis=1) & np.isfinite(self.integral).all(axis=1))
+        self.state[diverged] = prev_state[diverged]
+        self.integral[diverged] = 0.0
+        diverged = diverged.reshape(B, N)
+        q = self.measure(prev_state[:, 0:2])
         rates = self.state[:, dynamics.RATES].reshape(B, N, 3)[..., :2]
-        terms = reward_terms(q, rates, action_change, self.config)
+        terms = reward_terms(q, rates, action - self.last_action, self.config)
         rewards = total_reward(terms, self.config)
         euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
         flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT)
         terminated = q.contact | q.lost | flipped | diverged
-        return q, terms, rewards, terminated, self.observe()
+        env_failed = terminated.any(axis=1)
+        time_up = (self.step_count >= self.max_steps) & ~env_failed
+        truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
+        saved, self.last_action = self.last_action, action
+        obs = self.observe()
+        self.last_action = saved
+        return StepResult(obs, rewards, terminated, truncated, terms, q), env_failed | time_up
 
     def _command(self, a: np.ndarray, c_next: np.ndarray, v_next: np.ndarray) -> np.ndarray:
         """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4).

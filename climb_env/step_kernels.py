@@ -1,9 +1,11 @@
-"""Fused numba kernels for the per-step work of `ClimbCore.step` after the dynamics.
+"""Fused numba kernels for the per-step work of `ClimbCore.step` around the dynamics.
 
-`post_step` computes, per environment and in one call, what `ClimbCore.measure`,
-`scenario.reward_terms`, `scenario.total_reward` and `ClimbCore.observe` compute
-with numpy (those stay the readable reference; tests/test_step_kernels.py
-compares the two): the sight lines (eq. 1-3), the tunnelling test, the
+`pre_step` turns the actions into the controller's commands (numpy reference:
+`ClimbCore._command`). `post_step` computes, per environment and in one call,
+what `ClimbCore.reference_post_step` computes with numpy from
+`ClimbCore.measure`, `scenario.reward_terms`, `scenario.total_reward` and
+`ClimbCore.observe` (those stay the readable reference;
+tests/test_step_kernels.py compares the two): the sight lines (eq. 1-3), the tunnelling test, the
 clearance (eqs. 11-14), the range readings, the reward terms and the
 observation rows. At B = 1 the numpy path is ~100 small array calls; here
 it is one call, and for large B the environments run in parallel.
@@ -33,7 +35,8 @@ K_WEIGHTS = 14  #: the reward weights, in REWARD_TERMS order, follow
 N_CONSTANTS = K_WEIGHTS + len(REWARD_TERMS)
 # Rows of the float / bool measurement outputs.
 F_DISTANCE, F_NEAREST, F_CLEARANCE, F_GAP = range(4)
-B_OCCLUDED, B_IN_FOV, B_CONTACT, B_LOST, B_TERMINATED = range(5)
+B_OCCLUDED, B_IN_FOV, B_CONTACT, B_LOST, B_TERMINATED, B_TRUNCATED, B_DIVERGED = range(7)
+N_FLAGS = 7
 # The observation's slices, in the order of `core.observation_slices` (starts only).
 OBS_ORDER = ("relative_position", "velocity", "roll_pitch", "sin_cos_yaw", "body_rates", "sin_cos_look_error",
              "climber_velocity", "other_uavs", "uav_ranges", "climber_ranges", "last_action")
@@ -171,16 +174,30 @@ def _clearance(bank, s, x, y, reach):
 
 
 @nb.njit(cache=True)
-def _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
-                   others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards):
+def _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
+                   others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards, needs_reset):
     """Environment b of `post_step` (one row of every output)."""
-    N = last_action.shape[1]
+    N = action.shape[1]
     R_u = uav_dirs.shape[0]
     R_c = climber_dirs.shape[0]
     reach = K[K_REACH]
     l = K[K_L]
     zc = K[K_ZC]
     vmax = K[K_MAX_SPEED]
+    # A UAV whose state diverged inside the step keeps its last finite state (and is terminated).
+    for i in range(N):
+        k = b * N + i
+        finite = True
+        for j in range(state.shape[1]):
+            finite = finite and math.isfinite(state[k, j])
+        for j in range(integral.shape[1]):
+            finite = finite and math.isfinite(integral[k, j])
+        flags[B_DIVERGED, b, i] = not finite
+        if not finite:
+            for j in range(state.shape[1]):
+                state[k, j] = prev_state[k, j]
+            for j in range(integral.shape[1]):
+                integral[k, j] = 0.0
     cx = climber[b, t[b], 0]
     cy = climber[b, t[b], 1]
     ex = cx + K[K_STANDOFF] * normal[b, t[b], 0]
@@ -193,13 +210,14 @@ def _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity,
         h = _ray(bank, b, ex, ey, climber_dirs[r, 0], climber_dirs[r, 1], reach) / reach
         for i in range(N):
             obs[b, i, o_cr + r] = h
+    failed = False
     for i in range(N):
         k = b * N + i
         x, y, z = state[k, 0], state[k, 1], state[k, 2]
         roll, pitch, yaw = state[k, 6], state[k, 7], state[k, 8]
         # measure()
         occluded = _blocked(bank, b, ex, ey, x, y)
-        crossed = _blocked(bank, b, prev_xy[k, 0], prev_xy[k, 1], x, y)
+        crossed = _blocked(bank, b, prev_state[k, 0], prev_state[k, 1], x, y)
         look = math.atan2(ey - y, ex - x) - yaw
         in_fov = abs(_wrap(look)) <= K[K_HALF_FOV]
         clear = _clearance(bank, b, x, y, reach)
@@ -220,6 +238,8 @@ def _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity,
                 nearest = min(nearest, np.sqrt(dx * dx + dy * dy + dz * dz))
                 gap = min(gap, abs(_wrap(own - math.atan2(state[m, 1] - ey, state[m, 0] - ex))))
         flipped = abs(roll) > K[K_MAX_TILT] or abs(pitch) > K[K_MAX_TILT]
+        terminated = contact or lost or flipped or flags[B_DIVERGED, b, i]
+        failed = failed or terminated
         f[F_DISTANCE, b, i] = dist
         f[F_NEAREST, b, i] = nearest
         f[F_CLEARANCE, b, i] = clear
@@ -228,12 +248,12 @@ def _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity,
         flags[B_IN_FOV, b, i] = in_fov
         flags[B_CONTACT, b, i] = contact
         flags[B_LOST, b, i] = lost
-        flags[B_TERMINATED, b, i] = contact or lost or flipped or diverged[k]
+        flags[B_TERMINATED, b, i] = terminated
         # reward_terms() and total_reward(), in REWARD_TERMS order
         smooth = state[k, 9] ** 2 + state[k, 10] ** 2
         change = 0.0
-        for a in range(last_action.shape[2]):
-            change += action_change[b, i, a] ** 2
+        for a in range(action.shape[2]):
+            change += (action[b, i, a] - last_action[b, i, a]) ** 2
         terms[0, b, i] = 0.0 if occluded else 1.0
         terms[1, b, i] = 1.0 if in_fov else 0.0
         terms[2, b, i] = -_clip01((K[K_DA] - nearest) / K[K_DA])
@@ -267,47 +287,59 @@ def _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity,
                 obs[b, i, o_oth + 3 * n + a] = (state[m, a] - state[k, a]) / l
         for r in range(R_u):
             obs[b, i, o_ur + r] = _ray(bank, b, x, y, uav_dirs[r, 0], uav_dirs[r, 1], reach) / reach
-        for a in range(last_action.shape[2]):
-            obs[b, i, o_act + a] = last_action[b, i, a]
+        for a in range(action.shape[2]):
+            obs[b, i, o_act + a] = action[b, i, a]
+    # The episode ends for all UAVs when one is terminated (the others truncated) or at the time limit.
+    time_up = t[b] >= max_steps and not failed
+    for i in range(N):
+        flags[B_TRUNCATED, b, i] = (failed and not flags[B_TERMINATED, b, i]) or time_up
+    if failed or time_up:
+        needs_reset[b] = True
 
 
 @nb.njit(cache=True, parallel=True)
-def _post_step_parallel(bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
-                        others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards):
-    for b in nb.prange(last_action.shape[0]):
-        _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
-                       others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards)
+def _post_step_parallel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
+                        last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards,
+                        needs_reset):
+    for b in nb.prange(action.shape[0]):
+        _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
+                       last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards,
+                       needs_reset)
 
 
 @nb.njit(cache=True)
-def _post_step_serial(bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
-                      others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards):
-    for b in range(last_action.shape[0]):
-        _post_step_env(b, bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
-                       others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards)
+def _post_step_serial(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
+                      last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards,
+                      needs_reset):
+    for b in range(action.shape[0]):
+        _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
+                       last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards,
+                       needs_reset)
 
 
 def post_step(
-    bank: tuple, state: np.ndarray, prev_xy: np.ndarray, diverged: np.ndarray, climber: np.ndarray,
-    normal: np.ndarray, velocity: np.ndarray, t: np.ndarray, last_action: np.ndarray, action_change: np.ndarray,
-    others: np.ndarray, uav_dirs: np.ndarray, climber_dirs: np.ndarray, obs_start: np.ndarray, constants: np.ndarray,
-    obs_dim: int,
+    bank: tuple, state: np.ndarray, integral: np.ndarray, prev_state: np.ndarray, climber: np.ndarray,
+    normal: np.ndarray, velocity: np.ndarray, t: np.ndarray, max_steps: int, action: np.ndarray,
+    last_action: np.ndarray, others: np.ndarray, uav_dirs: np.ndarray, climber_dirs: np.ndarray,
+    obs_start: np.ndarray, constants: np.ndarray, obs_dim: int, needs_reset: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Measurements (SPEC §3.1 sight lines, eqs. 11-14 clearance), reward terms and observations of all B
-    environments at step indices `t`, after the dynamics moved the UAVs from `prev_xy` to `state`.
+    """Measurements (SPEC §3.1 sight lines, eqs. 11-14 clearance), reward terms, episode ends and
+    observations of all B environments at step indices `t`, after the dynamics moved the UAVs from
+    `prev_state` to `state`, under the clipped `action` (B, N, 4) following `last_action`.
 
-    `bank` is `WallBank._arrays()`; `diverged` (B*N,) flags UAVs whose state was restored. Returns
-    observations (B, N, obs_dim) float32 (columns past the last slice are left for the caller: the SHS),
-    floats (4, B, N) [F_*], flags (5, B, N) [B_*], terms (8, B, N) in REWARD_TERMS order, rewards (B, N).
+    `bank` is `WallBank._arrays()`. Updates in place: `state` and `integral` (a diverged UAV's rows
+    restored), `needs_reset` (set for the environments that ended). Returns observations
+    (B, N, obs_dim) float32 (columns past the last slice are left for the caller: the SHS),
+    floats (4, B, N) [F_*], flags (7, B, N) [B_*], terms (8, B, N) in REWARD_TERMS order, rewards (B, N).
     """
-    B, N = last_action.shape[:2]
+    B, N = action.shape[:2]
     obs = np.empty((B, N, obs_dim), np.float32)
     f = np.empty((4, B, N))
-    flags = np.empty((5, B, N), np.bool_)
+    flags = np.empty((N_FLAGS, B, N), np.bool_)
     terms = np.empty((len(REWARD_TERMS), B, N))
     rewards = np.empty((B, N))
     queries = B * (N * (len(uav_dirs) + 3) + len(climber_dirs))
     kernel = _post_step_parallel if queries >= PARALLEL_MIN_QUERIES else _post_step_serial
-    kernel(bank, state, prev_xy, diverged, climber, normal, velocity, t, last_action, action_change,
-           others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, terms, rewards)
+    kernel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
+           others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, terms, rewards, needs_reset)
     return obs, f, flags, terms, rewards

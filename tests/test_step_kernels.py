@@ -16,11 +16,12 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 FAST = {"physics_rate": 100.0, "wall__length": 60.0}
 
 
-def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Random UAV states around each climber (some inside the rock, some tilted past MAX_TILT),
-    random step indices, last actions and previous positions."""
+def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random UAV states around each climber (some inside the rock, some tilted past MAX_TILT, some
+    diverged to NaN), random step indices and last actions: (the state before the step, the actions)."""
     B, N = core.num_envs, core.n_agents
     core.step_count[:] = rng.integers(0, core.max_steps + 1, B)
+    core.step_count[0] = core.max_steps  # the time limit
     c = core.climber_xy[np.arange(B), core.step_count]
     s = core.state
     s[:, 0:2] = np.repeat(c, N, axis=0) + rng.uniform(-25.0, 25.0, (B * N, 2))
@@ -28,11 +29,22 @@ def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np
     s[:, dynamics.VEL] = rng.normal(0.0, 3.0, (B * N, 3))
     s[:, dynamics.EULER] = rng.uniform(-1.6, 1.6, (B * N, 3)) * [1.0, 1.0, 2.0]
     s[:, dynamics.RATES] = rng.normal(0.0, 2.0, (B * N, 3))
+    core.integral[:] = rng.normal(0.0, 1.0, core.integral.shape)
     core.last_action[:] = rng.uniform(-1.0, 1.0, core.last_action.shape)
-    prev_xy = s[:, 0:2] + rng.normal(0.0, 0.5, (B * N, 2))
-    change = rng.uniform(-2.0, 2.0, core.last_action.shape)
-    diverged = rng.random((B, N)) < 0.1
-    return prev_xy, change, diverged
+    prev_state = s.copy()
+    prev_state[:, 0:2] += rng.normal(0.0, 0.5, (B * N, 2))
+    bad = rng.random(B * N) < 0.1
+    bad[rng.integers(B * N)] = True
+    s[bad, rng.integers(0, dynamics.STATE_DIM)] = np.nan
+    return prev_state, rng.uniform(-1.0, 1.0, core.last_action.shape)
+
+
+def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, needs_reset: np.ndarray) -> tuple:
+    return step_kernels.post_step(
+        core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
+        core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
+        core._uav_ray_dirs, core._climber_ray_dirs, core._obs_start, core._constants, core.obs_dim, needs_reset,
+    )
 
 
 @pytest.mark.parametrize(
@@ -44,15 +56,18 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
     core = ClimbCore(cfg, num_envs=4)
     core.reset(np.arange(4), [3, 4, 5, 6])
     rng = np.random.default_rng(len(overrides))
-    checked_contact = checked_occluded = 0
-    for _ in range(5):
-        prev_xy, change, diverged = _scramble(core, rng)
-        q, terms, rewards, terminated, obs = core.reference_post_step(prev_xy, change, diverged)
-        got_obs, f, flags, got_terms, got_rewards = step_kernels.post_step(
-            core.bank._arrays(), core.state, prev_xy, diverged.reshape(-1), core.climber_xy, core.climber_normal,
-            core.climber_velocity, core.step_count, core.last_action, change, core._others,
-            core._uav_ray_dirs, core._climber_ray_dirs, core._obs_start, core._constants, core.obs_dim,
-        )
+    seen = dict.fromkeys(["contact", "occluded", "diverged", "truncated", "ended"], 0)
+    for _ in range(6):
+        prev_state, action = _scramble(core, rng)
+        before = (core.state.copy(), core.integral.copy())
+        needs_reset = np.zeros(core.num_envs, dtype=bool)
+        obs, f, flags, got_terms, rewards = _post_step(core, prev_state, action, needs_reset)
+        after = (core.state.copy(), core.integral.copy())
+        core.state[:], core.integral[:] = before
+        ref, ended = core.reference_post_step(prev_state, action)
+        np.testing.assert_array_equal(after[0], core.state)  # the same rows restored
+        np.testing.assert_array_equal(after[1], core.integral)
+        q = ref.quantities
         np.testing.assert_allclose(f[step_kernels.F_DISTANCE], q.distance_to_climber, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(f[step_kernels.F_NEAREST], q.nearest_uav, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(f[step_kernels.F_CLEARANCE], q.wall_clearance, rtol=1e-12, atol=1e-9)
@@ -61,16 +76,24 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         np.testing.assert_array_equal(flags[step_kernels.B_IN_FOV], q.in_fov)
         np.testing.assert_array_equal(flags[step_kernels.B_CONTACT], q.contact)
         np.testing.assert_array_equal(flags[step_kernels.B_LOST], q.lost)
-        np.testing.assert_array_equal(flags[step_kernels.B_TERMINATED], terminated)
+        np.testing.assert_array_equal(flags[step_kernels.B_TERMINATED], ref.terminated)
+        np.testing.assert_array_equal(flags[step_kernels.B_TRUNCATED], ref.truncated)
+        np.testing.assert_array_equal(needs_reset, ended)
         for k, name in enumerate(REWARD_TERMS):
-            np.testing.assert_allclose(got_terms[k], terms[name], rtol=1e-12, atol=1e-9, err_msg=name)
-        np.testing.assert_allclose(got_rewards, rewards, rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(got_terms[k], ref.terms[name], rtol=1e-12, atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(rewards, ref.rewards, rtol=1e-12, atol=1e-9)
         shs = core.obs_slices["shs"]
-        np.testing.assert_allclose(got_obs[..., : shs.start], obs[..., : shs.start], rtol=1e-6, atol=1e-6)
-        checked_contact += int(q.contact.sum())
-        checked_occluded += int(q.occluded.sum())
-    # The random states did exercise both sides of the wall queries.
-    assert checked_contact > 0 and checked_occluded > 0
+        np.testing.assert_allclose(obs[..., : shs.start], ref.observations[..., : shs.start], rtol=1e-6, atol=1e-6)
+        seen["contact"] += int(q.contact.sum())
+        seen["occluded"] += int(q.occluded.sum())
+        seen["diverged"] += int(flags[step_kernels.B_DIVERGED].sum())
+        seen["truncated"] += int(ref.truncated.sum())
+        seen["ended"] += int(ended.sum())
+    # The random states did exercise both sides of every branch (alone, a UAV is never truncated
+    # by another's failure, and rarely survives to the time limit).
+    if cfg.n_agents == 1:
+        del seen["truncated"]
+    assert all(seen.values()), seen
 
 
 def test_parallel_and_serial_kernels_agree() -> None:
@@ -79,17 +102,20 @@ def test_parallel_and_serial_kernels_agree() -> None:
     B = 40
     core = ClimbCore(cfg, num_envs=B)
     core.reset(np.arange(B), list(range(B)))
-    prev_xy, change, diverged = _scramble(core, np.random.default_rng(1))
-    args = (core.bank._arrays(), core.state, prev_xy, diverged.reshape(-1), core.climber_xy, core.climber_normal,
-            core.climber_velocity, core.step_count, core.last_action, change, core._others,
+    prev_state, action = _scramble(core, np.random.default_rng(1))
+    before = (core.state.copy(), core.integral.copy())
+    args = (core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
+            core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
             core._uav_ray_dirs, core._climber_ray_dirs, core._obs_start, core._constants)
     outs = []
     for kernel in (step_kernels._post_step_parallel, step_kernels._post_step_serial):
+        core.state[:], core.integral[:] = before
         obs = np.empty((B, core.n_agents, core.obs_dim), np.float32)
-        f, flags = np.empty((4, B, core.n_agents)), np.empty((5, B, core.n_agents), np.bool_)
+        f, flags = np.empty((4, B, core.n_agents)), np.empty((step_kernels.N_FLAGS, B, core.n_agents), np.bool_)
         terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
-        kernel(*args, obs, f, flags, terms, rewards)
-        outs.append((obs, f, flags, terms, rewards))
+        needs_reset = np.zeros(B, dtype=bool)
+        kernel(*args, obs, f, flags, terms, rewards, needs_reset)
+        outs.append((obs, f, flags, terms, rewards, needs_reset, core.state.copy()))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
 
