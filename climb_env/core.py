@@ -144,7 +144,7 @@ class ClimbCore:
         traj = climber_trajectory(wall, climber, times, seed=int(rng.integers(2**31 - 1)))
         self.climber_xy[b] = traj.position
         self.climber_velocity[b] = traj.velocity
-        self.climber_normal[b] = _air_normals(wall, traj.s)
+        self.climber_normal[b] = step_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
 
         start_xy = self._start_positions(b, rng)
         z = np.full((self.n_agents, 1), cfg.geometry.climber_height)
@@ -484,7 +484,9 @@ def _unit_circle(k: int) -> np.ndarray:
 
 
 def _air_normals(wall: Wall, s: np.ndarray) -> np.ndarray:
-    """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m."""
+    """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m.
+
+    The numpy reference of `step_kernels.air_normals` (tested against it)."""
     ends = wall.point_at(np.concatenate([s + NORMAL_SMOOTHING, s - NORMAL_SMOOTHING]))  # one batched lookup
     chord = ends[: len(s)] - ends[len(s):]
     chord /= np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)

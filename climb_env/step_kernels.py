@@ -19,6 +19,7 @@ diverged UAV keeps its last finite state) and every slot holds a wall.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -27,6 +28,9 @@ from climb_env.config import EnvConfig
 from climb_env.control import COMMAND_WIDTH
 from climb_env.scenario import REWARD_TERMS
 from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _side_sign, nearest_segment
+
+if TYPE_CHECKING:
+    from climb_env.wall import Wall
 
 # Indices of the packed float constants (`pack_constants`).
 K_REACH, K_L, K_ZC, K_MAX_SPEED, K_HALF_FOV, K_CONTACT, K_LOST, K_BAND = range(8)
@@ -343,3 +347,32 @@ def post_step(
     kernel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
            others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, terms, rewards, needs_reset)
     return obs, f, flags, terms, rewards
+
+
+@nb.njit(cache=True, inline="always")
+def _point_at(cum, pts, seg, seg_len, s):
+    """As Wall.point_at for one arc length (clamped to [0, length])."""
+    s = min(max(s, 0.0), cum[-1])
+    i = min(max(np.searchsorted(cum, s, side="right") - 1, 0), pts.shape[0] - 2)
+    t = (s - cum[i]) / seg_len[i]
+    return pts[i, 0] + t * seg[i, 0], pts[i, 1] + t * seg[i, 1]
+
+
+@nb.njit(cache=True)
+def _air_normals(cum, pts, seg, seg_len, s, half_chord, out):
+    for k in range(s.shape[0]):
+        ax, ay = _point_at(cum, pts, seg, seg_len, s[k] + half_chord)
+        bx, by = _point_at(cum, pts, seg, seg_len, s[k] - half_chord)
+        cx, cy = ax - bx, ay - by
+        n = max(np.sqrt(cx * cx + cy * cy), 1e-12)
+        out[k, 0] = -(cy / n)
+        out[k, 1] = cx / n
+
+
+def air_normals(wall: "Wall", s: np.ndarray, half_chord: float) -> np.ndarray:
+    """(T, 2) unit normals into the air (SPEC §1: air on the left) at arc lengths s, from the chord
+    W(s + half_chord) - W(s - half_chord); numpy reference: `core._air_normals`."""
+    out = np.empty((len(s), 2))
+    _air_normals(wall.cumulative_length, wall.points, wall.segment_vectors, wall.segment_lengths,
+                 np.ascontiguousarray(s, dtype=np.float64), float(half_chord), out)
+    return out

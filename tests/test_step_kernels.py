@@ -139,3 +139,17 @@ def test_pre_step_matches_numpy_command(action_type: str) -> None:
     idx = np.arange(3)
     expected = core._command(a.reshape(-1, 4), core.climber_xy[idx, t_next], core.climber_velocity[idx, t_next])
     np.testing.assert_allclose(cmd, expected, rtol=1e-12, atol=1e-9)
+
+
+def test_air_normals_match_numpy_reference() -> None:
+    from climb_env.core import NORMAL_SMOOTHING, _air_normals
+    from climb_env.wallgen import generate_wall
+
+    wall = generate_wall(5, length=60.0)
+    rng = np.random.default_rng(3)
+    # Inside, at and beyond both ends (clamped), and exactly on vertices.
+    s = np.concatenate([rng.uniform(-2.0, wall.length + 2.0, 500), [0.0, wall.length], wall.cumulative_length[::50]])
+    got = step_kernels.air_normals(wall, s, NORMAL_SMOOTHING)
+    np.testing.assert_allclose(got, _air_normals(wall, s), rtol=0, atol=1e-12)
+    on_wall = (s >= 0.0) & (s <= wall.length)  # beyond an end by > 1 m the chord is a point
+    np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
