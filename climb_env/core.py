@@ -193,13 +193,9 @@ class ClimbCore:
             cand = c + r[:, None] * np.c_[np.cos(ang), np.sin(ang)]
             slots = np.full(k, b)
             clear = signed_distance(self.bank, slots, cand, self.config.sensors.ray_range) > clearance
-            cand = cand[clear]
-            chosen: list[np.ndarray] = []
-            for p in cand:
-                if not chosen or np.hypot(*(np.asarray(chosen) - p).T).min() >= g.da + 0.5:
-                    chosen.append(p)
-                    if len(chosen) == n:
-                        return np.array(chosen)
+            chosen = step_kernels.greedy_spaced(cand[clear], n, g.da + 0.5)
+            if len(chosen) == n:
+                return chosen
         raise RuntimeError(
             f"could not place {n} UAVs in the air around the climber of wall seed "
             f"{self.wall_seeds[b]} (too little free space for da={g.da})"

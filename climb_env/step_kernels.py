@@ -376,3 +376,28 @@ def air_normals(wall: "Wall", s: np.ndarray, half_chord: float) -> np.ndarray:
     _air_normals(wall.cumulative_length, wall.points, wall.segment_vectors, wall.segment_lengths,
                  np.ascontiguousarray(s, dtype=np.float64), float(half_chord), out)
     return out
+
+
+@nb.njit(cache=True)
+def _greedy_spaced(points, n, min_gap, out):
+    count = 0
+    for k in range(points.shape[0]):
+        ok = True
+        for j in range(count):
+            if np.hypot(points[k, 0] - points[out[j], 0], points[k, 1] - points[out[j], 1]) < min_gap:
+                ok = False
+                break
+        if ok:
+            out[count] = k
+            count += 1
+            if count == n:
+                break
+    return count
+
+
+def greedy_spaced(points: np.ndarray, n: int, min_gap: float) -> np.ndarray:
+    """Up to n of the (K, 2) points, in order, each kept if >= min_gap from all kept before it
+    (the start positions' spacing, da + margin)."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    out = np.empty(n, np.int64)
+    return pts[out[: _greedy_spaced(pts, n, float(min_gap), out)]]

@@ -153,3 +153,16 @@ def test_air_normals_match_numpy_reference() -> None:
     np.testing.assert_allclose(got, _air_normals(wall, s), rtol=0, atol=1e-12)
     on_wall = (s >= 0.0) & (s <= wall.length)  # beyond an end by > 1 m the chord is a point
     np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
+
+
+def test_greedy_spaced_matches_a_python_loop() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        pts = rng.uniform(-10.0, 10.0, (rng.integers(0, 60), 2))
+        n, gap = int(rng.integers(1, 8)), float(rng.uniform(1.0, 6.0))
+        expected: list[np.ndarray] = []
+        for p in pts:
+            if len(expected) < n and all(np.hypot(*(p - c)) >= gap for c in expected):
+                expected.append(p)
+        got = step_kernels.greedy_spaced(pts, n, gap)
+        np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
