@@ -8,7 +8,8 @@
    with 5 agents at the same B on CPU. Target: >= VMAS at B = 1,024.
 
 mpe2 and vmas are benchmark-only extras (`pip install mpe2 vmas`).
-Run: `.venv/bin/python benchmarks/env.py [--repeats 5] [--quick]`.
+Run: `.venv/bin/python benchmarks/env.py [--repeats 5] [--quick] [--physics-rate HZ]`.
+Each repeat runs ours then theirs (interleaved); ratios are medians of per-repeat ratios.
 """
 
 from __future__ import annotations
@@ -50,10 +51,10 @@ def parallel_loop(env, steps: int) -> Callable[[], int]:
     return run
 
 
-def climb_parallel(steps: int) -> Callable[[], int]:
+def climb_parallel(steps: int, **overrides: float) -> Callable[[], int]:
     import climb_env
 
-    return parallel_loop(climb_env.parallel_env(CONFIG), steps)
+    return parallel_loop(climb_env.parallel_env(CONFIG, **overrides), steps)
 
 
 def mpe_parallel(steps: int) -> Callable[[], int]:
@@ -62,11 +63,11 @@ def mpe_parallel(steps: int) -> Callable[[], int]:
     return parallel_loop(simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=25), steps)
 
 
-def climb_batched(B: int, steps: int) -> Callable[[], int]:
+def climb_batched(B: int, steps: int, **overrides: float) -> Callable[[], int]:
     from climb_env.config import load_config
     from climb_env.core import ClimbCore
 
-    core = ClimbCore(load_config(CONFIG, wall_pool_size=64), num_envs=B)
+    core = ClimbCore(load_config(CONFIG, wall_pool_size=64, **overrides), num_envs=B)
     core.reset(np.arange(B), list(range(B)))
     rng = np.random.default_rng(0)
     shape = (B, core.n_agents, 4)
@@ -104,26 +105,35 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="fewer steps per repeat")
+    parser.add_argument("--physics-rate", type=float, default=None, help="override the config's physics_rate (Hz)")
     args = parser.parse_args()
     k = 4 if args.quick else 1
+    overrides = {} if args.physics_rate is None else {"physics_rate": args.physics_rate}
     import torch
 
-    print(f"threads: torch {torch.get_num_threads()}, numba {__import__('numba').get_num_threads()}")
+    print(f"threads: torch {torch.get_num_threads()}, numba {__import__('numba').get_num_threads()}"
+          + (f"; physics_rate {args.physics_rate:g} Hz" if overrides else ""))
     print("\n== single environment, ParallelEnv API, random actions (env-steps/s, median) ==")
-    ours = median_rate(climb_parallel(1000 // k), args.repeats)
-    mpe = median_rate(mpe_parallel(1000 // k), args.repeats)
+    # Interleaved repeats, so that a loaded machine slows both alike; the ratio is the median of ratios.
+    ours_run, mpe_run = climb_parallel(1000 // k, **overrides), mpe_parallel(1000 // k)
+    pairs = [(median_rate(ours_run, 1), median_rate(mpe_run, 1)) for _ in range(args.repeats)]
+    ours = statistics.median(p[0] for p in pairs)
+    mpe = statistics.median(p[1] for p in pairs)
     print(f"climb-formation paper  {ours:10.0f}")
     print(f"MPE simple_spread N=5  {mpe:10.0f}")
-    print(f"ratio                  {ours / mpe:10.2f}   (target >= 3)")
+    print(f"ratio                  {statistics.median(a / b for a, b in pairs):10.2f}   (target >= 3)")
 
     print("\n== batched, CPU, random actions (agent-steps/s, median) ==")
     print(f"{'B':>6} {'ClimbCore':>12} {'VMAS nav':>12} {'ratio':>7}")
     with torch.no_grad():
         for B in (256, 1024):
             steps = max(40 // k, 5)
-            core = median_rate(climb_batched(B, steps), args.repeats)
-            vm = median_rate(vmas_batched(B, steps), args.repeats)
-            print(f"{B:>6} {core:12.0f} {vm:12.0f} {core / vm:7.2f}" + ("   (target >= 1)" if B == 1024 else ""))
+            core_run, vmas_run = climb_batched(B, steps, **overrides), vmas_batched(B, steps)
+            pairs = [(median_rate(core_run, 1), median_rate(vmas_run, 1)) for _ in range(args.repeats)]
+            core = statistics.median(p[0] for p in pairs)
+            vm = statistics.median(p[1] for p in pairs)
+            ratio = statistics.median(a / b for a, b in pairs)
+            print(f"{B:>6} {core:12.0f} {vm:12.0f} {ratio:7.2f}" + ("   (target >= 1)" if B == 1024 else ""))
 
 
 if __name__ == "__main__":
