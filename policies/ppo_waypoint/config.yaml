@@ -7,10 +7,11 @@ env_overrides:
   reward.smoothness: 0.3
   reward.compactness: 1.5
   reward.line_of_sight: 2.0
+  reward.wall_contact: 100.0
 algorithm: ppo
 n_envs: 128
-total_timesteps: 60000000
-learning_rate: 0.0003
+total_timesteps: 70000000
+learning_rate: 0.0001
 lr_schedule: constant
 n_steps: 64
 batch_size: 8192
