@@ -11,7 +11,7 @@ observation rows. At B = 1 the numpy path is ~100 small array calls; here
 it is one call, and for large B the environments run in parallel.
 
 The wall queries call the same numba routines as `climb_env.spatial`
-(`_cast`, `nearest_segment`, `_side_sign`) on the bank's flat arrays, without
+(`_cast`, `_side_sign`; `nearest_segment` with cell pruning) on the bank's flat arrays, without
 the per-query validation: the positions are finite by construction (a
 diverged UAV keeps its last finite state) and every slot holds a wall.
 """
@@ -27,7 +27,7 @@ import numpy as np
 from climb_env.config import EnvConfig
 from climb_env.control import COMMAND_WIDTH
 from climb_env.scenario import REWARD_TERMS
-from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _side_sign, nearest_segment
+from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _point_segment, _side_sign
 
 if TYPE_CHECKING:
     from climb_env.wall import Wall
@@ -168,11 +168,96 @@ def _blocked(bank, s, px, py, qx, qy):
 
 
 @nb.njit(cache=True, inline="always")
+def _scan_cell(pts, pb, start, items, ib, c, px, py, best, best_j, best_t):
+    """Fold cell c's segments into the best (squared distance, then lowest id) so far."""
+    for k in range(start[c], start[c + 1]):
+        j = items[ib + k]
+        d2, t = _point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
+        if d2 < best or (d2 == best and j < best_j):
+            best, best_j, best_t = d2, j, t
+    return best, best_j, best_t
+
+
+@nb.njit(cache=True, inline="always")
+def _far(g1, g2, best):
+    """A box at distances (g1, g2) along the axes from p lies beyond best, with a safety margin."""
+    return g1 * g1 + g2 * g2 > best * (1.0 + 1e-9) + 1e-300
+
+
+@nb.njit(cache=True, inline="always")
+def _axis_gap(p, lo, hi):
+    return max(lo - p, 0.0, p - hi)
+
+
+@nb.njit(cache=True)
+def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, sb, ib, skip, kb):
+    """spatial.nearest_segment (same rings, same stop, same answer: segment, t, squared distance),
+    skipping the parts of a ring (edge columns, edge rows, cells) farther from p than the best so far.
+
+    A segment's nearest point to p lies in a cell the segment is listed in, so a skipped box
+    hides no segment closer than the best; the best after each ring, hence the stop, is the
+    reference's. The margin keeps rounding on the safe side, and ties resolve by the lowest id
+    whatever the order, as in the reference.
+    """
+    ox, oy = origin[0], origin[1]
+    ci = min(max(int((px - ox) / cell), 0), nx - 1)
+    cj = min(max(int((py - oy) / cell), 0), ny - 1)
+    best = np.inf
+    best_j = -1
+    best_t = 0.0
+    r = max(skip[kb + ci * ny + cj], 0)
+    while True:
+        i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
+        ya, yb = max(j0, 0), min(j1, ny - 1)
+        # The ring's edge columns, all its rows.
+        for side in range(2):
+            ix = i0 if side == 0 else i1
+            if ix < 0 or ix >= nx or (side == 1 and i1 == i0):
+                continue
+            gx = _axis_gap(px, ox + ix * cell, ox + (ix + 1) * cell)
+            if _far(gx, _axis_gap(py, oy + ya * cell, oy + (yb + 1) * cell), best):
+                continue
+            for iy in range(ya, yb + 1):
+                if _far(gx, _axis_gap(py, oy + iy * cell, oy + (iy + 1) * cell), best):
+                    continue
+                best, best_j, best_t = _scan_cell(pts, pb, start, items, ib, sb + ix * ny + iy, px, py,
+                                                  best, best_j, best_t)
+        # Its edge rows, between the edge columns.
+        xa, xb = max(i0 + 1, 0), min(i1 - 1, nx - 1)
+        if xa <= xb:
+            for side in range(2):
+                iy = j0 if side == 0 else j1
+                if iy < 0 or iy >= ny or (side == 1 and j1 == j0):
+                    continue
+                gy = _axis_gap(py, oy + iy * cell, oy + (iy + 1) * cell)
+                if _far(gy, _axis_gap(px, ox + xa * cell, ox + (xb + 1) * cell), best):
+                    continue
+                for ix in range(xa, xb + 1):
+                    if _far(gy, _axis_gap(px, ox + ix * cell, ox + (ix + 1) * cell), best):
+                        continue
+                    best, best_j, best_t = _scan_cell(pts, pb, start, items, ib, sb + ix * ny + iy, px, py,
+                                                      best, best_j, best_t)
+        # Unscanned segments lie in unscanned cells: at least `gap` away from p (as the reference).
+        gap = np.inf
+        if i0 > 0:
+            gap = min(gap, px - (ox + i0 * cell))
+        if i1 < nx - 1:
+            gap = min(gap, ox + (i1 + 1) * cell - px)
+        if j0 > 0:
+            gap = min(gap, py - (oy + j0 * cell))
+        if j1 < ny - 1:
+            gap = min(gap, oy + (j1 + 1) * cell - py)
+        if gap == np.inf or (best_j >= 0 and gap > 0 and gap * gap >= best):
+            return best_j, best_t, best
+        r += 1
+
+
+@nb.njit(cache=True, inline="always")
 def _clearance(bank, s, x, y, reach):
     """As spatial._sdf_kernel for one query: signed distance to the wall, capped at +-reach."""
     points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
-    j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
-                               x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
+    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
+                                      x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
     sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
     return sign * min(np.sqrt(d2), reach)
 

@@ -166,3 +166,23 @@ def test_greedy_spaced_matches_a_python_loop() -> None:
                 expected.append(p)
         got = step_kernels.greedy_spaced(pts, n, gap)
         np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
+
+
+def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
+    """Same (segment, t, squared distance) as spatial.nearest_segment, bit for bit, near and far."""
+    from climb_env.spatial import nearest_segment
+
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    core = ClimbCore(cfg, num_envs=3)
+    core.reset(np.arange(3), [0, 1, 2])
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = core.bank._arrays()
+    rng = np.random.default_rng(5)
+    for s in range(3):
+        wall = core.walls[s]
+        lo, hi = wall.points.min(axis=0) - 30.0, wall.points.max(axis=0) + 30.0
+        near = wall.points[rng.integers(0, len(wall), 300)] + rng.normal(0.0, 0.3, (300, 2))
+        on = wall.points[rng.integers(0, len(wall), 50)]  # exactly on vertices: ties between two segments
+        for x, y in np.concatenate([rng.uniform(lo, hi, (700, 2)), near, on]):
+            args = (points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
+                    s * np_, s * nc_, s * ni_, skip, s * nk_)
+            assert step_kernels.nearest_segment_pruned(*args) == nearest_segment(*args)
