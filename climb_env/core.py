@@ -185,10 +185,13 @@ class ClimbCore:
         c = self.climber_xy[b, 0]
         n = self.n_agents
         clearance = 2.0 * (self.config.safety.uav_radius + self.config.safety.contact_margin) + 0.5
-        for attempt in range(8):
-            # Few candidates first: the clearance query is the cost of a reset.
+        attempts = 8
+        for attempt in range(attempts):
+            # Few candidates first: the clearance query is the cost of a reset. Later
+            # attempts reach out to the SHS radius, for climbers deep in a chimney or corner.
             k = 8 * n * 2**attempt
-            r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, 0.6 * g.shs_radius), k)
+            reach = 0.6 + 0.4 * attempt / (attempts - 1)
+            r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, reach * g.shs_radius), k)
             ang = rng.uniform(0.0, 2.0 * np.pi, k)
             cand = c + r[:, None] * np.c_[np.cos(ang), np.sin(ang)]
             slots = np.full(k, b)
