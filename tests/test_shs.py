@@ -173,6 +173,8 @@ def check_against_rays(w: Wall, c: np.ndarray, radius: float) -> None:
     assert not ray_free(w, s.climber, outside, radius).any()
 
 
+#: Largest angle a point-sampling artefact of the reference can open (one segment seen from 1 m).
+SLIVER = 0.1
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 
 
@@ -203,7 +205,15 @@ def test_independent_of_the_tangent_at_a_vertex(data, w, f):
     a = shs_reference(w, c, 10.0, tangent_fraction=0.0)
     b = shs_reference(w, c, 10.0, tangent_fraction=f)
     assert a.alpha == pytest.approx(b.alpha, abs=1e-9)
-    assert compute_shs(w, c, 10.0).alpha == pytest.approx(b.alpha, abs=1e-9)
+    fast = compute_shs(w, c, 10.0)
+    if fast.empty and 0.0 < b.alpha < SLIVER:
+        # The reference's point-sampled visibility can leave a sliver in a closed
+        # pocket; the rays decide: none inside it may be free.
+        th0 = np.arctan2(*(b.a0 - b.climber)[::-1])
+        sliver = th0 - b.alpha * np.linspace(0, 1, 21)[1:-1]
+        assert not ray_free(w, b.climber, sliver, 10.0).any()
+    else:
+        assert fast.alpha == pytest.approx(b.alpha, abs=1e-9)
 
 
 GENERATED = [generate_wall(seed) for seed in range(3)]
