@@ -34,6 +34,12 @@ METRIC_KEYS = (
     "target_violation_rate", "shs_containment", "mean_distance", "angular_coverage",
     "tracking_rmse", "attitude_rate_rms", "reconstruction_error", "unobserved_rate", "episode_return",
 )
+#: The range each metric can take; a confidence interval is clipped to it (a rate is never < 0).
+METRIC_BOUNDS = {
+    key: (0.0, 1.0) if key.endswith("_rate") or key == "shs_containment" else (0.0, np.inf)
+    for key in METRIC_KEYS
+}
+METRIC_BOUNDS["episode_return"] = (-np.inf, np.inf)
 
 
 @dataclass
@@ -206,7 +212,8 @@ def summarize(episodes: list[dict[str, float | None]], confidence: float = 0.95)
     """Per metric: mean, the Student-t confidence interval of the mean over episodes, and n.
 
     None values (a metric undefined in an episode) are left out; with fewer than
-    2 values the interval is None.
+    2 values the interval is None. The interval is clipped to the metric's
+    range (`METRIC_BOUNDS`), so that a rate near 0 does not get a negative bound.
     """
     out: dict[str, dict] = {}
     for key in METRIC_KEYS:
@@ -219,5 +226,6 @@ def summarize(episodes: list[dict[str, float | None]], confidence: float = 0.95)
             out[key] = {"mean": mean, "low": None, "high": None, "n": 1}
             continue
         half = float(stats.t.ppf(0.5 + confidence / 2, vals.size - 1) * vals.std(ddof=1) / np.sqrt(vals.size))
-        out[key] = {"mean": mean, "low": mean - half, "high": mean + half, "n": int(vals.size)}
+        lo, hi = METRIC_BOUNDS[key]
+        out[key] = {"mean": mean, "low": max(mean - half, lo), "high": min(mean + half, hi), "n": int(vals.size)}
     return out

@@ -154,6 +154,14 @@ def test_summarize_student_t_interval():
     assert single["mean_distance"]["low"] is None and single["tracking_rmse"]["n"] == 0
 
 
+def test_summarize_clips_intervals_to_the_metric_range():
+    eps = [{k: v for k in METRIC_KEYS} for v in (0.0, 0.0, 0.9)]
+    s = summarize(eps)
+    assert s["occlusion_rate"]["low"] == 0.0 and s["occlusion_rate"]["high"] == 1.0  # t-interval is wider
+    assert s["mean_distance"]["low"] == 0.0 and s["mean_distance"]["high"] > 1.0
+    assert s["episode_return"]["low"] < 0.0  # a return may be negative
+
+
 def test_episode_metrics_hand_built():
     T, N = 4, 2
     climber = np.tile([0.0, 0.0, 20.0], (T, 1))
