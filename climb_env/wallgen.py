@@ -222,13 +222,18 @@ def _midpoint_displacement(rng: np.random.Generator, n: int, hurst: float) -> np
     """A fractal 1-D profile on n + 1 >= 2 points, by midpoint displacement, max |r| = 1."""
     levels = max(int(np.ceil(np.log2(max(n, 1)))), 1)
     size = 2**levels
-    r = np.zeros(size + 1)
-    r[[0, size]] = rng.normal(size=2)
-    step, scale = size, 1.0
+    # One draw of every normal, in the order the levels use them (the two ends, then 1, 2, 4, ...
+    # midpoints): the same stream as one draw per level, for a fraction of the calls.
+    z = rng.normal(size=size + 1)
+    r = np.empty(size + 1)
+    r[0], r[size] = z[0], z[1]
+    used, step, scale = 2, size, 1.0
     while step > 1:
         half = step // 2
-        mid = np.arange(half, size, step)
-        r[mid] = 0.5 * (r[mid - half] + r[mid + half]) + scale * rng.normal(size=mid.size)
+        count = size // step
+        # The midpoints half, half + step, ... between their neighbours 0, step, ... and step, 2 step, ...
+        r[half:size:step] = 0.5 * (r[0:size:step] + r[step::step]) + scale * z[used:used + count]
+        used += count
         scale *= 0.5**hurst
         step = half
     r = np.interp(np.linspace(0.0, size, n + 1), np.arange(size + 1), r)
