@@ -1,0 +1,43 @@
+# PPO with the SHS as privileged observation (observation.include_shs): the
+# policy sees the free sector the baseline plans in, on top of the range rays.
+# Reward weights are those the shipped ppo_waypoint run ended with.
+env_config: configs/paper.yaml
+env_overrides:
+  wall_pool_size: 256        # training walls: seeds 0..255
+  wall_seed_offset: 0
+  observation.include_shs: true
+  reward.separation: 4.0
+  reward.target_distance: 4.0
+  reward.smoothness: 0.3
+  reward.compactness: 1.5
+  reward.line_of_sight: 2.0
+  reward.wall_contact: 100.0
+algorithm: ppo
+n_envs: 128                  # x 5 UAVs = 640 slots
+total_timesteps: 55000000
+learning_rate: 0.0003
+lr_schedule: linear
+n_steps: 64
+batch_size: 8192
+n_epochs: 4
+gamma: 0.99
+gae_lambda: 0.95
+clip_range: 0.2
+ent_coef: 0.0
+vf_coef: 0.5
+max_grad_norm: 0.5
+log_std_init: -1.0
+net_arch: [64, 64]
+activation: tanh
+normalize_obs: true
+normalize_reward: true
+seed: 1
+checkpoint_interval: 2000000
+device: cpu
+torch_threads: 1
+progress_bar: false
+eval:
+  interval: 5000000
+  episodes: 8
+  wall_pool_size: 64
+  wall_seed_offset: 1000000   # held-out walls
