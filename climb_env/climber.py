@@ -121,11 +121,16 @@ def climber_trajectory(
     reached_end = raw >= wall.length
     s = np.minimum(raw, wall.length)
     speed = np.where(reached_end, 0.0, speed)
+    # Wall.point_at and Wall.tangent_at (the same arithmetic), sharing one segment lookup.
+    s_on = np.clip(s, 0.0, wall.length)
+    cum = wall.cumulative_length
+    i = np.clip(np.searchsorted(cum, s_on, side="right") - 1, 0, len(wall) - 2)
+    vec, seg_len = wall.segment_vectors[i], wall.segment_lengths[i]
     out = ClimberTrajectory(
         times=t.copy(),
         s=s,
-        position=wall.point_at(s),
-        velocity=speed[:, None] * wall.tangent_at(s),
+        position=wall.points[i] + ((s_on - cum[i]) / seg_len)[:, None] * vec,
+        velocity=speed[:, None] * (vec / seg_len[:, None]),
         speed=speed,
         reached_end=reached_end,
     )
