@@ -88,7 +88,6 @@ class Wall:
             a.setflags(write=False)
         self._midpoints = pts[:-1] + 0.5 * seg
         self._half_max_segment = 0.5 * float(seg_len.max())
-        self._tree = cKDTree(self._midpoints)
         # Uniform grid of segment ids (CSR) for the per-step queries: cells of
         # ~1 m (at least one segment long) keep a query at O(segments near it).
         self.grid = build_grid(pts, max(DEFAULT_CELL, 1.001 * float(seg_len.max())), max_cells=4 * len(pts) + 16)
@@ -183,7 +182,8 @@ class Wall:
 
     def find_self_intersection(self) -> tuple[int, int] | None:
         """The first pair (i, j), i < j - 1, of segments that intersect, or None."""
-        pairs = self._tree.query_pairs(2.0 * self._half_max_segment, output_type="ndarray")
+        # A k-d tree of midpoints, built here only: the grid serves every per-step query.
+        pairs = cKDTree(self._midpoints).query_pairs(2.0 * self._half_max_segment, output_type="ndarray")
         if len(pairs) == 0:
             return None
         pairs = np.sort(pairs, axis=1)

@@ -287,3 +287,28 @@ def test_csv_self_intersection_names_both_segments(tmp_path):
 def test_csv_unreadable_file(tmp_path):
     with pytest.raises(ValueError, match="cannot read wall file"):
         Wall.from_csv(tmp_path / "missing.csv")
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(3, 40),
+    scale=st.floats(0.5, 20.0),
+    snap=st.booleans(),
+)
+def test_generator_grid_intersection_check_matches_the_tree_search(seed, n, scale, snap):
+    # wallgen's fast retry check must agree with Wall.find_self_intersection on
+    # any polyline, including collinear and touching ones (snapped to a grid).
+    from climb_env.wallgen import _grid_self_intersects
+
+    pts = np.random.default_rng(seed).uniform(0.0, scale, size=(n, 2))
+    if snap:
+        pts = np.round(pts)
+    keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]
+    pts = pts[keep]
+    if len(pts) < 2:
+        return
+    wall = Wall(pts, check_simple=False)
+    g = wall.grid
+    fast = _grid_self_intersects(wall.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items)
+    assert fast == (wall.find_self_intersection() is not None)
