@@ -8,7 +8,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from climb_env.shs import compute_shs, shs_reference
+from climb_env.shs import compute_shs
+from climb_env.shs_reference import shs_reference
 from climb_env.wall import Wall, resample_polyline
 from climb_env.wallgen import generate_wall
 
