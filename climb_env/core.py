@@ -38,6 +38,8 @@ CLIMBER_STANDOFF = 0.05
 NORMAL_SMOOTHING = 1.0
 #: Beyond this roll or pitch a UAV has lost control (and Euler angles near 90 deg are singular).
 MAX_TILT = np.deg2rad(75.0)
+#: Climber starts drawn before a reset gives up placing the UAVs.
+START_DRAWS = 20
 #: Walls kept in memory, by seed, so that repeated seeds do not regenerate them.
 WALL_CACHE_SIZE = 256
 
@@ -135,18 +137,26 @@ class ClimbCore:
         self._place_wall(b, wall)
 
         times = np.arange(self.max_steps + 1) * cfg.control_dt
-        climber = cfg.climber
-        if cfg.random_start:
-            # Leave room for the whole episode's travel before the wall's far end.
-            margin = min(cfg.wall.end_margin, 0.25 * wall.length)
-            last = max(margin, wall.length - margin - climber.speed * cfg.episode_seconds)
-            climber = replace(climber, start_s=float(rng.uniform(margin, last)))
-        traj = climber_trajectory(wall, climber, times, seed=int(rng.integers(2**31 - 1)))
-        self.climber_xy[b] = traj.position
-        self.climber_velocity[b] = traj.velocity
-        self.climber_normal[b] = step_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
-
-        start_xy = self._start_positions(b, rng)
+        # A climber deep in a narrow spot may leave no room for the UAVs: draw another start.
+        for _ in range(START_DRAWS if cfg.random_start else 1):
+            climber = cfg.climber
+            if cfg.random_start:
+                # Leave room for the whole episode's travel before the wall's far end.
+                margin = min(cfg.wall.end_margin, 0.25 * wall.length)
+                last = max(margin, wall.length - margin - climber.speed * cfg.episode_seconds)
+                climber = replace(climber, start_s=float(rng.uniform(margin, last)))
+            traj = climber_trajectory(wall, climber, times, seed=int(rng.integers(2**31 - 1)))
+            self.climber_xy[b] = traj.position
+            self.climber_velocity[b] = traj.velocity
+            self.climber_normal[b] = step_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
+            start_xy = self._start_positions(b, rng)
+            if start_xy is not None:
+                break
+        else:
+            raise RuntimeError(
+                f"could not place {self.n_agents} UAVs in the air around the climber of wall seed "
+                f"{wall_seed} (too little free space for da={cfg.geometry.da})"
+            )
         z = np.full((self.n_agents, 1), cfg.geometry.climber_height)
         yaw = bearing(start_xy, self.climber_xy[b, 0])
         rows = slice(b * self.n_agents, (b + 1) * self.n_agents)
@@ -179,8 +189,8 @@ class ClimbCore:
         self._wall_cache.move_to_end(wall_seed)
         return wall
 
-    def _start_positions(self, b: int, rng: np.random.Generator) -> np.ndarray:
-        """Hover points in the air around the climber, >= da apart, clear of the rock."""
+    def _start_positions(self, b: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Hover points in the air around the climber, >= da apart, clear of the rock (None: no room)."""
         g = self.config.geometry
         c = self.climber_xy[b, 0]
         n = self.n_agents
@@ -199,10 +209,7 @@ class ClimbCore:
             chosen = step_kernels.greedy_spaced(cand[clear], n, g.da + 0.5)
             if len(chosen) == n:
                 return chosen
-        raise RuntimeError(
-            f"could not place {n} UAVs in the air around the climber of wall seed "
-            f"{self.wall_seeds[b]} (too little free space for da={g.da})"
-        )
+        return None
 
     # ------------------------------------------------------------------- step
     def step(self, actions: np.ndarray) -> StepResult:

@@ -18,7 +18,7 @@ from climb_env.env import ClimbParallelEnv
 from train.checkpoint import CHECKPOINT_DIR, MODEL_FILE, POLICY_FILE, VECNORM_FILE, atomic_write_bytes, load_policy
 from train.cli import main
 from train.config import TrainConfig, load_train_config
-from train.envs import make_training_vec_env
+from climb_env.vec_env import ClimbVecEnv
 
 TINY = [
     "n_envs=2", "n_steps=32", "batch_size=64", "n_epochs=1", "net_arch=[8]",
@@ -70,7 +70,7 @@ def test_resume_continues_timesteps(run_dir: Path) -> None:
 def test_loaded_policy_matches_sb3_predict(run_dir: Path) -> None:
     """The standalone actor gives SB3's deterministic action on VecNormalize-d observations."""
     config = load_train_config(run_dir / "config.yaml")
-    venv = make_training_vec_env(config.env(), 2)
+    venv = ClimbVecEnv(config.env(), 2)
     venv.seed(3)
     obs = venv.reset()
     vecnorm = VecNormalize.load(str(run_dir / CHECKPOINT_DIR / VECNORM_FILE), venv)

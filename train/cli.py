@@ -44,7 +44,7 @@ from train.checkpoint import (  # noqa: E402
     write_state,
 )
 from train.config import TrainConfig, load_train_config, save_train_config  # noqa: E402
-from train.envs import make_training_vec_env  # noqa: E402
+from climb_env.vec_env import ClimbVecEnv  # noqa: E402
 
 _ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _make_env(config: TrainConfig, vecnorm_file: Path | None) -> VecEnv:
-    venv: VecEnv = make_training_vec_env(config.env(), config.n_envs)
+    venv: VecEnv = ClimbVecEnv(config.env(), config.n_envs)
     venv.seed(config.seed)
     if vecnorm_file is not None and vecnorm_file.exists():
         return VecNormalize.load(str(vecnorm_file), venv)

@@ -15,7 +15,7 @@ import numpy as np
 from agents.metrics import attitude_rate_rms, reconstruction_quality, separation_violation_rate, target_violation_rate
 from climb_env import dynamics
 from climb_env.config import EnvConfig
-from train.envs import make_core
+from climb_env.core import ClimbCore
 
 
 def evaluate_policy_fn(
@@ -27,7 +27,7 @@ def evaluate_policy_fn(
     separation_violation_rate (pair-steps < da), target_violation_rate (UAV-steps
     < dc), attitude_rate_rms (rad/s), reconstruction_error (m), episode_return, episode_seconds.
     """
-    core = make_core(config, episodes)
+    core = ClimbCore(config, episodes)
     core.reset(np.arange(episodes), [seed + k for k in range(episodes)])
     N, T = config.n_agents, core.max_steps
     z_c = config.geometry.climber_height
