@@ -564,3 +564,39 @@ def signed_distance(bank: WallBank, slots: np.ndarray, points: np.ndarray, max_r
     kernel = _sdf_kernel if s.size >= PARALLEL_MIN_QUERIES else _sdf_kernel_serial
     kernel(*bank._arrays(), s, x, _check_range(max_range), out)
     return out
+
+
+@nb.njit(cache=True)
+def grid_has_crossing(pts, origin, cell, nx, ny, start, items) -> bool:  # noqa: ANN001
+    """Whether two non-adjacent segments of a polyline meet (touching counts), over its segment grid.
+
+    The predicate of `wall.segments_intersect`, in the same arithmetic: segments that meet
+    share a point, so both are binned in that point's cell; a pair is only tested once their
+    closed bounding boxes overlap. ~10x faster than a k-d tree pair query.
+    """
+    for c in range(nx * ny):
+        for u in range(start[c], start[c + 1]):
+            i = items[u]
+            ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1]
+            for v in range(u + 1, start[c + 1]):
+                j = items[v]  # ascending within a cell: j > i
+                if j - i <= 1:
+                    continue
+                cx, cy, dx, dy = pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1]
+                if (max(ax, bx) < min(cx, dx) or max(cx, dx) < min(ax, bx)
+                        or max(ay, by) < min(cy, dy) or max(cy, dy) < min(ay, by)):
+                    continue
+                rx, ry, sx, sy = bx - ax, by - ay, dx - cx, dy - cy
+                d1 = rx * (cy - ay) - ry * (cx - ax)
+                d2 = rx * (dy - ay) - ry * (dx - ax)
+                d3 = sx * (ay - cy) - sy * (ax - cx)
+                d4 = sx * (by - cy) - sy * (bx - cx)
+                if d1 == 0 and d2 == 0:  # collinear: they meet only if their projections overlap
+                    denom = max(rx * rx + ry * ry, 1e-300)
+                    ta = ((cx - ax) * rx + (cy - ay) * ry) / denom
+                    tb = ((dx - ax) * rx + (dy - ay) * ry) / denom
+                    if max(ta, tb) >= 0 and min(ta, tb) <= 1:
+                        return True
+                elif d1 * d2 <= 0 and d3 * d4 <= 0:
+                    return True
+    return False

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from climb_env.spatial import DEFAULT_CELL, build_grid, nearest_segment, segments_within
+from climb_env.spatial import DEFAULT_CELL, build_grid, grid_has_crossing, nearest_segment, segments_within
 
 #: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
 ON_WALL_TOLERANCE = 1e-6
@@ -180,9 +180,16 @@ class Wall:
         i = np.clip(np.searchsorted(self.cumulative_length, s_arr, side="right") - 1, 0, len(self) - 2)
         return self.segment_vectors[i] / self.segment_lengths[i][..., None]
 
+    def is_simple(self) -> bool:
+        """No two non-adjacent segments meet (touching counts), by a scan of the segment grid."""
+        g = self.grid
+        return not grid_has_crossing(self._points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items)
+
     def find_self_intersection(self) -> tuple[int, int] | None:
         """The first pair (i, j), i < j - 1, of segments that intersect, or None."""
-        # A k-d tree of midpoints, built here only: the grid serves every per-step query.
+        if self.is_simple():
+            return None
+        # Name the first pair (for the error message): a k-d tree of midpoints, built only here.
         pairs = cKDTree(self._midpoints).query_pairs(2.0 * self._half_max_segment, output_type="ndarray")
         if len(pairs) == 0:
             return None

@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
@@ -272,43 +271,6 @@ def _edge_envelope(skeleton: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.clip(nearest / _EDGE_RAMP, 0.0, 1.0)
 
 
-@nb.njit(cache=True)
-def _grid_self_intersects(pts, origin, cell, nx, ny, start, items) -> bool:  # noqa: ANN001
-    """Whether two non-adjacent segments meet (touching counts), over the wall's own segment grid.
-
-    The same answer as `Wall.find_self_intersection() is not None`, with its predicate
-    (`wall.segments_intersect`, in the same arithmetic): segments that meet share a point, so
-    their bounding boxes overlap and both are binned in that point's cell; a pair is only
-    tested once their closed bounding boxes overlap. ~10x faster than the k-d tree pair query.
-    """
-    for c in range(nx * ny):
-        for u in range(start[c], start[c + 1]):
-            i = items[u]
-            ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1]
-            for v in range(u + 1, start[c + 1]):
-                j = items[v]  # ascending within a cell: j > i
-                if j - i <= 1:
-                    continue
-                cx, cy, dx, dy = pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1]
-                if (max(ax, bx) < min(cx, dx) or max(cx, dx) < min(ax, bx)
-                        or max(ay, by) < min(cy, dy) or max(cy, dy) < min(ay, by)):
-                    continue
-                rx, ry, sx, sy = bx - ax, by - ay, dx - cx, dy - cy
-                d1 = rx * (cy - ay) - ry * (cx - ax)
-                d2 = rx * (dy - ay) - ry * (dx - ax)
-                d3 = sx * (ay - cy) - sy * (ax - cx)
-                d4 = sx * (by - cy) - sy * (bx - cx)
-                if d1 == 0 and d2 == 0:  # collinear: they meet only if their projections overlap
-                    denom = max(rx * rx + ry * ry, 1e-300)
-                    ta = ((cx - ax) * rx + (cy - ay) * ry) / denom
-                    tb = ((dx - ax) * rx + (dy - ay) * ry) / denom
-                    if max(ta, tb) >= 0 and min(ta, tb) <= 1:
-                        return True
-                elif d1 * d2 <= 0 and d3 * d4 <= 0:
-                    return True
-    return False
-
-
 def generate_wall(seed: int, params: WallParams | None = None, **overrides: object) -> Wall:
     """A random, continuous, simple wall with the paper's features (SPEC §2; paper §II, §III).
 
@@ -342,8 +304,7 @@ def generate_wall(seed: int, params: WallParams | None = None, **overrides: obje
     for _ in range(_ROUGHNESS_RETRIES):
         pts = _roughen(rng, skeleton, amplitude, p)
         wall = Wall(pts, max_spacing=p.e, check_simple=False)
-        g = wall.grid
-        if not _grid_self_intersects(wall.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items):
+        if wall.is_simple():
             return wall
         amplitude *= 0.5
     return Wall(_roughen(rng, skeleton, 0.0, p), max_spacing=p.e)

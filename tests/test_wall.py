@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 
-from climb_env.wall import Wall, load_csv_points, resample_polyline
+from climb_env.wall import Wall, load_csv_points, resample_polyline, segments_intersect
 from climb_env.wallgen import WallParams, generate_wall
 
 FEATURE_COUNTS = ("n_ridges", "n_dihedrals", "n_chimneys", "n_offwidths", "n_overhangs")
@@ -296,11 +296,9 @@ def test_csv_unreadable_file(tmp_path):
     scale=st.floats(0.5, 20.0),
     snap=st.booleans(),
 )
-def test_generator_grid_intersection_check_matches_the_tree_search(seed, n, scale, snap):
-    # wallgen's fast retry check must agree with Wall.find_self_intersection on
-    # any polyline, including collinear and touching ones (snapped to a grid).
-    from climb_env.wallgen import _grid_self_intersects
-
+def test_simplicity_checks_match_a_brute_force_pair_scan(seed, n, scale, snap):
+    # The grid scan (is_simple) and the pair it names must agree with testing every
+    # non-adjacent pair, including collinear and touching ones (snapped to a grid).
     pts = np.random.default_rng(seed).uniform(0.0, scale, size=(n, 2))
     if snap:
         pts = np.round(pts)
@@ -309,6 +307,11 @@ def test_generator_grid_intersection_check_matches_the_tree_search(seed, n, scal
     if len(pts) < 2:
         return
     wall = Wall(pts, check_simple=False)
-    g = wall.grid
-    fast = _grid_self_intersects(wall.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items)
-    assert fast == (wall.find_self_intersection() is not None)
+    i, j = np.triu_indices(len(pts) - 1, k=2)
+    hits = segments_intersect(pts[i], pts[i + 1], pts[j], pts[j + 1])
+    assert wall.is_simple() == (not hits.any())
+    first = wall.find_self_intersection()
+    if hits.any():
+        assert first == min(zip(i[hits].tolist(), j[hits].tolist()))
+    else:
+        assert first is None
