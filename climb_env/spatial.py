@@ -223,51 +223,44 @@ def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy,
     `pb`, `sb`, `ib`, `kb` offset a slot's rows in the bank's flat arrays.
     Empty space is crossed in jumps: `skip[c]` is the chessboard distance (in
     cells) from cell c to the nearest non-empty cell, so a ray can advance
-    (skip - 1) cells' length without missing a segment.
+    (skip - 1) cells' length without missing a segment. Divisions are hoisted
+    into three reciprocals: the traversal runs on multiplications.
     """
     gx0 = origin[0]
     gy0 = origin[1]
-    gx1 = gx0 + nx * cell
-    gy1 = gy0 + ny * cell
+    inv_cell = 1.0 / cell
+    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
+    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
     # Clip the ray to the grid's box (slab method).
     t0 = 0.0
     t1 = tmax
     if dx != 0.0:
-        a = (gx0 - ox) / dx
-        b = (gx1 - ox) / dx
+        a = (gx0 - ox) * inv_dx
+        b = (gx0 + nx * cell - ox) * inv_dx
         t0 = max(t0, min(a, b))
         t1 = min(t1, max(a, b))
-    elif not (gx0 <= ox <= gx1):
+    elif not (gx0 <= ox <= gx0 + nx * cell):
         return np.inf
     if dy != 0.0:
-        a = (gy0 - oy) / dy
-        b = (gy1 - oy) / dy
+        a = (gy0 - oy) * inv_dy
+        b = (gy0 + ny * cell - oy) * inv_dy
         t0 = max(t0, min(a, b))
         t1 = min(t1, max(a, b))
-    elif not (gy0 <= oy <= gy1):
+    elif not (gy0 <= oy <= gy0 + ny * cell):
         return np.inf
     if t0 > t1:
         return np.inf
-    x = ox + t0 * dx
-    y = oy + t0 * dy
-    ix = min(max(int((x - gx0) / cell), 0), nx - 1)
-    iy = min(max(int((y - gy0) / cell), 0), ny - 1)
+    ix = min(max(int((ox + t0 * dx - gx0) * inv_cell), 0), nx - 1)
+    iy = min(max(int((oy + t0 * dy - gy0) * inv_cell), 0), ny - 1)
     step_x = 1 if dx > 0 else -1
     step_y = 1 if dy > 0 else -1
-    if dx != 0.0:
-        next_x = gx0 + (ix + (1 if dx > 0 else 0)) * cell
-        tmx = (next_x - ox) / dx
-        tdx = cell / abs(dx)
-    else:
-        tmx = np.inf
-        tdx = np.inf
-    if dy != 0.0:
-        next_y = gy0 + (iy + (1 if dy > 0 else 0)) * cell
-        tmy = (next_y - oy) / dy
-        tdy = cell / abs(dy)
-    else:
-        tmy = np.inf
-        tdy = np.inf
+    # Offsets of the next x / y cell boundary from a cell's lower corner, along the ray.
+    edge_x = cell if dx > 0 else 0.0
+    edge_y = cell if dy > 0 else 0.0
+    tmx = (gx0 + ix * cell + edge_x - ox) * inv_dx if dx != 0.0 else np.inf
+    tmy = (gy0 + iy * cell + edge_y - oy) * inv_dy if dy != 0.0 else np.inf
+    tdx = cell * abs(inv_dx)
+    tdy = cell * abs(inv_dy)
     best = np.inf
     t_in = t0
     while True:
@@ -278,12 +271,12 @@ def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy,
             t_in += (skip[kb + c] - 1) * cell
             if t_in > t1:
                 break
-            ix = min(max(int((ox + t_in * dx - gx0) / cell), 0), nx - 1)
-            iy = min(max(int((oy + t_in * dy - gy0) / cell), 0), ny - 1)
+            ix = min(max(int((ox + t_in * dx - gx0) * inv_cell), 0), nx - 1)
+            iy = min(max(int((oy + t_in * dy - gy0) * inv_cell), 0), ny - 1)
             if dx != 0.0:
-                tmx = (gx0 + (ix + (1 if dx > 0 else 0)) * cell - ox) / dx
+                tmx = (gx0 + ix * cell + edge_x - ox) * inv_dx
             if dy != 0.0:
-                tmy = (gy0 + (iy + (1 if dy > 0 else 0)) * cell - oy) / dy
+                tmy = (gy0 + iy * cell + edge_y - oy) * inv_dy
             continue
         for k in range(k0, k1):
             j = pb + items[ib + k]
