@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
@@ -117,26 +118,45 @@ def climber_trajectory(
     else:
         travelled, speed = _random_profile(params, t, np.random.default_rng(int(seed)))
 
+    length = wall.length
     raw = params.start_s + travelled
-    reached_end = raw >= wall.length
-    s = np.minimum(raw, wall.length)
+    reached_end = raw >= length
+    s = np.minimum(raw, length)
     speed = np.where(reached_end, 0.0, speed)
-    # Wall.point_at and Wall.tangent_at (the same arithmetic), sharing one segment lookup.
-    s_on = np.clip(s, 0.0, wall.length)
-    cum = wall.cumulative_length
-    i = np.clip(np.searchsorted(cum, s_on, side="right") - 1, 0, len(wall) - 2)
-    vec, seg_len = wall.segment_vectors[i], wall.segment_lengths[i]
+    position, velocity = _along_wall(wall.cumulative_length, wall.points, wall.segment_vectors,
+                                     wall.segment_lengths, s, speed)
     out = ClimberTrajectory(
-        times=t.copy(),
-        s=s,
-        position=wall.points[i] + ((s_on - cum[i]) / seg_len)[:, None] * vec,
-        velocity=speed[:, None] * (vec / seg_len[:, None]),
-        speed=speed,
-        reached_end=reached_end,
+        times=t.copy(), s=s, position=position, velocity=velocity, speed=speed, reached_end=reached_end
     )
     for a in (out.times, out.s, out.position, out.velocity, out.speed, out.reached_end):
         a.setflags(write=False)
     return out
+
+
+@nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
+def _along_wall(cum, pts, vec, seg_len, s, speed):
+    """c = W(s) and the velocity speed * unit tangent at each s: `Wall.point_at` and
+    `Wall.tangent_at` (the same arithmetic), one segment lookup per sample."""
+    last = cum.size - 1
+    position = np.empty((s.size, 2))
+    velocity = np.empty((s.size, 2))
+    j = 0  # np.searchsorted(cum, x, side="right"): the number of vertices at arc length <= x
+    for k in range(s.size):
+        # np.clip(s, 0, length), in numpy's comparison order: (x > lo ? x : lo) < hi ? ... : hi.
+        x = s[k] if s[k] > 0.0 else 0.0
+        x = x if x < cum[last] else cum[last]
+        # From the previous sample's count: a few steps, as the climber moves forward.
+        while j <= last and cum[j] <= x:
+            j += 1
+        while j > 0 and cum[j - 1] > x:
+            j -= 1
+        i = min(max(j - 1, 0), last - 1)
+        u = (x - cum[i]) / seg_len[i]
+        position[k, 0] = pts[i, 0] + u * vec[i, 0]
+        position[k, 1] = pts[i, 1] + u * vec[i, 1]
+        velocity[k, 0] = speed[k] * (vec[i, 0] / seg_len[i])
+        velocity[k, 1] = speed[k] * (vec[i, 1] / seg_len[i])
+    return position, velocity
 
 
 def _random_profile(

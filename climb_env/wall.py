@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -62,18 +63,19 @@ class Wall:
             raise ValueError(f"points must be an (m, 2) array, got shape {pts.shape}")
         if pts.shape[0] < 2:
             raise ValueError(f"points must hold at least 2 vertices, got {pts.shape[0]}")
-        bad = ~np.isfinite(pts).all(axis=1)
-        if bad.any():
+        finite = np.isfinite(pts)
+        if not finite.all():
+            bad = ~finite.all(axis=1)
             raise ValueError(f"points has a NaN or inf coordinate at vertex {int(np.argmax(bad))}")
-        seg = np.diff(pts, axis=0)
-        seg_len = np.hypot(seg[:, 0], seg[:, 1])
-        if (seg_len <= 0).any():
+        seg, seg_len, cumulative = _segment_table(pts)
+        longest = float(seg_len.max())
+        if seg_len.min() <= 0:
             i = int(np.argmax(seg_len <= 0))
             raise ValueError(f"points has repeated vertices {i} and {i + 1} (a zero-length segment)")
         if max_spacing is not None:
             if not max_spacing > 0:
                 raise ValueError(f"max_spacing must be > 0, got {max_spacing}")
-            if (seg_len > max_spacing).any():
+            if longest > max_spacing:
                 i = int(np.argmax(seg_len > max_spacing))
                 raise ValueError(
                     f"points is discontinuous: segment {i} ({i}->{i + 1}) is "
@@ -83,14 +85,13 @@ class Wall:
         self._points = pts
         self.segment_vectors = seg
         self.segment_lengths = seg_len
-        self.cumulative_length = np.concatenate([[0.0], np.cumsum(seg_len)])
+        self.cumulative_length = cumulative
         for a in (self.segment_vectors, self.segment_lengths, self.cumulative_length):
             a.setflags(write=False)
-        self._midpoints = pts[:-1] + 0.5 * seg
-        self._half_max_segment = 0.5 * float(seg_len.max())
+        self._half_max_segment = 0.5 * longest
         # Uniform grid of segment ids (CSR) for the per-step queries: cells of
         # ~1 m (at least one segment long) keep a query at O(segments near it).
-        self.grid = build_grid(pts, max(DEFAULT_CELL, 1.001 * float(seg_len.max())), max_cells=4 * len(pts) + 16)
+        self.grid = build_grid(pts, max(DEFAULT_CELL, 1.001 * longest), max_cells=4 * len(pts) + 16)
         self._stamp = np.zeros(len(pts) - 1, np.int8)
         self._near_buf = np.empty(len(pts) - 1, np.int64)
         # Scratch for the SHS sweep (x, y, order key of each side's points).
@@ -190,7 +191,8 @@ class Wall:
         if self.is_simple():
             return None
         # Name the first pair (for the error message): a k-d tree of midpoints, built only here.
-        pairs = cKDTree(self._midpoints).query_pairs(2.0 * self._half_max_segment, output_type="ndarray")
+        midpoints = self._points[:-1] + 0.5 * self.segment_vectors
+        pairs = cKDTree(midpoints).query_pairs(2.0 * self._half_max_segment, output_type="ndarray")
         if len(pairs) == 0:
             return None
         pairs = np.sort(pairs, axis=1)
@@ -285,6 +287,25 @@ class Wall:
         return np.concatenate([pts, [drop_last[1], rise_first[0]]])
 
 
+@nb.njit(cache=True)
+def _segment_table(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The segment vectors w_{i+1} - w_i, their lengths (`np.hypot`) and the arc length at each vertex.
+
+    The arc length is the sequential running sum of the lengths from 0, as `np.cumsum` adds.
+    """
+    m = pts.shape[0]
+    seg = np.empty((m - 1, 2))
+    seg_len = np.empty(m - 1)
+    cumulative = np.empty(m)
+    cumulative[0] = 0.0
+    for i in range(m - 1):
+        seg[i, 0] = pts[i + 1, 0] - pts[i, 0]
+        seg[i, 1] = pts[i + 1, 1] - pts[i, 1]
+        seg_len[i] = np.hypot(seg[i, 0], seg[i, 1])
+        cumulative[i + 1] = cumulative[i] + seg_len[i]
+    return seg, seg_len, cumulative
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
@@ -371,13 +392,36 @@ def resample_polyline(points: np.ndarray, e: float) -> np.ndarray:
         raise ValueError("points must be finite")
     if isinstance(e, bool) or not (isinstance(e, (int, float)) and np.isfinite(e) and e > 0):
         raise ValueError(f"e must be a finite number > 0, got {e!r}")
-    seg = np.diff(pts, axis=0)
+    return _resample_polyline(pts, float(e))
+
+
+@nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
+def _resample_polyline(pts: np.ndarray, e: float) -> np.ndarray:
+    """`resample_polyline`'s kernel, unchecked: `pts` (m, 2) finite float64, m >= 1, and e > 0.
+
+    Segment i -> i+1 of length L is cut into k = ceil(L / (e (1 - 1e-9)))
+    pieces and contributes the points pts[i] + (j / k) * (pts[i+1] - pts[i]),
+    j < k (none if L = 0: a repeated vertex); the last vertex ends the output.
+    """
     # The 1e-9 shrink keeps every piece strictly below e despite round-off.
-    pieces = np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / (e * (1.0 - 1e-9))).astype(np.intp)
-    start = np.repeat(np.arange(len(seg)), pieces)
-    offset = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-    t = offset / np.repeat(np.maximum(pieces, 1), pieces)
-    return np.concatenate([pts[start] + t[:, None] * seg[start], pts[-1:]])
+    limit = e * (1.0 - 1e-9)
+    m = pts.shape[0]
+    pieces = np.empty(m - 1, np.int64)
+    for i in range(m - 1):
+        pieces[i] = int(np.ceil(np.hypot(pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1]) / limit))
+    out = np.empty((pieces.sum() + 1, 2))
+    row = 0
+    for i in range(m - 1):
+        k = pieces[i]
+        dx = pts[i + 1, 0] - pts[i, 0]
+        dy = pts[i + 1, 1] - pts[i, 1]
+        for j in range(k):
+            t = j / k
+            out[row, 0] = pts[i, 0] + t * dx
+            out[row, 1] = pts[i, 1] + t * dy
+            row += 1
+    out[row] = pts[m - 1]
+    return out
 
 
 def __getattr__(name: str) -> object:

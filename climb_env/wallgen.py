@@ -20,6 +20,12 @@ seeded by the caller, so a seed fixes the wall:
 
 Side convention (SPEC §1): air to the LEFT of increasing index, i.e. at +y;
 slots (chimneys, cracks) go into -y, ridges stick out into +y.
+
+Speed: a fresh wall is generated at every environment reset, so the per-point
+work runs in small numba kernels. Each one does numpy's arithmetic in numpy's
+order (np.hypot is libm's hypot in both; cumulative sums are sequential;
+`_interp`/`_linspace` follow np.interp/np.linspace), so a seed still gives the
+same wall bit for bit: tests/test_wallgen_kernels.py holds them to the numpy.
 """
 
 from __future__ import annotations
@@ -27,10 +33,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from climb_env.wall import Wall, resample_polyline
+from climb_env.wall import Wall, _resample_polyline
 
 #: The size-range fields and the bounds each end of the range must respect.
 _RANGE_BOUNDS: dict[str, tuple[float, float]] = {
@@ -129,33 +136,44 @@ class WallParams:
             raise ValueError(f"roughness_hurst must be in (0, 1], got {self.roughness_hurst!r}")
 
 
+#: The fields `generate_wall` accepts as overrides.
+_PARAM_NAMES = frozenset(f.name for f in dataclasses.fields(WallParams))
+
+
 def _positive(name: str, value: object) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
 # ----------------------------------------------------------------- features
+def _uniform(rng: np.random.Generator, low: float, high: float) -> float:
+    """The double `rng.uniform(low, high)` returns, and the same draw from the stream."""
+    # numpy computes low + (high - low) * next_double; spelled out, it skips the
+    # call's argument conversion, which costs three times the draw (tested).
+    return low + (high - low) * rng.random()
+
+
 # Each returns a local polyline from (0, 0) to (width, level change) whose
 # points all have 0 <= x <= width, and which is simple.
 def _ridge(rng: np.random.Generator, p: WallParams) -> np.ndarray:
-    h = rng.uniform(*p.ridge_height)
-    half = h * np.tan(0.5 * np.radians(rng.uniform(*p.ridge_angle_deg)))
+    h = _uniform(rng, *p.ridge_height)
+    half = h * np.tan(0.5 * np.radians(_uniform(rng, *p.ridge_angle_deg)))
     return np.array([[0.0, 0.0], [half, h], [2.0 * half, 0.0]])
 
 
 def _dihedral(rng: np.random.Generator, p: WallParams) -> np.ndarray:
     # The step leans forward by theta = pi - opening; the sign (up or down) is
     # chosen at assembly so the level stays near 0. Stored here as "up".
-    h = rng.uniform(*p.dihedral_height)
-    theta = np.pi - np.radians(rng.uniform(*p.dihedral_angle_deg))
+    h = _uniform(rng, *p.dihedral_height)
+    theta = np.pi - np.radians(_uniform(rng, *p.dihedral_angle_deg))
     return np.array([[0.0, 0.0], [h * np.cos(theta), h * np.sin(theta)]])
 
 
 def _slot(rng: np.random.Generator, width: tuple[float, float], depth: tuple[float, float],
           taper: tuple[float, float]) -> np.ndarray:
-    w = rng.uniform(*width)
-    d = rng.uniform(*depth)
-    bottom = w * rng.uniform(*taper)
+    w = _uniform(rng, *width)
+    d = _uniform(rng, *depth)
+    bottom = w * _uniform(rng, *taper)
     return np.array([[0.0, 0.0], [0.5 * (w - bottom), -d], [0.5 * (w + bottom), -d], [w, 0.0]])
 
 
@@ -172,11 +190,11 @@ def _overhang(rng: np.random.Generator, p: WallParams) -> np.ndarray:
     # foot -> roof's back (a, h) -> lip (a - o, h + t), reached going back in x
     # -> forward over the roof. The lip keeps an angle >= 45 degrees so that it
     # is not a blade the roughness could fold.
-    o = rng.uniform(*p.overhang_depth)
-    h = rng.uniform(*p.overhang_height)
-    t = max(h * rng.uniform(0.3, 0.6), o)
-    a = o + rng.uniform(0.3, 1.0)
-    return np.array([[0.0, 0.0], [a, h], [a - o, h + t], [a + rng.uniform(0.3, 1.0), h + t]])
+    o = _uniform(rng, *p.overhang_depth)
+    h = _uniform(rng, *p.overhang_height)
+    t = max(h * _uniform(rng, 0.3, 0.6), o)
+    a = o + _uniform(rng, 0.3, 1.0)
+    return np.array([[0.0, 0.0], [a, h], [a - o, h + t], [a + _uniform(rng, 0.3, 1.0), h + t]])
 
 
 _FEATURES = {
@@ -201,20 +219,27 @@ def _feature_polyline(rng: np.random.Generator, p: WallParams) -> np.ndarray:
             f"length={p.length} is too short for the requested features: they need "
             f"{p.length - slack:.3g} m (features {widths.sum():.3g} m, gaps, end margins)"
         )
-    share = rng.dirichlet(np.ones(n + 1)) * slack
-    gaps = share + np.r_[p.end_margin, np.full(max(n - 1, 0), p.min_gap), p.end_margin][: n + 1]
-    pieces = [np.zeros((1, 2))]
+    least = np.full(n + 1, p.min_gap, dtype=np.float64)  # the end margins, min_gap between features
+    least[0] = least[n] = p.end_margin
+    gaps = rng.dirichlet(np.ones(n + 1)) * slack + least
+    # Feature k starts at (x, level): after the plain wall before it, at the level the previous one ends.
+    starts = []
     x, level = gaps[0], 0.0
     for k, (kind, shape) in enumerate(shapes):
-        local = shape.copy()
         if kind == "n_dihedrals" and rng.random() >= 0.5 - 0.4 * np.tanh(level / 3.0):
-            local[:, 1] *= -1.0  # a step down
-        pieces.append(local + [x, level])
-        x += local[-1, 0] + gaps[k + 1]
-        level += local[-1, 1]
-    pieces.append(np.array([[p.length, level]]))
-    pts = np.concatenate(pieces)
-    keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]  # a zero-width dihedral repeats no point
+            shape[:, 1] *= -1.0  # a step down
+        starts.append((x, level))
+        x += widths[k] + gaps[k + 1]
+        level += shape[-1, 1]
+    local = [shape for _, shape in shapes]
+    # One addition for all the features' points, not one per feature.
+    placed = np.concatenate([np.zeros((0, 2)), *local]) + np.repeat(
+        np.reshape(starts, (-1, 2)), [len(s) for s in local], axis=0
+    )
+    pts = np.concatenate([np.zeros((1, 2)), placed, [[p.length, level]]])
+    step = np.diff(pts, axis=0)
+    keep = np.ones(len(pts), dtype=bool)
+    keep[1:] = (step[:, 0] != 0) | (step[:, 1] != 0)  # a zero-width dihedral repeats no point
     return pts[keep]
 
 
@@ -224,51 +249,160 @@ def _midpoint_displacement(rng: np.random.Generator, n: int, hurst: float) -> np
     size = 2**levels
     # One draw of every normal, in the order the levels use them (the two ends, then 1, 2, 4, ...
     # midpoints): the same stream as one draw per level, for a fraction of the calls.
-    z = rng.normal(size=size + 1)
-    r = np.empty(size + 1)
-    r[0], r[size] = z[0], z[1]
-    used, step, scale = 2, size, 1.0
-    while step > 1:
-        half = step // 2
-        count = size // step
-        # The midpoints half, half + step, ... between their neighbours 0, step, ... and step, 2 step, ...
-        r[half:size:step] = 0.5 * (r[0:size:step] + r[step::step]) + scale * z[used:used + count]
-        used += count
-        scale *= 0.5**hurst
-        step = half
-    r = np.interp(np.linspace(0.0, size, n + 1), np.arange(size + 1), r)
+    r = _midpoint_levels(rng.normal(size=size + 1), 0.5**hurst)
+    r = _interp(_linspace(float(size), n + 1), np.arange(size + 1.0), r)
     r -= r.mean()
     peak = np.abs(r).max()
     return r / peak if peak > 0 else r
 
 
+@nb.njit(cache=True)
+def _midpoint_levels(z: np.ndarray, factor: float) -> np.ndarray:
+    """Midpoint displacement on 2^L + 1 points from the 2^L + 1 normals `z`, scale x `factor` per level.
+
+    The ends are z[0], z[1]; level by level (step 2^L, ..., 2), the midpoint
+    of each pair of known points at distance `step` is their mean plus
+    `scale` times the next normal (scale = 1, then x factor = 0.5^H).
+    """
+    size = z.size - 1
+    r = np.empty(size + 1)
+    r[0], r[size] = z[0], z[1]
+    used, step, scale = 2, size, 1.0
+    while step > 1:
+        half = step // 2
+        for j in range(size // step):
+            a = j * step
+            r[a + half] = 0.5 * (r[a] + r[a + step]) + scale * z[used + j]
+        used += size // step
+        scale *= factor
+        step = half
+    return r
+
+
+@nb.njit(cache=True)
+def _linspace(stop: float, num: int) -> np.ndarray:
+    """`np.linspace(0.0, stop, num)` for num >= 2 and step = stop / (num - 1) > 0.
+
+    As numpy computes it: j * step + 0.0, and the last point exactly `stop`.
+    """
+    step = stop / (num - 1)
+    out = np.empty(num)
+    for j in range(num - 1):
+        out[j] = j * step + 0.0
+    out[num - 1] = stop
+    return out
+
+
+@nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
+def _interp(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """`np.interp(x, xp, fp)` for strictly increasing xp, in numpy's arithmetic.
+
+    A nan stays nan; the ends clamp to fp[0] and fp[-1]; a sample on a node takes
+    its value; between nodes j and j + 1 it is slope * (x - xp[j]) + fp[j], slope =
+    (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]), retried from node j + 1 if that is nan.
+    """
+    last = xp.size - 1
+    out = np.empty(x.size)
+    j = 0  # the node at or below x: walked from the previous sample's (x is nearly always sorted)
+    for i in range(x.size):
+        v = x[i]
+        if np.isnan(v):
+            out[i] = v
+        elif v < xp[0]:
+            out[i] = fp[0]
+        elif v > xp[last]:
+            out[i] = fp[last]
+        else:
+            while j < last and xp[j + 1] <= v:
+                j += 1
+            while j > 0 and xp[j] > v:
+                j -= 1
+            if j == last or xp[j] == v:
+                out[i] = fp[j]
+            else:
+                slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+                out[i] = slope * (v - xp[j]) + fp[j]
+                if np.isnan(out[i]):
+                    out[i] = slope * (v - xp[j + 1]) + fp[j + 1]
+                    if np.isnan(out[i]) and fp[j] == fp[j + 1]:
+                        out[i] = fp[j]
+    return out
+
+
 def _roughen(rng: np.random.Generator, pts: np.ndarray, amplitude: float, p: WallParams) -> np.ndarray:
-    dense = resample_polyline(pts, p.e)
+    """Steps 2 and 3 of the module docstring: resample, displace along smoothed normals, resample."""
+    dense = _resample_polyline(pts, p.e)
     if amplitude == 0:
         return dense
-    seg = np.hypot(*np.diff(dense, axis=0).T)
-    s = np.r_[0.0, np.cumsum(seg)]
-    tangent = np.gradient(dense, axis=0)
-    tangent /= np.hypot(*tangent.T)[:, None]
-    tangent = gaussian_filter1d(tangent, sigma=_NORMAL_SMOOTHING / p.e, axis=0, mode="nearest")
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)  # ccw: into the air
-    normal /= np.hypot(*normal.T)[:, None]
+    s = _arc_length(dense)
+    tangent = gaussian_filter1d(_unit_tangents(dense), sigma=_NORMAL_SMOOTHING / p.e, axis=0, mode="nearest")
     grid = int(np.ceil(s[-1] / p.e))
     profile = _midpoint_displacement(rng, grid, p.roughness_hurst)
-    r = amplitude * np.interp(s, np.linspace(0.0, s[-1], grid + 1), profile) * _edge_envelope(pts, s)
-    return resample_polyline(dense + r[:, None] * normal, p.e)
+    r = amplitude * _interp(s, _linspace(s[-1], grid + 1), profile) * _edge_envelope(pts, s)
+    return _resample_polyline(_offset_along_normals(dense, tangent, r), p.e)
+
+
+@nb.njit(cache=True)
+def _arc_length(pts: np.ndarray) -> np.ndarray:
+    """Arc length at each vertex: 0, then the running (sequential) sum of the segment lengths."""
+    s = np.empty(pts.shape[0])
+    s[0] = 0.0
+    for i in range(pts.shape[0] - 1):
+        s[i + 1] = s[i] + np.hypot(pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1])
+    return s
+
+
+@nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
+def _unit_tangents(pts: np.ndarray) -> np.ndarray:
+    """Unit tangents of m >= 2 points: `np.gradient` along the polyline (central differences,
+    one-sided at the ends), each divided by its length."""
+    m = pts.shape[0]
+    t = np.empty((m, 2))
+    for c in range(2):
+        t[0, c] = pts[1, c] - pts[0, c]
+        for i in range(1, m - 1):
+            t[i, c] = (pts[i + 1, c] - pts[i - 1, c]) / 2.0
+        t[m - 1, c] = pts[m - 1, c] - pts[m - 2, c]
+    for i in range(m):
+        norm = np.hypot(t[i, 0], t[i, 1])
+        t[i, 0] /= norm
+        t[i, 1] /= norm
+    return t
+
+
+@nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
+def _offset_along_normals(pts: np.ndarray, tangent: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """pts[i] + r[i] * n[i], n the unit ccw normal (into the air) of the tangent."""
+    out = np.empty_like(pts)
+    for i in range(pts.shape[0]):
+        nx, ny = -tangent[i, 1], tangent[i, 0]
+        norm = np.hypot(nx, ny)
+        out[i, 0] = pts[i, 0] + r[i] * (nx / norm)
+        out[i, 1] = pts[i, 1] + r[i] * (ny / norm)
+    return out
 
 
 def _edge_envelope(skeleton: np.ndarray, s: np.ndarray) -> np.ndarray:
     """A factor in [0, 1] on arc length s: 0 at the skeleton's sharp corners, 1 from `_EDGE_RAMP` away."""
     v = np.diff(skeleton, axis=0)
     turn = np.arctan2(v[:-1, 0] * v[1:, 1] - v[:-1, 1] * v[1:, 0], np.einsum("ij,ij->i", v[:-1], v[1:]))
-    corner_s = np.r_[0.0, np.cumsum(np.hypot(*v.T))][1:-1][np.abs(turn) > np.radians(_SHARP_TURN_DEG)]
+    corner_s = np.cumsum(np.hypot(v[:, 0], v[:, 1]))[:-1][np.abs(turn) > np.radians(_SHARP_TURN_DEG)]
     if corner_s.size == 0:
         return np.ones_like(s)
-    k = np.clip(np.searchsorted(corner_s, s), 1, corner_s.size)
-    nearest = np.minimum(np.abs(s - corner_s[k - 1]), np.abs(s - corner_s[np.minimum(k, corner_s.size - 1)]))
-    return np.clip(nearest / _EDGE_RAMP, 0.0, 1.0)
+    return _corner_ramp(s, corner_s, _EDGE_RAMP)
+
+
+@nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
+def _corner_ramp(s: np.ndarray, corner_s: np.ndarray, ramp: float) -> np.ndarray:
+    """clip(distance from each s to the nearest of the sorted `corner_s` / ramp, 0, 1)."""
+    last = corner_s.size - 1
+    k = np.searchsorted(corner_s, s)  # the corners either side of s are k - 1 and k
+    out = np.empty_like(s)
+    for i in range(s.size):
+        after = min(max(k[i], 1), last + 1)
+        nearest = min(abs(s[i] - corner_s[after - 1]), abs(s[i] - corner_s[min(after, last)]))
+        out[i] = min(max(nearest / ramp, 0.0), 1.0)
+    return out
 
 
 def generate_wall(seed: int, params: WallParams | None = None, **overrides: object) -> Wall:
@@ -293,10 +427,9 @@ def generate_wall(seed: int, params: WallParams | None = None, **overrides: obje
     p = params if params is not None else WallParams()
     if not isinstance(p, WallParams):
         raise ValueError(f"params must be a WallParams, got {type(p).__name__}")
-    known = {f.name for f in dataclasses.fields(WallParams)}
-    unknown = sorted(set(overrides) - known)
+    unknown = sorted(set(overrides) - _PARAM_NAMES)
     if unknown:
-        raise ValueError(f"unknown wall parameter(s) {unknown}; known: {sorted(known)}")
+        raise ValueError(f"unknown wall parameter(s) {unknown}; known: {sorted(_PARAM_NAMES)}")
     p = dataclasses.replace(p, **overrides) if overrides else p
     rng = np.random.default_rng(int(seed))
     skeleton = _feature_polyline(rng, p)
