@@ -1,30 +1,58 @@
 """Wall generation and climber precomputation time (the env does both at each reset).
 
-Prints medians over repeated calls; no assertions (speed is not a test).
+Prints medians over repeated calls, each with a new seed; no assertions (speed
+is not a test). The first lines are the paper's scenario (configs/paper.yaml):
+generate_wall, climber_trajectory for its 60 s episode at the control rate, and
+a whole `env.reset(seed=s)`, whose every new seed draws a new wall.
 Run: .venv/bin/python benchmarks/wall_generation.py
 """
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from climb_env.climber import ClimberParams, climber_trajectory
-from climb_env.wallgen import generate_wall
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import climb_env  # noqa: E402
+from climb_env.climber import ClimberParams, climber_trajectory  # noqa: E402
+from climb_env.config import load_config  # noqa: E402
+from climb_env.wallgen import generate_wall  # noqa: E402
+
+PAPER = "configs/paper.yaml"  # printed as is, read from the repository root
 
 
-def median_ms(fn, repeats: int = 50) -> float:
+def median_ms(fn, repeats: int = 50, first: int = 0) -> float:
+    """Median wall-clock time of fn(k), k = first, first + 1, ... (ms)."""
     out = []
-    for k in range(repeats):
+    for k in range(first, first + repeats):
         t0 = time.perf_counter()
         fn(k)
         out.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(out))
 
 
+def paper_scenario(repeats: int = 300) -> None:
+    cfg = load_config(str(ROOT / PAPER))
+    wall = generate_wall(0, cfg.wall)  # and the warm-up (imports, numba caches)
+    ms = median_ms(lambda k: generate_wall(k, cfg.wall), repeats, first=1)
+    print(f"generate_wall {PAPER} (seeds 1..{repeats}): median {ms:6.3f} ms  ({len(wall)} vertices)")
+    times = np.arange(cfg.max_steps + 1) * cfg.control_dt  # as the env precomputes it
+    ms = median_ms(lambda k: climber_trajectory(wall, cfg.climber, times, seed=k), repeats)
+    print(f"climber_trajectory {PAPER} ({len(times)} steps): median {ms:6.3f} ms")
+    env = climb_env.parallel_env(str(ROOT / PAPER))
+    env.reset(seed=0)
+    # New seeds: each reset generates its wall (none is in the env's wall cache).
+    ms = median_ms(lambda k: env.reset(seed=k), repeats, first=1)
+    print(f"env.reset(seed=s) {PAPER}, a new wall each: median {ms:6.3f} ms")
+
+
 def main() -> None:
-    generate_wall(0)  # warm-up (imports, caches)
+    paper_scenario()
     for label, kw in [
         ("default (120 m, e=0.1)", {}),
         ("default, e=0.05", {"e": 0.05}),
