@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from climb_env.control import (
-    LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, _advance_range, simulate, simulate_reference,
+    LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, advance_range, simulate, simulate_reference,
 )
 from climb_env.dynamics import QuadrotorParams, hover_state
 
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
               f"{t_kernel / n * 1e6:.2f} us per substep for {K} drones")
         # The calling thread's CPU time of the serial kernel is nearly immune to other load;
         # the drones are independent, so cores x that rate is what an idle machine gives.
-        serial = median_time(lambda: _advance_range(state, integ, cmd, LEVEL_POSITION, params.pack(), gains.pack(),
+        serial = median_time(lambda: advance_range(state, integ, cmd, LEVEL_POSITION, params.pack(), gains.pack(),
                                                     DT, n, 0, K), max(3, reps // 4), clock=time.thread_time)
         cores = 1 if K < PARALLEL_MIN_DRONES else min(numba.get_num_threads(), os.cpu_count() or 1)
         print(f"{'':>6} serial kernel thread CPU time {serial / (K * n) * 1e9:.0f} ns per drone-substep -> "

@@ -2,7 +2,9 @@
 
 One call of :func:`simulate` advances K drones in place by ``n_substeps`` physics
 steps; at every substep it runs the controller for the command level, then one RK4
-step of the full model (``dynamics``). Command levels (one per call):
+step of the full model (``dynamics``), in the SIMD kernel of ``flight.py``; the numpy
+functions here (``controller_reference``, ``simulate_reference``) are the readable
+versions it is tested against. Command levels (one per call):
 
 - ``LEVEL_POSITION`` (K, 7): p* (3), feed-forward v* (3), psi*  -> PD(+I) -> A (eq. 29)
 - ``LEVEL_VELOCITY`` (K, 4): v* (3), psi*                       -> P on velocity -> A
@@ -30,24 +32,18 @@ from functools import cached_property
 import numba
 import numpy as np
 
-from .dynamics import (
-    P_ARM, P_G, P_IR, P_IXX, P_IYY, P_IZZ, P_KD, P_KL, P_MASS, P_WMAX, N_PARAMS, STATE_DIM,
-    KERNEL_FASTMATH, QuadrotorParams, coupling_coefficients, rk4_step, rk4_step_trig_nb,
+from .dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients, rk4_step
+# The command levels, the gain vector's indices and the controller's constants live with the
+# kernel that reads them (flight.py); they are part of this module's interface too.
+from .flight import (  # noqa: F401
+    G_ATT_K1, G_ATT_K2, G_INT_LIM, G_KI, G_MAX_TILT, G_MIN_THRUST, G_MODEL, G_VEL_K, G_XY_K1, G_XY_K2,
+    G_YAW_K1, G_YAW_K2, G_Z_K1, G_Z_K2, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY,
+    MIX_ZERO, N_GAINS, TILT_COS_FLOOR, advance_range,
 )
 
-LEVEL_POSITION, LEVEL_VELOCITY, LEVEL_ATTITUDE, LEVEL_ROTOR = 0, 1, 2, 3
 COMMAND_WIDTH = (7, 4, 4, 4)
 COUPLING_MODELS = ("bouabdallah", "nadour", "exact")
 
-#: Indices of the packed gain vector (``CascadeGains.pack()``).
-(G_XY_K1, G_XY_K2, G_Z_K1, G_Z_K2, G_KI, G_INT_LIM, G_VEL_K, G_ATT_K1, G_ATT_K2,
- G_YAW_K1, G_YAW_K2, G_MAX_TILT, G_MIN_THRUST, G_MODEL) = range(14)
-N_GAINS = 14
-
-#: Floor on cos(theta) cos(phi) in eq. 34, so u1 stays finite at any measured tilt.
-TILT_COS_FLOOR = 0.1
-#: Squared rotor speeds below this fraction of w_max^2 are round-off of a saturated rotor: 0.
-MIX_ZERO = 1e-12
 #: Above this many drones, the kernel runs on all cores (prange over chunks).
 PARALLEL_MIN_DRONES = 256
 
@@ -249,134 +245,11 @@ def simulate_reference(
 # ----------------------------------------------------------------------------- numba kernel
 
 
-@numba.njit(cache=True)  # no fast-math: saturated rotors must cancel to exactly 0, as in ``mix``
-def _mix_nb(u1: float, tx: float, ty: float, tz: float, P: np.ndarray, w_out: np.ndarray) -> None:
-    # Per-rotor squared speeds s = b + (-y, x, y, -x) + z (1, -1, 1, -1). For a given roll/pitch
-    # (x, y) the yaw part z is feasible (all s in [0, smax]) on [z_lo, z_hi]; that interval is
-    # non-empty iff (x, y) is scaled by at most alpha_max below. So: thrust b first, then the
-    # largest (x, y) along its direction that some yaw admits, then z clipped to the interval.
-    kl, smax = P[P_KL], P[P_WMAX] * P[P_WMAX]
-    b = min(max(u1 / kl, 0.0), 4.0 * smax) / 4.0
-    x = tx / (P[P_ARM] * kl) / 2.0
-    y = ty / (P[P_ARM] * kl) / 2.0
-    z = tz / P[P_KD] / 4.0 if P[P_KD] > 0.0 else 0.0
-    ax, ay = abs(x), abs(y)
-    alpha = 1.0
-    if ay > 0.0:
-        alpha = min(alpha, smax / (2.0 * ay))
-    if ax > 0.0:
-        alpha = min(alpha, smax / (2.0 * ax))
-    if ax + ay > 0.0:
-        alpha = min(alpha, 2.0 * b / (ax + ay), 2.0 * (smax - b) / (ax + ay))
-    x, y, ax, ay = x * alpha, y * alpha, ax * alpha, ay * alpha
-    z = min(max(z, max(ay - b, b + ax - smax)), min(smax - b - ay, b - ax))
-    w_out[0], w_out[1], w_out[2], w_out[3] = b - y + z, b + x - z, b + y + z, b - x - z
-    for i in range(4):
-        w_out[i] = 0.0 if w_out[i] < MIX_ZERO * smax else math.sqrt(min(w_out[i], smax))
-
-
-@numba.njit(cache=True, fastmath=KERNEL_FASTMATH)
-def _control_nb(s, integ, cmd, level, P, G, dt, w_out, sf, cf, st, ct, sp, cp, tan_tilt) -> None:  # noqa: ANN001
-    if level == LEVEL_ROTOR:
-        for i in range(4):
-            w_out[i] = cmd[i]
-        return
-    g = P[P_G]
-    phi, th, psi = s[6], s[7], s[8]
-    if level == LEVEL_ATTITUDE:
-        u1 = cmd[0]
-        phi_ref = min(max(cmd[1], -G[G_MAX_TILT]), G[G_MAX_TILT])
-        th_ref = min(max(cmd[2], -G[G_MAX_TILT]), G[G_MAX_TILT])
-        psi_ref = cmd[3]
-    else:
-        if level == LEVEL_POSITION:
-            lim = G[G_INT_LIM]
-            ex, ey, ez = cmd[0] - s[0], cmd[1] - s[1], cmd[2] - s[2]
-            integ[0] = min(max(integ[0] + ex * dt, -lim), lim)
-            integ[1] = min(max(integ[1] + ey * dt, -lim), lim)
-            integ[2] = min(max(integ[2] + ez * dt, -lim), lim)
-            ax = G[G_XY_K1] * ex + G[G_XY_K2] * (cmd[3] - s[3]) + G[G_KI] * integ[0]
-            ay = G[G_XY_K1] * ey + G[G_XY_K2] * (cmd[4] - s[4]) + G[G_KI] * integ[1]
-            az = G[G_Z_K1] * ez + G[G_Z_K2] * (cmd[5] - s[5]) + G[G_KI] * integ[2]
-            psi_ref = cmd[6]
-        else:
-            ax = G[G_VEL_K] * (cmd[0] - s[3])
-            ay = G[G_VEL_K] * (cmd[1] - s[4])
-            az = G[G_VEL_K] * (cmd[2] - s[5])
-            psi_ref = cmd[3]
-        agx = ax * cp + ay * sp
-        agy = -ax * sp + ay * cp
-        agz = max(az + g, G[G_MIN_THRUST] * g)
-        h = math.sqrt(agx * agx + agy * agy)  # bounded values: no need for hypot's overflow care
-        hmax = agz * tan_tilt
-        if h > hmax:
-            agx *= hmax / h
-            agy *= hmax / h
-        th_ref = math.atan2(agx, agz)
-        # agz / cos(theta*) = hypot(agx, agz) since agz > 0: one transcendental fewer.
-        phi_ref = math.atan2(-agy, math.sqrt(agx * agx + agz * agz))
-        u1 = agz * P[P_MASS] / max(ct * cf, TILT_COS_FLOOR)
-    ctk = ct
-    if abs(ctk) < 1e-6:
-        ctk = 1e-6 if ctk >= 0.0 else -1e-6
-    p, q, r = s[9], s[10], s[11]
-    bq = q * sf + r * cf
-    dphi, dth, dpsi = p + bq * st / ctk, q * cf - r * sf, bq / ctk
-    wphi = G[G_ATT_K1] * (phi_ref - phi) - G[G_ATT_K2] * dphi
-    wth = G[G_ATT_K1] * (th_ref - th) - G[G_ATT_K2] * dth
-    e_psi = psi_ref - psi
-    e_psi = e_psi - 2.0 * math.pi * math.floor((e_psi + math.pi) / (2.0 * math.pi))
-    wpsi = G[G_YAW_K1] * e_psi - G[G_YAW_K2] * dpsi
-    wg = s[12] - s[13] + s[14] - s[15]
-    ixx, iyy, izz, ir = P[P_IXX], P[P_IYY], P[P_IZZ], P[P_IR]
-    model = G[G_MODEL]
-    if model == 2.0:
-        ap = wphi - st * wpsi - ct * dth * dpsi
-        aq = cf * wth + sf * ct * wpsi - sf * dphi * dth + cf * ct * dphi * dpsi - sf * st * dth * dpsi
-        ar = -sf * wth + cf * ct * wpsi - cf * dphi * dth - sf * ct * dphi * dpsi - cf * st * dth * dpsi
-        tx = ixx * ap - (iyy - izz) * q * r - ir * wg * q
-        ty = iyy * aq - (izz - ixx) * r * p + ir * wg * p
-        tz = izz * ar - (ixx - iyy) * p * q
-    else:
-        cx, cy, cz = (iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz
-        if model == 1.0:
-            cx, cy, cz = 1.0 + cx, -1.0 + cy, 1.0 + cz
-        tx = ixx * (wphi - cx * dth * dpsi) - ir * dth * wg
-        ty = iyy * (wth - cy * dphi * dpsi) + ir * dphi * wg
-        tz = izz * (wpsi - cz * dphi * dth)
-    _mix_nb(u1, tx, ty, tz, P, w_out)
-
-
-@numba.njit(cache=True)
-def _advance_range(state, integral, command, level, P, G, dt, n_sub, first, last) -> None:  # noqa: ANN001
-    k1, k2, k3, k4, y = (np.empty(STATE_DIM), np.empty(STATE_DIM), np.empty(STATE_DIM),
-                         np.empty(STATE_DIM), np.empty(STATE_DIM))
-    s = np.empty(STATE_DIM)
-    integ = np.empty(3)
-    w = np.empty(4)
-    tan_tilt = math.tan(G[G_MAX_TILT])
-    for k in range(first, last):
-        for i in range(STATE_DIM):
-            s[i] = state[k, i]
-        for i in range(3):
-            integ[i] = integral[k, i]
-        cmd = command[k]
-        for _ in range(n_sub):
-            sf, cf, st, ct = math.sin(s[6]), math.cos(s[6]), math.sin(s[7]), math.cos(s[7])
-            sp, cp = math.sin(s[8]), math.cos(s[8])
-            _control_nb(s, integ, cmd, level, P, G, dt, w, sf, cf, st, ct, sp, cp, tan_tilt)
-            rk4_step_trig_nb(s, w, P, dt, k1, k2, k3, k4, y, sf, cf, st, ct, sp, cp)
-        for i in range(STATE_DIM):
-            state[k, i] = s[i]
-        for i in range(3):
-            integral[k, i] = integ[i]
-
-
 @numba.njit(cache=True, parallel=True)
 def _advance_parallel(state, integral, command, level, P, G, dt, n_sub, n_chunks) -> None:  # noqa: ANN001
     K = state.shape[0]
     for c in numba.prange(n_chunks):
-        _advance_range(state, integral, command, level, P, G, dt, n_sub, c * K // n_chunks, (c + 1) * K // n_chunks)
+        advance_range(state, integral, command, level, P, G, dt, n_sub, c * K // n_chunks, (c + 1) * K // n_chunks)
 
 
 @numba.njit(cache=True)
@@ -401,7 +274,7 @@ def _check_and_advance(state, integral, command, level, P, G, dt, n_sub) -> tupl
     bad = _first_nonfinite_row(integral)
     if bad >= 0:
         return 2, bad
-    _advance_range(state, integral, command, level, P, G, dt, n_sub, 0, state.shape[0])
+    advance_range(state, integral, command, level, P, G, dt, n_sub, 0, state.shape[0])
     return -1, -1
 
 

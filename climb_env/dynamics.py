@@ -32,7 +32,6 @@ from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
 
-import numba
 import numpy as np
 import yaml
 
@@ -336,96 +335,6 @@ def inverse_dynamics_torque(
     inertia = np.array([params.Ixx, params.Iyy, params.Izz])
     tau_g = params.Ir * np.asarray(w_g)[..., None] * np.stack([w[..., 1], -w[..., 0], np.zeros_like(w[..., 0])], -1)
     return np.cross(w, inertia * w) + inertia * dw - tau_g
-
-
-# ----------------------------------------------------------------------------- numba scalar core
-
-
-@numba.njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
-def deriv_trig_nb(s, w_cmd, P, out, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
-    """``state_derivative`` for one drone: s (16,), saturated command w_cmd (4,), into out (16,),
-    given the sines and cosines of s's (phi, theta, psi)."""
-    lag = P[P_TAU]
-    if lag > 0.0:
-        w1, w2, w3, w4 = s[12], s[13], s[14], s[15]
-    else:
-        w1, w2, w3, w4 = w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3]
-    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-    kl = P[P_KL]
-    u1 = kl * (s1 + s2 + s3 + s4)
-    tx = P[P_ARM] * kl * (s2 - s4)
-    ty = P[P_ARM] * kl * (s3 - s1)
-    tz = P[P_KD] * (s1 - s2 + s3 - s4)
-    wg = w1 - w2 + w3 - w4
-    a = u1 * P[P_INV_MASS]
-    out[0] = s[3]
-    out[1] = s[4]
-    out[2] = s[5]
-    out[3] = (cp * st * cf + sp * sf) * a
-    out[4] = (sp * st * cf - cp * sf) * a
-    out[5] = ct * cf * a - P[P_G]
-    p, q, r = s[9], s[10], s[11]
-    ctk = ct
-    if abs(ctk) < COS_THETA_FLOOR:
-        ctk = COS_THETA_FLOOR if ctk >= 0.0 else -COS_THETA_FLOOR
-    b = (q * sf + r * cf) / ctk
-    out[6] = p + b * st
-    out[7] = q * cf - r * sf
-    out[8] = b
-    ixx, iyy, izz, ir = P[P_IXX], P[P_IYY], P[P_IZZ], P[P_IR]
-    out[9] = ((iyy - izz) * q * r + ir * wg * q + tx) * P[P_INV_IXX]
-    out[10] = ((izz - ixx) * r * p - ir * wg * p + ty) * P[P_INV_IYY]
-    out[11] = ((ixx - iyy) * p * q + tz) * P[P_INV_IZZ]
-    if lag > 0.0:
-        inv_lag = P[P_INV_TAU]
-        for i in range(4):
-            out[12 + i] = (w_cmd[i] - s[12 + i]) * inv_lag
-    else:
-        for i in range(4):
-            out[12 + i] = 0.0
-
-
-@numba.njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
-def _shifted_sincos(a: float, sa: float, ca: float, d: float) -> tuple[float, float]:
-    """(sin(a + d), cos(a + d)) from sin a, cos a: for the small stage increments d of RK4,
-    by the addition formulas with d's Taylor series (truncation < 1e-18), else directly."""
-    if abs(d) < 0.1:
-        d2 = d * d
-        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
-        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
-        return sa * cd + ca * sd, ca * cd - sa * sd
-    return math.sin(a + d), math.cos(a + d)
-
-
-@numba.njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
-def _stage_nb(s, k, h, w_cmd, P, out, y, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001 - numba kernel
-    """out = f(s + h k): one RK4 stage, the stage's trigonometry shifted from s's."""
-    for i in range(STATE_DIM):
-        y[i] = s[i] + h * k[i]
-    sf2, cf2 = _shifted_sincos(s[6], sf, cf, h * k[6])
-    st2, ct2 = _shifted_sincos(s[7], st, ct, h * k[7])
-    sp2, cp2 = _shifted_sincos(s[8], sp, cp, h * k[8])
-    deriv_trig_nb(y, w_cmd, P, out, sf2, cf2, st2, ct2, sp2, cp2)
-
-
-@numba.njit(cache=True, fastmath=KERNEL_FASTMATH)
-def rk4_step_trig_nb(s, w_cmd, P, dt, k1, k2, k3, k4, y, sf, cf, st, ct, sp, cp) -> None:  # noqa: ANN001
-    """``rk4_step`` for one drone, in place on s (16,); w_cmd (4,) is saturated here. Scratch
-    arrays k1..k4, y (16,) each (separate arrays, not views: a view costs reference counting in
-    the hot loop); sf..cp are the sines and cosines of s's Euler angles (the controller has
-    computed them)."""
-    wmax = P[P_WMAX]
-    for i in range(4):
-        w_cmd[i] = min(max(w_cmd[i], 0.0), wmax)
-    deriv_trig_nb(s, w_cmd, P, k1, sf, cf, st, ct, sp, cp)
-    _stage_nb(s, k1, 0.5 * dt, w_cmd, P, k2, y, sf, cf, st, ct, sp, cp)
-    _stage_nb(s, k2, 0.5 * dt, w_cmd, P, k3, y, sf, cf, st, ct, sp, cp)
-    _stage_nb(s, k3, dt, w_cmd, P, k4, y, sf, cf, st, ct, sp, cp)
-    for i in range(STATE_DIM):
-        s[i] = s[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    if P[P_TAU] == 0.0:
-        for i in range(4):
-            s[12 + i] = w_cmd[i]
 
 
 def appendix_validation_errors(

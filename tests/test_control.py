@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from climb_env.control import (
     COUPLING_MODELS, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, PARALLEL_MIN_DRONES,
-    CascadeGains, _advance_range, mix, simulate, simulate_reference, wrap_angle,
+    CascadeGains, advance_range, mix, simulate, simulate_reference, wrap_angle,
 )
 from climb_env.dynamics import (
     EULER, RATES, ROTORS, VEL, QuadrotorParams, hover_state, load_quadrotor_params, rotor_wrench,
@@ -228,7 +228,7 @@ def test_parallel_path_equals_serial() -> None:
     integ = np.zeros((K, 3))
     s2, integ2 = s.copy(), integ.copy()
     simulate(s, integ, cmd, LEVEL_POSITION, P, G, DT, N_SUB)
-    _advance_range(s2, integ2, cmd, LEVEL_POSITION, P.pack(), G.pack(), DT, N_SUB, 0, K)
+    advance_range(s2, integ2, cmd, LEVEL_POSITION, P.pack(), G.pack(), DT, N_SUB, 0, K)
     np.testing.assert_array_equal(s, s2)
 
 
