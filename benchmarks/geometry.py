@@ -19,7 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from climb_env.shs import compute_shs  # noqa: E402
 from climb_env.shs_reference import shs_reference  # noqa: E402
-from climb_env.spatial import WallBank, ray_cast, segment_blocked, signed_distance  # noqa: E402
+from climb_env.spatial import ray_cast, segment_blocked, signed_distance  # noqa: E402
+from climb_env.wall_bank import WallBank  # noqa: E402
 from climb_env.wallgen import generate_wall  # noqa: E402
 
 

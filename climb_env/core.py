@@ -27,7 +27,8 @@ from climb_env.scenario import (
     wrap_angle,
 )
 from climb_env.shs import SHS, compute_shs
-from climb_env.spatial import WallBank, ray_cast, segment_blocked, signed_distance
+from climb_env.spatial import ray_cast, segment_blocked, signed_distance
+from climb_env.wall_bank import WallBank
 from climb_env.wall import Wall, generate_wall
 
 ACTION_DIM = 4

@@ -5,32 +5,29 @@ arrays, the ids of the segments whose bounding box overlaps them (segments are
 at most a few cm long, so each lands in 1-4 cells). Queries then cost
 O(cells touched + segments in them), independent of the wall's length.
 
-`WallBank` holds B walls in fixed-capacity slots (one grid per slot) for B
-environments; `ray_cast`, `segment_blocked` and `signed_distance` answer Q
-queries at once, each carrying its slot index, in parallel numba kernels.
+`WallBank` (wall_bank.py) holds the walls of B environments (one grid per
+stored wall); `ray_cast`, `segment_blocked` and `signed_distance` answer Q
+queries at once, each carrying its slot (environment) index, in parallel numba
+kernels.
 Side convention (SPEC §1): air to the left of increasing index.
 """
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
-from scipy.ndimage import distance_transform_cdt
 
 if TYPE_CHECKING:
-    from climb_env.wall import Wall
+    from climb_env.wall_bank import WallBank
 
 #: Default grid cell edge (m): ~20 segments of a 0.05 m wall per cell.
 DEFAULT_CELL = 1.0
 #: Below this many queries the kernels run serially: waking numba's thread pool costs more
 #: than it saves (and on a loaded machine, milliseconds per call).
 PARALLEL_MIN_QUERIES = 512
-#: Walls whose slot grids a WallBank keeps (by identity) for repeated set_wall calls.
-GRID_CACHE_SIZE = 256
 
 
 @dataclass(frozen=True)
@@ -325,111 +322,15 @@ def _side_sign(pts, pb, nseg, j, t, px, py):
     return 1.0 if (s_here > 0 or s_other > 0) else -1.0
 
 
-# ------------------------------------------------------------------ WallBank
-class WallBank:
-    """B walls in fixed-capacity slots, one uniform grid per slot (for B environments).
-
-    Args:
-        n_slots: B.
-        max_points: capacity of each slot, in wall vertices.
-        cell: grid cell edge (m); a slot whose wall is too large for
-            `max_cells` gets coarser cells.
-        max_cells: grid cells per slot (default: 4 per vertex of capacity).
-
-    `set_wall(slot, wall)` replaces one slot only (an environment resets alone).
-    """
-
-    def __init__(self, n_slots: int, max_points: int, cell: float = DEFAULT_CELL, max_cells: int | None = None) -> None:
-        if int(n_slots) < 1:
-            raise ValueError(f"n_slots must be >= 1, got {n_slots}")
-        if int(max_points) < 2:
-            raise ValueError(f"max_points must be >= 2, got {max_points}")
-        if not (np.isfinite(cell) and cell > 0):
-            raise ValueError(f"cell must be finite and > 0, got {cell}")
-        self.n_slots = int(n_slots)
-        self.max_points = int(max_points)
-        self.cell = float(cell)
-        self.max_cells = int(max_cells) if max_cells is not None else 4 * self.max_points
-        # A segment's bounding box spans at most 4 cells when cells exceed segments.
-        self.max_items = 4 * self.max_points
-        b = self.n_slots
-        self.points = np.zeros((b, self.max_points, 2))
-        self.n_points = np.zeros(b, np.int64)
-        self.origin = np.zeros((b, 2))
-        self.cells = np.ones(b)
-        self.shape = np.ones((b, 2), np.int64)
-        # int32 ids: the bank's grids are read cold every step, so halve their bytes.
-        self.start = np.zeros((b, self.max_cells + 1), np.int32)
-        self.items = np.zeros((b, self.max_items), np.int32)
-        self.skip = np.zeros((b, self.max_cells), np.int32)
-        self._grid_cache: OrderedDict[int, tuple] = OrderedDict()
-
-    def set_wall(self, slot: int, wall: "Wall | np.ndarray") -> None:
-        """Put `wall` (a Wall or (m, 2) array) in `slot`, leaving every other slot untouched.
-
-        A `Wall` (immutable) seen before is not re-binned: its grid and skip field come from a
-        small cache (an environment that resets onto a wall of its pool costs a copy).
-        """
-        from climb_env.wall import Wall, as_wall
-
-        if not 0 <= int(slot) < self.n_slots:
-            raise ValueError(f"slot must be in [0, {self.n_slots}), got {slot}")
-        w = as_wall(wall)
-        pts = w.points
-        if len(pts) > self.max_points:
-            raise ValueError(f"wall has {len(pts)} points, more than the bank's max_points={self.max_points}")
-        entry = self._grid_cache.get(id(w))
-        if entry is None or entry[0] is not w:
-            entry = (w, *self._slot_grid(w))
-            if isinstance(wall, Wall):  # an array's Wall is new every call: nothing to reuse
-                self._grid_cache[id(w)] = entry
-                if len(self._grid_cache) > GRID_CACHE_SIZE:
-                    self._grid_cache.popitem(last=False)
-        else:
-            self._grid_cache.move_to_end(id(w))
-        _, grid, skip = entry
-        s = int(slot)
-        self.points[s, : len(pts)] = pts
-        self.n_points[s] = len(pts)
-        self.origin[s] = grid.origin
-        self.cells[s] = grid.cell
-        self.shape[s] = grid.shape
-        self.start[s, : len(grid.start)] = grid.start
-        self.items[s, : len(grid.items)] = grid.items
-        self.skip[s, : len(skip)] = skip
-
-    def _slot_grid(self, wall: "Wall") -> tuple[SegmentGrid, np.ndarray]:
-        """The wall's grid at this bank's cell and cell budget (the wall's own when they agree) and
-        its chessboard skip field."""
-        pts = wall.points
-        cell = max(self.cell, 1.001 * wall.max_segment_length)
-        origin, cell, nx, ny = grid_shape_for(pts, cell, self.max_cells)
-        own = wall.grid
-        # Same cell and shape: the binning (a function of the points and the grid) is the same.
-        same = own.cell == cell and own.shape == (nx, ny) and np.array_equal(own.origin, origin)
-        grid = own if same else build_grid(pts, cell, self.max_cells)
-        if len(grid.items) > self.max_items:
-            raise ValueError(f"wall needs {len(grid.items)} grid entries, more than {self.max_items}")
-        empty = (np.diff(grid.start) == 0).reshape(nx, ny)
-        skip = distance_transform_cdt(empty, metric="chessboard").reshape(-1) if (~empty).any() else np.zeros(nx * ny)
-        return grid, skip.astype(np.int32)
-
-    def _arrays(self) -> tuple:
-        # Flat views: the kernels index a slot by offsets rather than slicing per query.
-        return (self.points.reshape(-1, 2), self.n_points, self.origin, self.cells, self.shape,
-                self.start.reshape(-1), self.items.reshape(-1), self.skip.reshape(-1),
-                self.max_points, self.max_cells + 1, self.max_items, self.max_cells)
-
-
 @nb.njit(cache=True)
-def _first_bad(slots, n_slots, n_points, a, b, b_nonzero):
+def _first_bad(slots, n_slots, slot_row, a, b, b_nonzero):
     """(code, index) of the first invalid query: 1 slot out of range, 2 empty slot,
     3 / 4 non-finite first / second array, 5 zero vector in the second; (0, -1) if none."""
     for q in range(slots.shape[0]):
         s = slots[q]
         if s < 0 or s >= n_slots:
             return 1, q
-        if n_points[s] < 2:
+        if slot_row[s] < 0:
             return 2, q
         if not (np.isfinite(a[q, 0]) and np.isfinite(a[q, 1])):
             return 3, q
@@ -454,7 +355,7 @@ def _check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = Fal
             raise ValueError(f"{name} must have shape ({s.size}, 2), got {arr.shape}")
         out.append(arr)
     second = out[1] if len(out) > 1 else np.empty((0, 2))
-    code, q = _first_bad(s, bank.n_slots, bank.n_points, out[0], second, nonzero_second)
+    code, q = _first_bad(s, bank.n_slots, bank.slot_row, out[0], second, nonzero_second)
     if code == 1:
         raise ValueError(f"slots[{q}] = {s[q]} is not in [0, {bank.n_slots})")
     if code == 2:
@@ -473,10 +374,10 @@ def _check_range(max_range: float) -> float:
 
 
 @nb.njit(cache=True, parallel=True)
-def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slots, o, d,
-                     max_range, out):
+def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row, slots,
+                     o, d, max_range, out):
     for q in nb.prange(slots.shape[0]):
-        s = slots[q]
+        s = slot_row[slots[q]]
         n = np.hypot(d[q, 0], d[q, 1])
         t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
@@ -501,9 +402,10 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
 
 
 @nb.njit(cache=True, parallel=True)
-def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slots, p, q, out):
+def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row, slots,
+                    p, q, out):
     for k in nb.prange(slots.shape[0]):
-        s = slots[k]
+        s = slot_row[slots[k]]
         dx = q[k, 0] - p[k, 0]
         dy = q[k, 1] - p[k, 1]
         length = np.hypot(dx, dy)
@@ -532,10 +434,10 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
 
 
 @nb.njit(cache=True, parallel=True)
-def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slots, x, max_range,
-                out):
+def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row, slots, x,
+                max_range, out):
     for q in nb.prange(slots.shape[0]):
-        s = slots[q]
+        s = slot_row[slots[q]]
         j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
                                    x[q, 0], x[q, 1], s * np_, s * nc_, s * ni_, skip, s * nk_)
         sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])

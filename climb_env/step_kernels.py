@@ -146,7 +146,8 @@ def _clip01(x):
 @nb.njit(cache=True, inline="always")
 def _ray(bank, s, ox, oy, dx, dy, reach):
     """As spatial._ray_cast_kernel for one query: distance to the first hit, capped at reach."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[s]
     n = np.hypot(dx, dy)
     t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
               skip, s * nk_, ox, oy, dx / n, dy / n, reach, 0.0)
@@ -156,7 +157,8 @@ def _ray(bank, s, ox, oy, dx, dy, reach):
 @nb.njit(cache=True, inline="always")
 def _blocked(bank, s, px, py, qx, qy):
     """As spatial._blocked_kernel for one query: the open segment p-q meets the wall."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[s]
     dx = qx - px
     dy = qy - py
     length = np.hypot(dx, dy)
@@ -255,7 +257,8 @@ def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, 
 @nb.njit(cache=True, inline="always")
 def _clearance(bank, s, x, y, reach):
     """As spatial._sdf_kernel for one query: signed distance to the wall, capped at +-reach."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = bank
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[s]
     j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
                                       x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
     sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)

@@ -175,10 +175,10 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
     cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [0, 1, 2])
-    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_ = core.bank._arrays()
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = core.bank._arrays()
     rng = np.random.default_rng(5)
-    for s in range(3):
-        wall = core.walls[s]
+    for b in range(3):
+        wall, s = core.walls[b], slot_row[b]
         lo, hi = wall.points.min(axis=0) - 30.0, wall.points.max(axis=0) + 30.0
         near = wall.points[rng.integers(0, len(wall), 300)] + rng.normal(0.0, 0.3, (300, 2))
         on = wall.points[rng.integers(0, len(wall), 50)]  # exactly on vertices: ties between two segments

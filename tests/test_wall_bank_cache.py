@@ -1,12 +1,16 @@
-"""WallBank.set_wall's per-wall grid cache gives the slot arrays of a fresh binning."""
+"""WallBank: its per-wall grid cache gives the arrays of a fresh binning; slots share the rows of
+the same Wall and never see another slot's wall."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.ndimage import distance_transform_cdt
 
-from climb_env.spatial import WallBank, build_grid
+from climb_env.spatial import build_grid, ray_cast, signed_distance
+from climb_env.wall_bank import WallBank
 from climb_env.wallgen import generate_wall
 
 WALLS = [generate_wall(seed, length=60.0) for seed in (1, 2)]
@@ -22,7 +26,8 @@ def _expected_slot(bank: WallBank, wall) -> dict[str, np.ndarray]:
             "items": grid.items, "skip": distance_transform_cdt(empty, metric="chessboard").reshape(-1)}
 
 
-def _slot(bank: WallBank, s: int, like: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _slot(bank: WallBank, slot: int, like: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    s = bank.slot_row[slot]
     return {"origin": bank.origin[s], "cell": bank.cells[s], "shape": bank.shape[s],
             "start": bank.start[s, : len(like["start"])], "items": bank.items[s, : len(like["items"])],
             "skip": bank.skip[s, : len(like["skip"])]}
@@ -41,9 +46,9 @@ def test_cached_set_wall_equals_a_fresh_binning(cell: float) -> None:
         got = _slot(bank, s, expected)
         for name in expected:
             np.testing.assert_array_equal(got[name], expected[name], err_msg=name)
-        np.testing.assert_array_equal(bank.points[s, : len(wall)], wall.points)
+        np.testing.assert_array_equal(bank.points[bank.slot_row[s], : len(wall)], wall.points)
     if cell > 1.0:
-        assert bank.cells[0] > WALLS[0].grid.cell  # the wall's own grid could not be reused
+        assert bank.cells[bank.slot_row[0]] > WALLS[0].grid.cell  # the wall's own grid could not be reused
 
 
 def test_arrays_are_not_cached() -> None:
@@ -51,3 +56,43 @@ def test_arrays_are_not_cached() -> None:
     for _ in range(3):
         bank.set_wall(0, np.array(WALLS[0].points))
     assert len(bank._grid_cache) == 0
+
+
+POOL = [generate_wall(seed, length=60.0) for seed in range(5)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, len(POOL))), min_size=1, max_size=40))
+def test_slots_share_rows_and_never_see_another_slots_wall(ops: list[tuple[int, int]]) -> None:
+    # Index len(POOL) stands for a plain array (a new Wall each call: never shared).
+    bank = WallBank(4, max(len(w) for w in POOL))
+    held: dict[int, object] = {}
+    for slot, k in ops:
+        wall = POOL[k] if k < len(POOL) else np.array(POOL[0].points)
+        bank.set_wall(slot, wall)
+        held[slot] = wall
+        for s, w in held.items():
+            pts = w.points if hasattr(w, "points") else w
+            row = bank.slot_row[s]
+            assert bank.n_points[row] == len(pts)
+            np.testing.assert_array_equal(bank.points[row, : len(pts)], pts)
+        shared = [s for s, w in held.items() if not isinstance(w, np.ndarray)]
+        rows = {bank.slot_row[s] for s in shared}
+        assert len(rows) == len({id(held[s]) for s in shared})  # one row per distinct Wall
+        arrays = [bank.slot_row[s] for s, w in held.items() if isinstance(w, np.ndarray)]
+        assert not set(arrays) & rows and len(set(arrays)) == len(arrays)
+
+
+def test_queries_through_shared_rows_equal_private_copies() -> None:
+    shared, private = WallBank(6, max(len(w) for w in POOL)), WallBank(6, max(len(w) for w in POOL))
+    for s in range(6):
+        shared.set_wall(s, POOL[s % 2])
+        private.set_wall(s, np.array(POOL[s % 2].points))
+    assert len(set(shared.slot_row)) == 2 and len(set(private.slot_row)) == 6
+    rng = np.random.default_rng(0)
+    slots = rng.integers(0, 6, 500)
+    origins = rng.uniform([0, -10], [60, 10], (500, 2))
+    dirs = rng.normal(size=(500, 2))
+    np.testing.assert_array_equal(ray_cast(shared, slots, origins, dirs, 20.0), ray_cast(private, slots, origins, dirs, 20.0))
+    np.testing.assert_array_equal(signed_distance(shared, slots, origins, 20.0),
+                                  signed_distance(private, slots, origins, 20.0))
