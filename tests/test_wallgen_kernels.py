@@ -15,7 +15,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import gaussian_filter1d
 
@@ -192,6 +192,7 @@ def test_resample_takes_any_float_array_layout():
 @given(seed=st.integers(0, 2**32 - 1))
 def test_arc_length_tangent_and_offset_kernels_equal_numpy(seed):
     dense = dense_polyline(seed)
+    assume(len(dense) >= 2)  # repeated points can collapse a short polyline; a wall has >= 2
     assert_same_bits(wallgen._arc_length(dense), arc_length_numpy(dense))
     with np.errstate(invalid="ignore"):  # a repeated point's central difference can be 0 / 0 in both
         tangent = unit_tangents_numpy(dense)
