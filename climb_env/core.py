@@ -205,8 +205,7 @@ class ClimbCore:
             r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, reach * g.shs_radius), k)
             ang = rng.uniform(0.0, 2.0 * np.pi, k)
             cand = c + r[:, None] * np.c_[np.cos(ang), np.sin(ang)]
-            slots = np.full(k, b)
-            clear = signed_distance(self.bank, slots, cand, self.config.sensors.ray_range) > clearance
+            clear = step_kernels.clearances(self.bank._arrays(), b, cand, self.config.sensors.ray_range) > clearance
             chosen = step_kernels.greedy_spaced(cand[clear], n, g.da + 0.5)
             if len(chosen) == n:
                 return chosen

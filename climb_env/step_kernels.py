@@ -266,6 +266,21 @@ def _clearance(bank, s, x, y, reach):
 
 
 @nb.njit(cache=True)
+def _clearances(bank, slot, points, reach, out):
+    for q in range(points.shape[0]):
+        out[q] = _clearance(bank, slot, points[q, 0], points[q, 1], reach)
+
+
+def clearances(bank: tuple, slot: int, points: np.ndarray, reach: float) -> np.ndarray:
+    """(Q,) signed distances (eqs. 11-14 clearance) of finite points (Q, 2) to the wall of one
+    environment: `spatial.signed_distance` (its answer, bit for bit) with the pruned search and
+    without the per-query validation. `bank` is `WallBank._arrays()`."""
+    out = np.empty(len(points))
+    _clearances(bank, int(slot), np.ascontiguousarray(points, dtype=np.float64), float(reach), out)
+    return out
+
+
+@nb.njit(cache=True)
 def _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
                    others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards, needs_reset):
     """Environment b of `post_step` (one row of every output)."""
@@ -438,19 +453,30 @@ def post_step(
 
 
 @nb.njit(cache=True, inline="always")
-def _point_at(cum, pts, seg, seg_len, s):
-    """As Wall.point_at for one arc length (clamped to [0, length])."""
+def _point_at(cum, pts, seg, seg_len, s, i):
+    """As Wall.point_at for one arc length (clamped to [0, length]), and its segment index.
+
+    The segment is found by walking from segment i (the previous query's): the arc lengths
+    of a trajectory change by little from one step to the next. The walk ends where
+    searchsorted(cum, s, "right") - 1, clamped to the segments, would.
+    """
     s = min(max(s, 0.0), cum[-1])
-    i = min(max(np.searchsorted(cum, s, side="right") - 1, 0), pts.shape[0] - 2)
+    last = pts.shape[0] - 2
+    i = min(max(i, 0), last)
+    while i < last and cum[i + 1] <= s:
+        i += 1
+    while i > 0 and cum[i] > s:
+        i -= 1
     t = (s - cum[i]) / seg_len[i]
-    return pts[i, 0] + t * seg[i, 0], pts[i, 1] + t * seg[i, 1]
+    return pts[i, 0] + t * seg[i, 0], pts[i, 1] + t * seg[i, 1], i
 
 
 @nb.njit(cache=True)
 def _air_normals(cum, pts, seg, seg_len, s, half_chord, out):
+    ia = ib = 0
     for k in range(s.shape[0]):
-        ax, ay = _point_at(cum, pts, seg, seg_len, s[k] + half_chord)
-        bx, by = _point_at(cum, pts, seg, seg_len, s[k] - half_chord)
+        ax, ay, ia = _point_at(cum, pts, seg, seg_len, s[k] + half_chord, ia)
+        bx, by, ib = _point_at(cum, pts, seg, seg_len, s[k] - half_chord, ib)
         cx, cy = ax - bx, ay - by
         n = max(np.sqrt(cx * cx + cy * cy), 1e-12)
         out[k, 0] = -(cy / n)

@@ -186,3 +186,19 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
             args = (points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
                     s * np_, s * nc_, s * ni_, skip, s * nk_)
             assert step_kernels.nearest_segment_pruned(*args) == nearest_segment(*args)
+
+
+def test_clearances_equal_signed_distance() -> None:
+    from climb_env.spatial import signed_distance
+
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    core = ClimbCore(cfg, num_envs=2)
+    core.reset(np.arange(2), [3, 4])
+    rng = np.random.default_rng(8)
+    for b in range(2):
+        wall = core.walls[b]
+        lo, hi = wall.points.min(axis=0) - 25.0, wall.points.max(axis=0) + 25.0
+        pts = np.concatenate([rng.uniform(lo, hi, (400, 2)), wall.points[::37] + rng.normal(0, 0.2, (len(wall.points[::37]), 2))])
+        got = step_kernels.clearances(core.bank._arrays(), b, pts, 20.0)
+        np.testing.assert_array_equal(got, signed_distance(core.bank, np.full(len(pts), b), pts, 20.0))
+        assert (got < 0).any() and (got > 0).any()  # both sides of the wall were asked
