@@ -38,7 +38,7 @@ from .dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficient
 from .flight import (  # noqa: F401
     G_ATT_K1, G_ATT_K2, G_INT_LIM, G_KI, G_MAX_TILT, G_MIN_THRUST, G_MODEL, G_VEL_K, G_XY_K1, G_XY_K2,
     G_YAW_K1, G_YAW_K2, G_Z_K1, G_Z_K2, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY,
-    MIX_ZERO, N_GAINS, TILT_COS_FLOOR, advance_range,
+    LANES, MIX_ZERO, N_GAINS, TILT_COS_FLOOR, advance_range,
 )
 
 COMMAND_WIDTH = (7, 4, 4, 4)
@@ -248,8 +248,11 @@ def simulate_reference(
 @numba.njit(cache=True, parallel=True)
 def _advance_parallel(state, integral, command, level, P, G, dt, n_sub, n_chunks) -> None:  # noqa: ANN001
     K = state.shape[0]
+    blocks = (K + LANES - 1) // LANES
     for c in numba.prange(n_chunks):
-        advance_range(state, integral, command, level, P, G, dt, n_sub, c * K // n_chunks, (c + 1) * K // n_chunks)
+        # Chunks of whole lane blocks: no block is split (and padded) between two threads.
+        first, last = (c * blocks // n_chunks) * LANES, min(((c + 1) * blocks // n_chunks) * LANES, K)
+        advance_range(state, integral, command, level, P, G, dt, n_sub, first, last)
 
 
 @numba.njit(cache=True)
@@ -317,9 +320,21 @@ def simulate(
             bad = _first_nonfinite_row(arr)
             if bad >= 0:
                 raise ValueError(f"{name} holds NaN or inf (drone {bad})")
-        n_chunks = min(K, 8 * numba.get_num_threads())
-        _advance_parallel(state, integral, command, level, P, G, float(dt), int(n_substeps), n_chunks)
+        advance(state, integral, command, level, P, G, float(dt), int(n_substeps))
     else:
         which, bad = _check_and_advance(state, integral, command, level, P, G, float(dt), int(n_substeps))
         if which >= 0:
             raise ValueError(f"{('state', 'command', 'integral')[which]} holds NaN or inf (drone {bad})")
+
+
+def advance(state: np.ndarray, integral: np.ndarray, command: np.ndarray, level: int, P: np.ndarray,
+            G: np.ndarray, dt: float, n_substeps: int) -> None:
+    """`simulate` without its argument checks, on packed parameters and gains: for a caller whose
+    arrays are valid by construction (the batched core, every step). Serial below
+    PARALLEL_MIN_DRONES drones, on all cores above."""
+    K = state.shape[0]
+    if K >= PARALLEL_MIN_DRONES:
+        n_chunks = min((K + LANES - 1) // LANES, 8 * numba.get_num_threads())
+        _advance_parallel(state, integral, command, level, P, G, dt, n_substeps, n_chunks)
+    else:
+        advance_range(state, integral, command, level, P, G, dt, n_substeps, 0, K)

@@ -73,6 +73,7 @@ class ClimbCore:
         self.n_agents = config.n_agents
         self.params = dynamics.load_quadrotor_params(config.quadrotor)
         self.gains = config.control
+        self._packed_params, self._packed_gains = self.params.pack(), self.gains.pack()
         self.substeps = config.substeps
         self.max_steps = config.max_steps
         self.level = {
@@ -228,15 +229,18 @@ class ClimbCore:
         if not np.isfinite(actions).all():
             b, i = np.argwhere(~np.isfinite(actions).all(axis=2))[0]
             raise ValueError(f"action of environment {b}, uav_{i} is not finite: {actions[b, i].tolist()}")
+        return self.advance(actions)
+
+    def advance(self, actions: np.ndarray) -> StepResult:
+        """`step` without its checks, for a caller that made them (the ParallelEnv, naming the
+        agent): `actions` (B, N, 4) finite float64, every environment running."""
         # One kernel call for the clip, the step index and `_command` (its numpy reference).
         a, t_next, prev_state, command = step_kernels.pre_step(
             actions, self.state, self.climber_xy, self.climber_velocity, self.step_count, self.max_steps,
             self.level, self._command_scales,
         )
-        control.simulate(
-            self.state, self.integral, command, self.level, self.params, self.gains,
-            self.config.physics_dt, self.substeps,
-        )
+        control.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
+                        self.config.physics_dt, self.substeps)
         self.step_count = t_next
         # The rest in one kernel call (numpy reference: `reference_post_step`): the safety net for a
         # UAV whose state diverged inside the step (a tumble through the Euler singularity: it keeps

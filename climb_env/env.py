@@ -170,7 +170,7 @@ class ClimbParallelEnv(ParallelEnv):
                     raise ValueError(f"action of {name} must have shape ({ACTION_DIM},), got {np.shape(act)}")
             stacked = np.array(rows, dtype=np.float64)  # well-shaped but not numeric: numpy's ValueError
         validate_actions(stacked, self.possible_agents)
-        result = self.core.step(stacked[None])
+        result = self.core.advance(stacked[None])  # checked above, naming the agent
         names = self.agents
         obs = dict(zip(names, result.observations[0]))
         # Plain Python values, converted once per array (tolist) rather than per element.
