@@ -100,6 +100,8 @@ class ClimbCore:
         self._others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
         self._uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
         self._climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
+        self._uav_ray_table = step_kernels.ray_table(self._uav_ray_dirs)
+        self._climber_ray_table = step_kernels.ray_table(self._climber_ray_dirs)
         #: Named slices of the observation vector (the table in `env.py`).
         self.obs_slices = observation_slices(config)
         self.obs_dim = self.obs_slices["shs"].stop
@@ -249,7 +251,7 @@ class ClimbCore:
         obs, f, flags, term_rows, rewards = step_kernels.post_step(
             self.bank._arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
             self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
-            self._uav_ray_dirs, self._climber_ray_dirs, self._obs_start, self._constants, self.obs_dim,
+            self._uav_ray_table, self._climber_ray_table, self._obs_start, self._constants, self.obs_dim,
             self.needs_reset,
         )
         self.last_action = a

@@ -211,23 +211,34 @@ def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by, t_lo, t_hi):
     return nt / den
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
-    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none.
+    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none
+    (`_cast_inv` with the direction's reciprocals)."""
+    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
+    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
+    return _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy,
+                     tmax, t_open)
+
+
+@nb.njit(cache=True)
+def _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy, tmax,
+              t_open):
+    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none;
+    inv_dx, inv_dy are 1 / dx, 1 / dy (inf for a zero component).
 
     Amanatides-Woo traversal; stops at the first cell whose exit lies beyond
     the best hit found so far. `t_open` > 0 excludes contacts at the origin.
     `pb`, `sb`, `ib`, `kb` offset a slot's rows in the bank's flat arrays.
     Empty space is crossed in jumps: `skip[c]` is the chessboard distance (in
     cells) from cell c to the nearest non-empty cell, so a ray can advance
-    (skip - 1) cells' length without missing a segment. Divisions are hoisted
-    into three reciprocals: the traversal runs on multiplications.
+    (skip - 1) cells' length without missing a segment. The traversal runs on
+    multiplications (the reciprocals given, and the cell's): a fixed table of
+    sensor directions carries its reciprocals, computed once.
     """
     gx0 = origin[0]
     gy0 = origin[1]
     inv_cell = 1.0 / cell
-    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
-    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
     # Clip the ray to the grid's box (slab method).
     t0 = 0.0
     t1 = tmax

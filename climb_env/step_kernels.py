@@ -27,7 +27,7 @@ import numpy as np
 from climb_env.config import EnvConfig
 from climb_env.control import COMMAND_WIDTH
 from climb_env.scenario import REWARD_TERMS
-from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _point_segment, _side_sign
+from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _cast_inv, _point_segment, _side_sign
 
 if TYPE_CHECKING:
     from climb_env.wall import Wall
@@ -144,14 +144,24 @@ def _clip01(x):
 
 
 @nb.njit(cache=True, inline="always")
-def _ray(bank, s, ox, oy, dx, dy, reach):
-    """As spatial._ray_cast_kernel for one query: distance to the first hit, capped at reach."""
+def _ray(bank, s, ox, oy, direction, reach):
+    """As spatial._ray_cast_kernel for one query: distance to the first hit, capped at reach.
+    `direction` is a row of a `ray_table`: a unit vector and its reciprocals."""
     points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
     s = slot_row[s]
-    n = np.hypot(dx, dy)
-    t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
-              skip, s * nk_, ox, oy, dx / n, dy / n, reach, 0.0)
+    t = _cast_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+                  skip, s * nk_, ox, oy, direction[0], direction[1], direction[2], direction[3], reach, 0.0)
     return min(t, reach)
+
+
+def ray_table(directions: np.ndarray) -> np.ndarray:
+    """(R, 4) rows (dx, dy, 1 / dx, 1 / dy) of the unit vectors along `directions` (R, 2), for `_ray`:
+    the normalisation and the reciprocals of a fixed sensor, done once rather than per ray."""
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 2)
+    unit = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+    with np.errstate(divide="ignore"):
+        inverse = np.where(unit != 0.0, 1.0 / unit, np.inf)
+    return np.ascontiguousarray(np.hstack([unit, inverse]))
 
 
 @nb.njit(cache=True, inline="always")
@@ -314,7 +324,7 @@ def _post_step_env(b, bank, state, integral, prev_state, climber, normal, veloci
         obs_start[7], obs_start[8], obs_start[9], obs_start[10])
     # The climber's range readings, shared by the env's UAVs.
     for r in range(R_c):
-        h = _ray(bank, b, ex, ey, climber_dirs[r, 0], climber_dirs[r, 1], reach) / reach
+        h = _ray(bank, b, ex, ey, climber_dirs[r], reach) / reach
         for i in range(N):
             obs[b, i, o_cr + r] = h
     failed = False
@@ -393,7 +403,7 @@ def _post_step_env(b, bank, state, integral, prev_state, climber, normal, veloci
             for a in range(3):
                 obs[b, i, o_oth + 3 * n + a] = (state[m, a] - state[k, a]) / l
         for r in range(R_u):
-            obs[b, i, o_ur + r] = _ray(bank, b, x, y, uav_dirs[r, 0], uav_dirs[r, 1], reach) / reach
+            obs[b, i, o_ur + r] = _ray(bank, b, x, y, uav_dirs[r], reach) / reach
         for a in range(action.shape[2]):
             obs[b, i, o_act + a] = action[b, i, a]
     # The episode ends for all UAVs when one is terminated (the others truncated) or at the time limit.
@@ -434,7 +444,8 @@ def post_step(
     observations of all B environments at step indices `t`, after the dynamics moved the UAVs from
     `prev_state` to `state`, under the clipped `action` (B, N, 4) following `last_action`.
 
-    `bank` is `WallBank._arrays()`. Updates in place: `state` and `integral` (a diverged UAV's rows
+    `bank` is `WallBank._arrays()`; `uav_dirs` and `climber_dirs` are the sensors' `ray_table`s.
+    Updates in place: `state` and `integral` (a diverged UAV's rows
     restored), `needs_reset` (set for the environments that ended). Returns observations
     (B, N, obs_dim) float32 (columns past the last slice are left for the caller: the SHS),
     floats (4, B, N) [F_*], flags (7, B, N) [B_*], terms (8, B, N) in REWARD_TERMS order, rewards (B, N).

@@ -43,7 +43,7 @@ def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, need
     return step_kernels.post_step(
         core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
         core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
-        core._uav_ray_dirs, core._climber_ray_dirs, core._obs_start, core._constants, core.obs_dim, needs_reset,
+        core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants, core.obs_dim, needs_reset,
     )
 
 
@@ -106,7 +106,7 @@ def test_parallel_and_serial_kernels_agree() -> None:
     before = (core.state.copy(), core.integral.copy())
     args = (core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
             core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
-            core._uav_ray_dirs, core._climber_ray_dirs, core._obs_start, core._constants)
+            core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants)
     outs = []
     for kernel in (step_kernels._post_step_parallel, step_kernels._post_step_serial):
         core.state[:], core.integral[:] = before
