@@ -94,6 +94,7 @@ class ClimbCore:
         self.step_count = np.zeros(B, dtype=np.int64)
         self.last_action = np.zeros((B, N, ACTION_DIM))
         self.needs_reset = np.ones(B, dtype=bool)
+        self._times = np.arange(T + 1) * config.control_dt  # the control steps' times, s
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(B)]
         self._wall_cache: OrderedDict[int, Wall] = OrderedDict()
         self._env_index = np.arange(B)
@@ -140,7 +141,7 @@ class ClimbCore:
         self.wall_seeds[b] = wall_seed
         self._place_wall(b, wall)
 
-        times = np.arange(self.max_steps + 1) * cfg.control_dt
+        times = self._times
         # A climber deep in a narrow spot may leave no room for the UAVs: draw another start.
         for _ in range(START_DRAWS if cfg.random_start else 1):
             climber = cfg.climber
@@ -201,15 +202,17 @@ class ClimbCore:
         clearance = 2.0 * (self.config.safety.uav_radius + self.config.safety.contact_margin) + 0.5
         attempts = 8
         for attempt in range(attempts):
-            # Few candidates first: the clearance query is the cost of a reset. Later
-            # attempts reach out to the SHS radius, for climbers deep in a chimney or corner.
+            # Few candidates first. Later attempts reach out to the SHS radius, for climbers
+            # deep in a chimney or corner.
             k = 8 * n * 2**attempt
             reach = 0.6 + 0.4 * attempt / (attempts - 1)
             r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, reach * g.shs_radius), k)
             ang = rng.uniform(0.0, 2.0 * np.pi, k)
-            cand = c + r[:, None] * np.c_[np.cos(ang), np.sin(ang)]
-            clear = step_kernels.clearances(self.bank._arrays(), b, cand, self.config.sensors.ray_range) > clearance
-            chosen = step_kernels.greedy_spaced(cand[clear], n, g.da + 0.5)
+            cand = np.empty((k, 2))
+            cand[:, 0] = c[0] + r * np.cos(ang)
+            cand[:, 1] = c[1] + r * np.sin(ang)
+            chosen = step_kernels.spaced_clear_points(self.bank._arrays(), b, cand, n, g.da + 0.5, clearance,
+                                                      self.config.sensors.ray_range)
             if len(chosen) == n:
                 return chosen
         return None

@@ -276,21 +276,6 @@ def _clearance(bank, s, x, y, reach):
 
 
 @nb.njit(cache=True)
-def _clearances(bank, slot, points, reach, out):
-    for q in range(points.shape[0]):
-        out[q] = _clearance(bank, slot, points[q, 0], points[q, 1], reach)
-
-
-def clearances(bank: tuple, slot: int, points: np.ndarray, reach: float) -> np.ndarray:
-    """(Q,) signed distances (eqs. 11-14 clearance) of finite points (Q, 2) to the wall of one
-    environment: `spatial.signed_distance` (its answer, bit for bit) with the pruned search and
-    without the per-query validation. `bank` is `WallBank._arrays()`."""
-    out = np.empty(len(points))
-    _clearances(bank, int(slot), np.ascontiguousarray(points, dtype=np.float64), float(reach), out)
-    return out
-
-
-@nb.njit(cache=True)
 def _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
                    others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, terms, rewards, needs_reset):
     """Environment b of `post_step` (one row of every output)."""
@@ -504,7 +489,7 @@ def air_normals(wall: "Wall", s: np.ndarray, half_chord: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _greedy_spaced(points, n, min_gap, out):
+def _spaced_clear(bank, slot, points, n, min_gap, min_clearance, reach, out):
     count = 0
     for k in range(points.shape[0]):
         ok = True
@@ -512,7 +497,8 @@ def _greedy_spaced(points, n, min_gap, out):
             if np.hypot(points[k, 0] - points[out[j], 0], points[k, 1] - points[out[j], 1]) < min_gap:
                 ok = False
                 break
-        if ok:
+        # The clearance (the costly test) only for a point the spacing keeps.
+        if ok and _clearance(bank, slot, points[k, 0], points[k, 1], reach) > min_clearance:
             out[count] = k
             count += 1
             if count == n:
@@ -520,9 +506,12 @@ def _greedy_spaced(points, n, min_gap, out):
     return count
 
 
-def greedy_spaced(points: np.ndarray, n: int, min_gap: float) -> np.ndarray:
-    """Up to n of the (K, 2) points, in order, each kept if >= min_gap from all kept before it
-    (the start positions' spacing, da + margin)."""
+def spaced_clear_points(bank: tuple, slot: int, points: np.ndarray, n: int, min_gap: float,
+                        min_clearance: float, reach: float) -> np.ndarray:
+    """Up to n of the (K, 2) points, in order, each kept if its clearance from the wall of
+    environment `slot` exceeds `min_clearance` and it is >= min_gap from all kept before it (the
+    UAVs' start positions: in the air, da + margin apart). `bank` is `WallBank._arrays()`."""
     pts = np.ascontiguousarray(points, dtype=np.float64)
     out = np.empty(n, np.int64)
-    return pts[out[: _greedy_spaced(pts, n, float(min_gap), out)]]
+    count = _spaced_clear(bank, int(slot), pts, int(n), float(min_gap), float(min_clearance), float(reach), out)
+    return pts[out[:count]]

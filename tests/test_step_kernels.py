@@ -155,16 +155,24 @@ def test_air_normals_match_numpy_reference() -> None:
     np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
 
 
-def test_greedy_spaced_matches_a_python_loop() -> None:
+def test_spaced_clear_points_match_a_python_loop() -> None:
+    from climb_env.spatial import signed_distance
+
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    core = ClimbCore(cfg, num_envs=2)
+    core.reset(np.arange(2), [1, 2])
     rng = np.random.default_rng(4)
-    for _ in range(20):
-        pts = rng.uniform(-10.0, 10.0, (rng.integers(0, 60), 2))
-        n, gap = int(rng.integers(1, 8)), float(rng.uniform(1.0, 6.0))
+    for trial in range(20):
+        b = trial % 2
+        c = core.climber_xy[b, 0]
+        pts = c + rng.uniform(-12.0, 12.0, (rng.integers(0, 60), 2))
+        n, gap, need = int(rng.integers(1, 8)), float(rng.uniform(1.0, 6.0)), float(rng.uniform(0.5, 3.0))
+        clear = signed_distance(core.bank, np.full(len(pts), b), pts, 20.0) > need
         expected: list[np.ndarray] = []
-        for p in pts:
-            if len(expected) < n and all(np.hypot(*(p - c)) >= gap for c in expected):
+        for p, ok in zip(pts, clear):
+            if ok and len(expected) < n and all(np.hypot(*(p - q)) >= gap for q in expected):
                 expected.append(p)
-        got = step_kernels.greedy_spaced(pts, n, gap)
+        got = step_kernels.spaced_clear_points(core.bank._arrays(), b, pts, n, gap, need, 20.0)
         np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
 
 
@@ -186,19 +194,3 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
             args = (points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
                     s * np_, s * nc_, s * ni_, skip, s * nk_)
             assert step_kernels.nearest_segment_pruned(*args) == nearest_segment(*args)
-
-
-def test_clearances_equal_signed_distance() -> None:
-    from climb_env.spatial import signed_distance
-
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
-    core = ClimbCore(cfg, num_envs=2)
-    core.reset(np.arange(2), [3, 4])
-    rng = np.random.default_rng(8)
-    for b in range(2):
-        wall = core.walls[b]
-        lo, hi = wall.points.min(axis=0) - 25.0, wall.points.max(axis=0) + 25.0
-        pts = np.concatenate([rng.uniform(lo, hi, (400, 2)), wall.points[::37] + rng.normal(0, 0.2, (len(wall.points[::37]), 2))])
-        got = step_kernels.clearances(core.bank._arrays(), b, pts, 20.0)
-        np.testing.assert_array_equal(got, signed_distance(core.bank, np.full(len(pts), b), pts, 20.0))
-        assert (got < 0).any() and (got > 0).any()  # both sides of the wall were asked
