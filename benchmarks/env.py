@@ -121,10 +121,12 @@ def main() -> None:
     mpe = statistics.median(p[1] for p in pairs)
     print(f"climb-formation paper  {ours:10.0f}")
     print(f"MPE simple_spread N=5  {mpe:10.0f}")
-    print(f"ratio                  {statistics.median(a / b for a, b in pairs):10.2f}   (target >= 3)")
+    ratios = [a / b for a, b in pairs]
+    print(f"ratio                  {statistics.median(ratios):10.2f}   (target >= 3; "
+          f"per repeat {min(ratios):.2f}-{max(ratios):.2f})")
 
     print("\n== batched, CPU, random actions (agent-steps/s, median) ==")
-    print(f"{'B':>6} {'ClimbCore':>12} {'VMAS nav':>12} {'ratio':>7}")
+    print(f"{'B':>6} {'ClimbCore':>12} {'VMAS nav':>12} {'ratio':>7}   (median of the interleaved repeats' ratios)")
     with torch.no_grad():
         for B in (256, 1024):
             steps = max(40 // k, 5)
@@ -132,8 +134,9 @@ def main() -> None:
             pairs = [(median_rate(core_run, 1), median_rate(vmas_run, 1)) for _ in range(args.repeats)]
             core = statistics.median(p[0] for p in pairs)
             vm = statistics.median(p[1] for p in pairs)
-            ratio = statistics.median(a / b for a, b in pairs)
-            print(f"{B:>6} {core:12.0f} {vm:12.0f} {ratio:7.2f}" + ("   (target >= 1)" if B == 1024 else ""))
+            ratios = [a / b for a, b in pairs]
+            print(f"{B:>6} {core:12.0f} {vm:12.0f} {statistics.median(ratios):7.2f}   per repeat "
+                  f"{min(ratios):.2f}-{max(ratios):.2f}" + ("   (target >= 1)" if B == 1024 else ""))
 
 
 if __name__ == "__main__":
