@@ -85,7 +85,7 @@ def reconstruct_state(
     action's commanded speeds stand in for them (they differ by the motor lag);
     otherwise the hover value is irrelevant and set to 0. They enter the
     controller only through the small gyroscopic term (eq. 20). `slices` are
-    the observation's rows, `climb_env.core.observation_slices(config)`.
+    the observation's rows, `climb_env.scenario.observation_slices(config)`.
     """
     o = np.asarray(obs, dtype=np.float64)
     state = np.zeros((o.shape[0], dynamics.STATE_DIM))

@@ -33,12 +33,11 @@ import numba
 import numpy as np
 
 from .dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients, rk4_step
-# The command levels, the gain vector's indices and the controller's constants live with the
-# kernel that reads them (flight.py); they are part of this module's interface too.
+# The command levels and the controller's constants live with the kernel that reads them
+# (flight.py, with the gain vector's indices G_*); the levels are part of this module's interface.
 from .flight import (  # noqa: F401
-    G_ATT_K1, G_ATT_K2, G_INT_LIM, G_KI, G_MAX_TILT, G_MIN_THRUST, G_MODEL, G_VEL_K, G_XY_K1, G_XY_K2,
-    G_YAW_K1, G_YAW_K2, G_Z_K1, G_Z_K2, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY,
-    LANES, MIX_ZERO, N_GAINS, TILT_COS_FLOOR, advance_range,
+    LANES, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, MIX_ZERO, N_GAINS, TILT_COS_FLOOR,
+    advance_range,
 )
 
 COMMAND_WIDTH = (7, 4, 4, 4)
@@ -130,7 +129,7 @@ class CascadeGains:
         return arr
 
     def pack(self) -> np.ndarray:
-        """The float64 vector the numba kernel takes (see ``G_*``)."""
+        """The float64 vector the numba kernel takes (see ``flight.G_*``)."""
         return self.packed
 
 

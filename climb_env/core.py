@@ -13,17 +13,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from climb_env import control, dynamics, step_kernels
+from climb_env import control, dynamics, reset_kernels, step_kernels
 from climb_env.climber import climber_trajectory
 from climb_env.config import EnvConfig
 from climb_env.scenario import (
+    ACTION_DIM,
     REWARD_TERMS,
     StepQuantities,
     angular_gaps,
     bearing,
+    observation_slices,
     pairwise_distances,
-    reward_terms,
-    total_reward,
     wrap_angle,
 )
 from climb_env.shs import SHS, compute_shs
@@ -31,7 +31,6 @@ from climb_env.spatial import ray_cast, segment_blocked, signed_distance
 from climb_env.wall_bank import WallBank
 from climb_env.wall import Wall, generate_wall
 
-ACTION_DIM = 4
 #: The climber's body centre sits this far into the air from the rock, so that
 #: sight lines and rays from it do not start exactly on a wall segment.
 CLIMBER_STANDOFF = 0.05
@@ -153,7 +152,7 @@ class ClimbCore:
             traj = climber_trajectory(wall, climber, times, seed=int(rng.integers(2**31 - 1)))
             self.climber_xy[b] = traj.position
             self.climber_velocity[b] = traj.velocity
-            self.climber_normal[b] = step_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
+            self.climber_normal[b] = reset_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
             start_xy = self._start_positions(b, rng)
             if start_xy is not None:
                 break
@@ -211,7 +210,7 @@ class ClimbCore:
             cand = np.empty((k, 2))
             cand[:, 0] = c[0] + r * np.cos(ang)
             cand[:, 1] = c[1] + r * np.sin(ang)
-            chosen = step_kernels.spaced_clear_points(self.bank._arrays(), b, cand, n, g.da + 0.5, clearance,
+            chosen = reset_kernels.spaced_clear_points(self.bank._arrays(), b, cand, n, g.da + 0.5, clearance,
                                                       self.config.sensors.ray_range)
             if len(chosen) == n:
                 return chosen
@@ -247,7 +246,7 @@ class ClimbCore:
         control.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
                         self.config.physics_dt, self.substeps)
         self.step_count = t_next
-        # The rest in one kernel call (numpy reference: `reference_post_step`): the safety net for a
+        # The rest in one kernel call (numpy reference: `core_reference.reference_post_step`): the safety net for a
         # UAV whose state diverged inside the step (a tumble through the Euler singularity: it keeps
         # its last finite state and is terminated), measure(), reward_terms(), total_reward(), the
         # episode ends (updating needs_reset) and observe().
@@ -267,61 +266,6 @@ class ClimbCore:
         )
         terms = dict(zip(REWARD_TERMS, term_rows))
         return StepResult(obs, rewards, flags[step_kernels.B_TERMINATED], flags[step_kernels.B_TRUNCATED], terms, q)
-
-    def reference_post_step(self, prev_state: np.ndarray, action: np.ndarray) -> tuple[StepResult, np.ndarray]:
-        """The numpy reference of the fused `step_kernels.post_step`, from the state the dynamics
-        reached (restoring diverged rows in place, as step does), the step index already advanced.
-
-        Returns the step's result and the (B, N) environments' ends; `needs_reset` is not touched.
-        """
-        B, N = self.num_envs, self.n_agents
-        diverged = ~(np.isfinite(self.state).all(axis=1) & np.isfinite(self.integral).all(axis=1))
-        self.state[diverged] = prev_state[diverged]
-        self.integral[diverged] = 0.0
-        diverged = diverged.reshape(B, N)
-        q = self.measure(prev_state[:, 0:2])
-        rates = self.state[:, dynamics.RATES].reshape(B, N, 3)[..., :2]
-        terms = reward_terms(q, rates, action - self.last_action, self.config)
-        rewards = total_reward(terms, self.config)
-        euler = self.state[:, dynamics.EULER].reshape(B, N, 3)
-        flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT)
-        terminated = q.contact | q.lost | flipped | diverged
-        env_failed = terminated.any(axis=1)
-        time_up = (self.step_count >= self.max_steps) & ~env_failed
-        truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
-        saved, self.last_action = self.last_action, action
-        obs = self.observe()
-        self.last_action = saved
-        return StepResult(obs, rewards, terminated, truncated, terms, q), env_failed | time_up
-
-    def _command(self, a: np.ndarray, c_next: np.ndarray, v_next: np.ndarray) -> np.ndarray:
-        """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4).
-
-        The numpy reference of `step_kernels.pre_step` (tested against it)."""
-        cfg, act = self.config, self.config.action
-        N = self.n_agents
-        c = np.repeat(c_next, N, axis=0)
-        xy = self.state[:, 0:2]
-        yaw = bearing(xy, c) + a[:, 3] * np.deg2rad(act.max_yaw_offset_deg)
-        z_c = cfg.geometry.climber_height
-        if self.level == control.LEVEL_POSITION:
-            cmd = np.zeros((len(a), 7))  # target xyz, feed-forward velocity xyz, yaw
-            cmd[:, 0:2] = c + act.waypoint_range * a[:, :2]
-            cmd[:, 2] = z_c + act.altitude_range * a[:, 2]
-            cmd[:, 3:5] = np.repeat(v_next, N, axis=0)
-            cmd[:, 6] = yaw
-            return cmd
-        cmd = np.empty((len(a), 4))
-        cmd[:, 3] = yaw
-        if self.level == control.LEVEL_VELOCITY:
-            cmd[:, :3] = act.max_speed * a[:, :3]
-            return cmd
-        if self.level == control.LEVEL_ATTITUDE:
-            tilt = np.deg2rad(act.max_tilt_deg)
-            cmd[:, 0] = self.params.mass * self.params.g * (1.0 + act.thrust_range * a[:, 0])
-            cmd[:, 1:3] = tilt * a[:, 1:3]
-            return cmd
-        return 0.5 * (a + 1.0) * self.params.w_max
 
     # ------------------------------------------------------------ measurement
     def climber_now(self) -> tuple[np.ndarray, np.ndarray]:
@@ -466,44 +410,6 @@ class ClimbCore:
         return 2 + 10 * self.n_agents + len(self._climber_ray_dirs)
 
 
-def observation_slices(config: EnvConfig) -> dict[str, slice]:
-    """The named slices of one UAV's observation, in order (the table of `env.py`).
-
-    "shs" is empty unless `observation.include_shs`; its stop is the observation's size.
-    """
-    N, sensors = config.n_agents, config.sensors
-    sizes = {
-        "relative_position": 3,
-        "velocity": 3,
-        "roll_pitch": 2,
-        "sin_cos_yaw": 2,
-        "body_rates": 3,
-        "sin_cos_look_error": 2,
-        "climber_velocity": 2,
-        "other_uavs": 3 * (N - 1),
-        "uav_ranges": sensors.uav_rays,
-        "climber_ranges": sensors.climber_rays,
-        "last_action": ACTION_DIM,
-        "shs": 5 if config.observation.include_shs else 0,
-    }
-    out, start = {}, 0
-    for name, size in sizes.items():
-        out[name] = slice(start, start + size)
-        start += size
-    return out
-
-
 def _unit_circle(k: int) -> np.ndarray:
     ang = 2.0 * np.pi * np.arange(k) / max(k, 1)
     return np.c_[np.cos(ang), np.sin(ang)]
-
-
-def _air_normals(wall: Wall, s: np.ndarray) -> np.ndarray:
-    """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m.
-
-    The numpy reference of `step_kernels.air_normals` (tested against it)."""
-    ends = wall.point_at(np.concatenate([s + NORMAL_SMOOTHING, s - NORMAL_SMOOTHING]))  # one batched lookup
-    chord = ends[: len(s)] - ends[len(s):]
-    chord /= np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)
-    return np.c_[-chord[:, 1], chord[:, 0]]
-

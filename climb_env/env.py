@@ -25,7 +25,7 @@ The waypoint is tracked with the climber's velocity as feed-forward.
 
 ### Observation space
 A flat float32 `Box` per UAV, world frame, relative to the climber c; the
-rows are `climb_env.core.observation_slices(config)` (also `core.obs_slices`),
+rows are `climb_env.scenario.observation_slices(config)` (also `core.obs_slices`),
 in order:
 
 | slice                 | size     | what                                                     |

@@ -13,6 +13,8 @@ import numpy as np
 
 from climb_env.config import EnvConfig
 
+#: An action per UAV: four numbers in [-1, 1] (the action table of `env.py`).
+ACTION_DIM = 4
 #: The named reward terms, in the order they are reported.
 REWARD_TERMS = (
     "line_of_sight",
@@ -107,3 +109,30 @@ def total_reward(terms: dict[str, np.ndarray], config: EnvConfig) -> np.ndarray:
     """The weighted sum of the terms (weights from `config.reward`)."""
     w = config.reward
     return sum(getattr(w, name) * terms[name] for name in REWARD_TERMS)
+
+
+def observation_slices(config: EnvConfig) -> dict[str, slice]:
+    """The named slices of one UAV's observation, in order (the table of `env.py`).
+
+    "shs" is empty unless `observation.include_shs`; its stop is the observation's size.
+    """
+    N, sensors = config.n_agents, config.sensors
+    sizes = {
+        "relative_position": 3,
+        "velocity": 3,
+        "roll_pitch": 2,
+        "sin_cos_yaw": 2,
+        "body_rates": 3,
+        "sin_cos_look_error": 2,
+        "climber_velocity": 2,
+        "other_uavs": 3 * (N - 1),
+        "uav_ranges": sensors.uav_rays,
+        "climber_ranges": sensors.climber_rays,
+        "last_action": ACTION_DIM,
+        "shs": 5 if config.observation.include_shs else 0,
+    }
+    out, start = {}, 0
+    for name, size in sizes.items():
+        out[name] = slice(start, start + size)
+        start += size
+    return out

@@ -1,8 +1,8 @@
 """Fused numba kernels for the per-step work of `ClimbCore.step` around the dynamics.
 
 `pre_step` turns the actions into the controller's commands (numpy reference:
-`ClimbCore._command`). `post_step` computes, per environment and in one call,
-what `ClimbCore.reference_post_step` computes with numpy from
+`core_reference.reference_commands`). `post_step` computes, per environment and in one call,
+what `core_reference.reference_post_step` computes with numpy from
 `ClimbCore.measure`, `scenario.reward_terms`, `scenario.total_reward` and
 `ClimbCore.observe` (those stay the readable reference;
 tests/test_step_kernels.py compares the two): the sight lines (eq. 1-3), the tunnelling test, the
@@ -19,8 +19,6 @@ diverged UAV keeps its last finite state) and every slot holds a wall.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
 import numba as nb
 import numpy as np
 
@@ -28,9 +26,6 @@ from climb_env.config import EnvConfig
 from climb_env.control import COMMAND_WIDTH
 from climb_env.scenario import REWARD_TERMS
 from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _cast_inv, _point_segment, _side_sign
-
-if TYPE_CHECKING:
-    from climb_env.wall import Wall
 
 # Indices of the packed float constants (`pack_constants`).
 K_REACH, K_L, K_ZC, K_MAX_SPEED, K_HALF_FOV, K_CONTACT, K_LOST, K_BAND = range(8)
@@ -41,7 +36,7 @@ N_CONSTANTS = K_WEIGHTS + len(REWARD_TERMS)
 F_DISTANCE, F_NEAREST, F_CLEARANCE, F_GAP = range(4)
 B_OCCLUDED, B_IN_FOV, B_CONTACT, B_LOST, B_TERMINATED, B_TRUNCATED, B_DIVERGED = range(7)
 N_FLAGS = 7
-# The observation's slices, in the order of `core.observation_slices` (starts only).
+# The observation's slices, in the order of `scenario.observation_slices` (starts only).
 OBS_ORDER = ("relative_position", "velocity", "roll_pitch", "sin_cos_yaw", "body_rates", "sin_cos_look_error",
              "climber_velocity", "other_uavs", "uav_ranges", "climber_ranges", "last_action")
 
@@ -447,71 +442,3 @@ def post_step(
            others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, terms, rewards, needs_reset)
     return obs, f, flags, terms, rewards
 
-
-@nb.njit(cache=True, inline="always")
-def _point_at(cum, pts, seg, seg_len, s, i):
-    """As Wall.point_at for one arc length (clamped to [0, length]), and its segment index.
-
-    The segment is found by walking from segment i (the previous query's): the arc lengths
-    of a trajectory change by little from one step to the next. The walk ends where
-    searchsorted(cum, s, "right") - 1, clamped to the segments, would.
-    """
-    s = min(max(s, 0.0), cum[-1])
-    last = pts.shape[0] - 2
-    i = min(max(i, 0), last)
-    while i < last and cum[i + 1] <= s:
-        i += 1
-    while i > 0 and cum[i] > s:
-        i -= 1
-    t = (s - cum[i]) / seg_len[i]
-    return pts[i, 0] + t * seg[i, 0], pts[i, 1] + t * seg[i, 1], i
-
-
-@nb.njit(cache=True)
-def _air_normals(cum, pts, seg, seg_len, s, half_chord, out):
-    ia = ib = 0
-    for k in range(s.shape[0]):
-        ax, ay, ia = _point_at(cum, pts, seg, seg_len, s[k] + half_chord, ia)
-        bx, by, ib = _point_at(cum, pts, seg, seg_len, s[k] - half_chord, ib)
-        cx, cy = ax - bx, ay - by
-        n = max(np.sqrt(cx * cx + cy * cy), 1e-12)
-        out[k, 0] = -(cy / n)
-        out[k, 1] = cx / n
-
-
-def air_normals(wall: "Wall", s: np.ndarray, half_chord: float) -> np.ndarray:
-    """(T, 2) unit normals into the air (SPEC §1: air on the left) at arc lengths s, from the chord
-    W(s + half_chord) - W(s - half_chord); numpy reference: `core._air_normals`."""
-    out = np.empty((len(s), 2))
-    _air_normals(wall.cumulative_length, wall.points, wall.segment_vectors, wall.segment_lengths,
-                 np.ascontiguousarray(s, dtype=np.float64), float(half_chord), out)
-    return out
-
-
-@nb.njit(cache=True)
-def _spaced_clear(bank, slot, points, n, min_gap, min_clearance, reach, out):
-    count = 0
-    for k in range(points.shape[0]):
-        ok = True
-        for j in range(count):
-            if np.hypot(points[k, 0] - points[out[j], 0], points[k, 1] - points[out[j], 1]) < min_gap:
-                ok = False
-                break
-        # The clearance (the costly test) only for a point the spacing keeps.
-        if ok and _clearance(bank, slot, points[k, 0], points[k, 1], reach) > min_clearance:
-            out[count] = k
-            count += 1
-            if count == n:
-                break
-    return count
-
-
-def spaced_clear_points(bank: tuple, slot: int, points: np.ndarray, n: int, min_gap: float,
-                        min_clearance: float, reach: float) -> np.ndarray:
-    """Up to n of the (K, 2) points, in order, each kept if its clearance from the wall of
-    environment `slot` exceeds `min_clearance` and it is >= min_gap from all kept before it (the
-    UAVs' start positions: in the air, da + margin apart). `bank` is `WallBank._arrays()`."""
-    pts = np.ascontiguousarray(points, dtype=np.float64)
-    out = np.empty(n, np.int64)
-    count = _spaced_clear(bank, int(slot), pts, int(n), float(min_gap), float(min_clearance), float(reach), out)
-    return pts[out[:count]]

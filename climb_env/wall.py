@@ -22,7 +22,8 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-from climb_env.spatial import DEFAULT_CELL, build_grid, grid_has_crossing, nearest_segment, segments_within
+from climb_env.segment_grid import DEFAULT_CELL, build_grid, grid_has_crossing
+from climb_env.spatial import nearest_segment, segments_within
 
 #: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
 ON_WALL_TOLERANCE = 1e-6

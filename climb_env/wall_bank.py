@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
-from climb_env.spatial import DEFAULT_CELL, SegmentGrid, build_grid, grid_shape_for
+from climb_env.segment_grid import DEFAULT_CELL, SegmentGrid, build_grid, grid_shape_for
 
 if TYPE_CHECKING:
     from climb_env.wall import Wall

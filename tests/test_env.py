@@ -13,7 +13,8 @@ from pettingzoo.utils.conversions import parallel_to_aec
 import climb_env
 from climb_env import dynamics, env as env_module
 from climb_env.config import load_config
-from climb_env.core import CLIMBER_STANDOFF, ClimbCore, observation_slices
+from climb_env.core import CLIMBER_STANDOFF, ClimbCore
+from climb_env.scenario import observation_slices
 from climb_env.scenario import REWARD_TERMS, StepQuantities, reward_terms
 from climb_env.wall import Wall
 

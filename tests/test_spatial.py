@@ -8,7 +8,8 @@ import shapely
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from climb_env.spatial import build_grid, ray_cast, segment_blocked, signed_distance
+from climb_env.segment_grid import build_grid
+from climb_env.spatial import ray_cast, segment_blocked, signed_distance
 from climb_env.wall_bank import WallBank
 from climb_env.wall import Wall, resample_polyline
 from climb_env.wallgen import generate_wall

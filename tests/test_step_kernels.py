@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from climb_env import dynamics, step_kernels
+from climb_env import dynamics, reset_kernels, step_kernels
 from climb_env.config import load_config
 from climb_env.core import ClimbCore
+from climb_env.core_reference import reference_air_normals, reference_commands, reference_post_step
 from climb_env.scenario import REWARD_TERMS
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -64,7 +65,7 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         obs, f, flags, got_terms, rewards = _post_step(core, prev_state, action, needs_reset)
         after = (core.state.copy(), core.integral.copy())
         core.state[:], core.integral[:] = before
-        ref, ended = core.reference_post_step(prev_state, action)
+        ref, ended = reference_post_step(core, prev_state, action)
         np.testing.assert_array_equal(after[0], core.state)  # the same rows restored
         np.testing.assert_array_equal(after[1], core.integral)
         q = ref.quantities
@@ -137,20 +138,20 @@ def test_pre_step_matches_numpy_command(action_type: str) -> None:
     np.testing.assert_array_equal(t_next, np.minimum(core.step_count + 1, core.max_steps))
     np.testing.assert_array_equal(prev_state, core.state)
     idx = np.arange(3)
-    expected = core._command(a.reshape(-1, 4), core.climber_xy[idx, t_next], core.climber_velocity[idx, t_next])
+    expected = reference_commands(core, a.reshape(-1, 4), core.climber_xy[idx, t_next], core.climber_velocity[idx, t_next])
     np.testing.assert_allclose(cmd, expected, rtol=1e-12, atol=1e-9)
 
 
 def test_air_normals_match_numpy_reference() -> None:
-    from climb_env.core import NORMAL_SMOOTHING, _air_normals
+    from climb_env.core import NORMAL_SMOOTHING
     from climb_env.wallgen import generate_wall
 
     wall = generate_wall(5, length=60.0)
     rng = np.random.default_rng(3)
     # Inside, at and beyond both ends (clamped), and exactly on vertices.
     s = np.concatenate([rng.uniform(-2.0, wall.length + 2.0, 500), [0.0, wall.length], wall.cumulative_length[::50]])
-    got = step_kernels.air_normals(wall, s, NORMAL_SMOOTHING)
-    np.testing.assert_allclose(got, _air_normals(wall, s), rtol=0, atol=1e-12)
+    got = reset_kernels.air_normals(wall, s, NORMAL_SMOOTHING)
+    np.testing.assert_allclose(got, reference_air_normals(wall, s), rtol=0, atol=1e-12)
     on_wall = (s >= 0.0) & (s <= wall.length)  # beyond an end by > 1 m the chord is a point
     np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
 
@@ -172,7 +173,7 @@ def test_spaced_clear_points_match_a_python_loop() -> None:
         for p, ok in zip(pts, clear):
             if ok and len(expected) < n and all(np.hypot(*(p - q)) >= gap for q in expected):
                 expected.append(p)
-        got = step_kernels.spaced_clear_points(core.bank._arrays(), b, pts, n, gap, need, 20.0)
+        got = reset_kernels.spaced_clear_points(core.bank._arrays(), b, pts, n, gap, need, 20.0)
         np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
 
 

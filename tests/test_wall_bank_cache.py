@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import distance_transform_cdt
 
-from climb_env.spatial import build_grid, ray_cast, signed_distance
+from climb_env.segment_grid import build_grid
+from climb_env.spatial import ray_cast, signed_distance
 from climb_env.wall_bank import WallBank
 from climb_env.wallgen import generate_wall
 
