@@ -27,6 +27,7 @@ from climb_env.scenario import (
     wrap_angle,
 )
 from climb_env.shs import SHS, compute_shs
+from climb_env.shs_batch import safe_hovering_spaces
 from climb_env.spatial import ray_cast, segment_blocked, signed_distance
 from climb_env.wall_bank import WallBank
 from climb_env.wall import Wall, generate_wall
@@ -399,12 +400,10 @@ class ClimbCore:
 
     def _shs_features(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), 5): alpha / 2 pi, (a0 - c) / l, (a_end - c) / l. Computes the SHS, so only on request."""
-        out = np.zeros((len(idx), 5))
+        idx = np.asarray(idx, dtype=np.intp)
         l = self.config.geometry.shs_radius
-        for k, b in enumerate(idx):
-            s = self.shs(int(b))
-            out[k] = [s.alpha / (2 * np.pi), *((s.a0 - s.climber) / l), *((s.a_end - s.climber) / l)]
-        return out
+        s = safe_hovering_spaces(self.bank, idx, self.climber_xy[idx, self.step_count[idx]], l)
+        return np.column_stack([s.alpha / (2 * np.pi), (s.a0 - s.climber) / l, (s.a_end - s.climber) / l])
 
     def _state_size(self) -> int:
         return 2 + 10 * self.n_agents + len(self._climber_ray_dirs)
