@@ -8,7 +8,7 @@
    with 5 agents at the same B on CPU. Target: >= VMAS at B = 1,024.
 
 mpe2 and vmas are benchmark-only extras (`pip install mpe2 vmas`).
-Run: `.venv/bin/python benchmarks/env.py [--repeats 5] [--quick] [--physics-rate HZ]`.
+Run: `.venv/bin/python benchmarks/env.py [--repeats 5] [--quick] [--physics-rate HZ] [--breakdown]`.
 Each repeat runs ours then theirs (interleaved); ratios are medians of per-repeat ratios.
 """
 
@@ -101,14 +101,60 @@ def vmas_batched(B: int, steps: int) -> Callable[[], int]:
     return run
 
 
+def breakdown(B: int, steps: int, **overrides: float) -> None:
+    """Print where a batched step's time goes: resets, the flight kernel, the post-step kernel."""
+    from climb_env import control, step_kernels
+    from climb_env.config import load_config
+    from climb_env.core import ClimbCore
+
+    spent = {"resets": 0.0, "flight kernel": 0.0, "post-step kernel": 0.0}
+
+    def timed(name: str, fn: Callable) -> Callable:
+        def call(*args: object) -> object:
+            t = time.perf_counter()
+            out = fn(*args)
+            spent[name] += time.perf_counter() - t
+            return out
+        return call
+
+    core = ClimbCore(load_config(CONFIG, wall_pool_size=64, **overrides), num_envs=B)
+    core.reset(np.arange(B), list(range(B)))
+    rng = np.random.default_rng(0)
+    advance, post_step = control.advance, step_kernels.post_step
+    control.advance, step_kernels.post_step = timed("flight kernel", advance), timed("post-step kernel", post_step)
+    try:
+        for warm in (True, False):
+            spent.update(dict.fromkeys(spent, 0.0))
+            t = time.perf_counter()
+            for _ in range(steps):
+                ended = np.flatnonzero(core.needs_reset)
+                t_reset = time.perf_counter()
+                if len(ended):
+                    core.reset(ended, [None] * len(ended))
+                spent["resets"] += time.perf_counter() - t_reset
+                core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
+            total = time.perf_counter() - t
+    finally:
+        control.advance, step_kernels.post_step = advance, post_step
+    print(f"\n== where a step goes, B = {B}, {steps} steps after as many to warm up ==")
+    for name, seconds in spent.items():
+        print(f"{name:18s} {seconds / steps * 1e3:7.2f} ms/step  {seconds / total:5.0%}")
+    rest = total - sum(spent.values())
+    print(f"{'the rest':18s} {rest / steps * 1e3:7.2f} ms/step  {rest / total:5.0%}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="fewer steps per repeat")
     parser.add_argument("--physics-rate", type=float, default=None, help="override the config's physics_rate (Hz)")
+    parser.add_argument("--breakdown", action="store_true", help="only print where a batched step's time goes")
     args = parser.parse_args()
     k = 4 if args.quick else 1
     overrides = {} if args.physics_rate is None else {"physics_rate": args.physics_rate}
+    if args.breakdown:
+        breakdown(1024, 40 // k, **overrides)
+        return
     import torch
 
     print(f"threads: torch {torch.get_num_threads()}, numba {__import__('numba').get_num_threads()}"
