@@ -184,6 +184,14 @@ SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[Healt
 def test_fast_equals_reference_on_random_walls(data, w, radius):
     c = climber_on(data.draw, w)
     fast, ref = both(w, c, radius)
+    if fast.empty and not ref.empty:
+        # The closed-cave case (test_closed_cave_is_empty): the reference's viewshed is the
+        # discrete wall points, so at a lip that closes the sector it can leave a sliver
+        # narrower than the angle one wall segment subtends there (seen up to 0.42 of it
+        # over 12,600 random cases); the sweep follows the continuous wall.
+        lip = min(np.hypot(*(ref.v_l - ref.climber)), np.hypot(*(ref.v_r - ref.climber)))
+        assert ref.alpha < w.max_segment_length / lip
+        return
     assert fast.alpha == pytest.approx(ref.alpha, abs=1e-9)
     if not ref.empty and ref.alpha > 1e-9:
         np.testing.assert_allclose(fast.v_l, ref.v_l, atol=1e-9)
@@ -228,3 +236,17 @@ def test_generated_walls_fast_reference_and_rays(k, u, radius):
     fast, ref = both(w, c, radius)
     assert fast.alpha == pytest.approx(ref.alpha, abs=1e-9)
     check_against_rays(w, c, radius)
+
+
+def test_a_lip_sliver_of_the_reference_is_closed() -> None:
+    # A case the random-wall comparison found: the reference leaves 0.0021 rad between its
+    # discrete lip point and the far side, under a tenth of what one 5 cm segment subtends at
+    # the lip (2.15 m away); the continuous wall closes it, and the sweep says empty.
+    amp, freq, phase = [1.3876651409492675, 0.7999998095284148], [0.6724184608707117, 0.4429224231701785], \
+        [6.0088278808307924, 4.502579811916382]
+    s = np.arange(0.0, 60.0, 0.05)
+    heading = sum(a * np.sin(f * s + p) for a, f, p in zip(amp, freq, phase))
+    w = Wall(np.cumsum(0.05 * np.c_[np.cos(heading), np.sin(heading)], axis=0))
+    fast, ref = both(w, np.array([26.229687917553374, 0.20864763401712694]), 3.5907781057415877)
+    assert fast.empty and fast.alpha == 0.0
+    assert 0.0 < ref.alpha < 0.1 * 0.05 / 2.0
