@@ -140,6 +140,18 @@ def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by, t_lo, t_hi):
 
 
 @nb.njit(cache=True, inline="always")
+def _slab(o, d, inv_d, lo, hi, t0, t1):
+    """[t0, t1] clipped to where o + t d lies in [lo, hi] along one axis (empty: t0 > t1)."""
+    if d != 0.0:
+        a = (lo - o) * inv_d
+        b = (hi - o) * inv_d
+        return max(t0, min(a, b)), min(t1, max(a, b))
+    if lo <= o <= hi:
+        return t0, t1
+    return np.inf, -np.inf
+
+
+@nb.njit(cache=True, inline="always")
 def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none
     (`_cast_inv` with the direction's reciprocals)."""
@@ -168,22 +180,8 @@ def _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox,
     gy0 = origin[1]
     inv_cell = 1.0 / cell
     # Clip the ray to the grid's box (slab method).
-    t0 = 0.0
-    t1 = tmax
-    if dx != 0.0:
-        a = (gx0 - ox) * inv_dx
-        b = (gx0 + nx * cell - ox) * inv_dx
-        t0 = max(t0, min(a, b))
-        t1 = min(t1, max(a, b))
-    elif not (gx0 <= ox <= gx0 + nx * cell):
-        return np.inf
-    if dy != 0.0:
-        a = (gy0 - oy) * inv_dy
-        b = (gy0 + ny * cell - oy) * inv_dy
-        t0 = max(t0, min(a, b))
-        t1 = min(t1, max(a, b))
-    elif not (gy0 <= oy <= gy0 + ny * cell):
-        return np.inf
+    t0, t1 = _slab(ox, dx, inv_dx, gx0, gx0 + nx * cell, 0.0, tmax)
+    t0, t1 = _slab(oy, dy, inv_dy, gy0, gy0 + ny * cell, t0, t1)
     if t0 > t1:
         return np.inf
     ix = min(max(int((ox + t0 * dx - gx0) * inv_cell), 0), nx - 1)

@@ -196,6 +196,22 @@ def _axis_gap(p, lo, hi):
     return max(lo - p, 0.0, p - hi)
 
 
+@nb.njit(cache=True, inline="always")
+def _scan_edge(pts, pb, start, items, ib, sb, ny, column, fixed, lo, hi, px, py, ox, oy, cell, best, best_j, best_t):
+    """Fold one edge of a ring: grid column `fixed` over rows lo..hi (column=True), or row
+    `fixed` over columns lo..hi, skipping the edge, then each cell, farther from p than the best."""
+    pf, of, pv, ov = (px, ox, py, oy) if column else (py, oy, px, ox)
+    g = _axis_gap(pf, of + fixed * cell, of + (fixed + 1) * cell)
+    if _far(g, _axis_gap(pv, ov + lo * cell, ov + (hi + 1) * cell), best):
+        return best, best_j, best_t
+    for v in range(lo, hi + 1):
+        if _far(g, _axis_gap(pv, ov + v * cell, ov + (v + 1) * cell), best):
+            continue
+        c = fixed * ny + v if column else v * ny + fixed
+        best, best_j, best_t = _scan_cell(pts, pb, start, items, ib, sb + c, px, py, best, best_j, best_t)
+    return best, best_j, best_t
+
+
 @nb.njit(cache=True)
 def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, sb, ib, skip, kb):
     """spatial.nearest_segment (same rings, same stop, same answer: segment, t, squared distance),
@@ -216,34 +232,18 @@ def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, 
     while True:
         i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
         ya, yb = max(j0, 0), min(j1, ny - 1)
-        # The ring's edge columns, all its rows.
+        # The ring's edge columns, all its rows; then its edge rows, between the edge columns.
         for side in range(2):
             ix = i0 if side == 0 else i1
-            if ix < 0 or ix >= nx or (side == 1 and i1 == i0):
-                continue
-            gx = _axis_gap(px, ox + ix * cell, ox + (ix + 1) * cell)
-            if _far(gx, _axis_gap(py, oy + ya * cell, oy + (yb + 1) * cell), best):
-                continue
-            for iy in range(ya, yb + 1):
-                if _far(gx, _axis_gap(py, oy + iy * cell, oy + (iy + 1) * cell), best):
-                    continue
-                best, best_j, best_t = _scan_cell(pts, pb, start, items, ib, sb + ix * ny + iy, px, py,
-                                                  best, best_j, best_t)
-        # Its edge rows, between the edge columns.
+            if 0 <= ix < nx and not (side == 1 and i1 == i0):
+                best, best_j, best_t = _scan_edge(pts, pb, start, items, ib, sb, ny, True, ix, ya, yb, px, py, ox, oy,
+                                                  cell, best, best_j, best_t)
         xa, xb = max(i0 + 1, 0), min(i1 - 1, nx - 1)
-        if xa <= xb:
-            for side in range(2):
-                iy = j0 if side == 0 else j1
-                if iy < 0 or iy >= ny or (side == 1 and j1 == j0):
-                    continue
-                gy = _axis_gap(py, oy + iy * cell, oy + (iy + 1) * cell)
-                if _far(gy, _axis_gap(px, ox + xa * cell, ox + (xb + 1) * cell), best):
-                    continue
-                for ix in range(xa, xb + 1):
-                    if _far(gy, _axis_gap(px, ox + ix * cell, ox + (ix + 1) * cell), best):
-                        continue
-                    best, best_j, best_t = _scan_cell(pts, pb, start, items, ib, sb + ix * ny + iy, px, py,
-                                                      best, best_j, best_t)
+        for side in range(2 if xa <= xb else 0):
+            iy = j0 if side == 0 else j1
+            if 0 <= iy < ny and not (side == 1 and j1 == j0):
+                best, best_j, best_t = _scan_edge(pts, pb, start, items, ib, sb, ny, False, iy, xa, xb, px, py, ox, oy,
+                                                  cell, best, best_j, best_t)
         # Unscanned segments lie in unscanned cells: at least `gap` away from p (as the reference).
         gap = np.inf
         if i0 > 0:
