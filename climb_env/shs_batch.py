@@ -14,10 +14,14 @@ import numba as nb
 import numpy as np
 
 from climb_env.shs import _A0, _AE, _ALPHA, _C, _OFF_WALL, _OUT_LEN, _STATUS, _VL, _VR, _shs_kernel
-from climb_env.spatial import PARALLEL_MIN_QUERIES, _check_queries, _check_range
+from climb_env.spatial import _check_queries, _check_range
 
 if TYPE_CHECKING:
     from climb_env.wall_bank import WallBank
+
+#: Below this many sweeps one thread does them all (a sweep costs about as much as 16 ray
+#: casts, so this matches spatial.PARALLEL_MIN_QUERIES).
+PARALLEL_MIN_SWEEPS = 32
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,7 @@ def safe_hovering_spaces(bank: WallBank, slots: np.ndarray, climbers: np.ndarray
     s, (c,) = _check_queries(bank, slots, climbers=climbers)
     r = _check_range(radius)
     out = np.empty((s.size, _OUT_LEN))
-    n_chunks = max(1, min(s.size, 4 * nb.get_num_threads())) if s.size >= PARALLEL_MIN_QUERIES // 16 else 1
+    n_chunks = min(s.size, 4 * nb.get_num_threads()) if s.size >= PARALLEL_MIN_SWEEPS else 1
     _batch_kernel(*bank._arrays(), s, c, r, n_chunks, out)
     off = np.flatnonzero(out[:, _STATUS] == _OFF_WALL)
     if off.size:

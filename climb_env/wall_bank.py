@@ -84,9 +84,8 @@ class WallBank:
         if len(w.points) > self.max_points:
             raise ValueError(f"wall has {len(w.points)} points, more than the bank's max_points={self.max_points}")
         s, old = int(slot), int(self.slot_row[int(slot)])
+        # A stored wall is referenced by its row, so its id cannot be reused while it is there.
         row = self._row_of.get(id(w), -1) if isinstance(wall, Wall) else -1
-        if row >= 0 and self._row_wall[row] is not w:
-            row = -1  # an id reused by another object: not this wall
         if row >= 0 and row == old:
             return
         if old >= 0:  # detach the slot first: its row may be the one to reuse

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -149,8 +149,3 @@ def vecnormalize_of(env: VecEnv) -> VecNormalize | None:
             return env
         env = env.venv
     return None
-
-
-def as_dict(metrics: dict[str, Any]) -> dict[str, float]:
-    """Metrics as plain floats (for YAML / JSON)."""
-    return {k: float(v) for k, v in metrics.items()}

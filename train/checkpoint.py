@@ -190,12 +190,3 @@ def policy_from_payload(payload: dict[str, Any], env_config: EnvConfig | str | P
 def write_state(run_dir: Path, timesteps: int) -> None:
     """Record the timesteps of the last complete checkpoint."""
     atomic_write_bytes(run_dir / STATE_FILE, json.dumps({"timesteps": int(timesteps)}).encode())
-
-
-def read_state(run_dir: Path) -> dict[str, Any]:
-    """The run's state.json; ValueError when missing or damaged."""
-    file = run_dir / STATE_FILE
-    try:
-        return json.loads(file.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot resume from {run_dir}: {file} is missing or damaged ({exc})") from None
