@@ -122,6 +122,7 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
     rng = np.random.default_rng(0)
     advance, post_step = control.advance, step_kernels.post_step
     control.advance, step_kernels.post_step = timed("flight kernel", advance), timed("post-step kernel", post_step)
+    n_resets = 0
     try:
         for warm in (True, False):
             spent.update(dict.fromkeys(spent, 0.0))
@@ -132,6 +133,7 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
                 if len(ended):
                     core.reset(ended, [None] * len(ended))
                 spent["resets"] += time.perf_counter() - t_reset
+                n_resets += len(ended) * (not warm)
                 core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
             total = time.perf_counter() - t
     finally:
@@ -141,6 +143,8 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
         print(f"{name:18s} {seconds / steps * 1e3:7.2f} ms/step  {seconds / total:5.0%}")
     rest = total - sum(spent.values())
     print(f"{'the rest':18s} {rest / steps * 1e3:7.2f} ms/step  {rest / total:5.0%}")
+    print(f"{n_resets / steps:.1f} environments reset per step, {spent['resets'] / max(n_resets, 1) * 1e3:.2f} ms "
+          f"each (walls from a pool of 64)")
 
 
 def main() -> None:

@@ -18,6 +18,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from climb_env.shs import compute_shs  # noqa: E402
+from climb_env.shs_batch import safe_hovering_spaces  # noqa: E402
 from climb_env.shs_reference import shs_reference  # noqa: E402
 from climb_env.spatial import ray_cast, segment_blocked, signed_distance  # noqa: E402
 from climb_env.wall_bank import WallBank  # noqa: E402
@@ -75,11 +76,19 @@ def bench_spatial(n_walls: int = 1024, n_uav: int = 5, n_rays: int = 16, max_ran
     t_blk = median_us(lambda: segment_blocked(bank, slots, origins, targets), [()] * reps)
     ps = slots[:: n_rays]
     t_sdf = median_us(lambda: signed_distance(bank, ps, uav, max_range), [()] * reps)
-    print(f"Spatial queries, WallBank of {n_walls} walls ({bank.max_points} points max), {n_uav} UAVs each")
+    climbers = cs[::n_uav]  # a wall point per slot
+    env_slots = np.arange(n_walls)
+    safe_hovering_spaces(bank, env_slots, climbers, 15.0)
+    t_shs = median_us(lambda: safe_hovering_spaces(bank, env_slots, climbers, 15.0), [()] * reps)
+    t_loop = median_us(lambda: [compute_shs(walls[b % len(walls)], climbers[b], 15.0) for b in env_slots], [()] * 3)
+    print(f"Spatial queries, WallBank of {n_walls} slots on {len(walls)} walls ({bank.max_points} points max), "
+          f"{n_uav} UAVs each")
     print(f"  set_wall           {t_fill:9.1f} us per slot")
     print(f"  ray_cast           {t_ray / 1e3:9.2f} ms for {q} rays at {max_range:g} m   ({t_ray * 1e3 / q:.0f} ns/ray)")
     print(f"  segment_blocked    {t_blk / 1e3:9.2f} ms for {q} sight lines UAV->wall  ({t_blk * 1e3 / q:.0f} ns each)")
     print(f"  signed_distance    {t_sdf / 1e3:9.2f} ms for {len(ps)} UAV positions    ({t_sdf * 1e3 / len(ps):.0f} ns each)")
+    print(f"  safe_hovering_spaces {t_shs / 1e3:7.2f} ms for {n_walls} climbers, radius 15 m ({t_shs / n_walls:.1f} us "
+          f"each; a loop of compute_shs {t_loop / t_shs:.1f}x slower)")
 
 
 def main() -> None:
