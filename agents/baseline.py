@@ -2,14 +2,14 @@
 
 At every control step, for the climber c given by the env's known map:
 
-1. the safe hovering space at c (eqs. 1-4, `climb_env.shs.compute_shs`);
+1. the safe hovering space at c (eqs. 1-4, `climb_env.geometry.shs.compute_shs`);
 2. the formation inside it (eqs. 5-16): the paper's heuristic by default, the
    NLP (eqs. 10-14) as an option;
 3. the camera yaws psi*_i towards the climber (eq. 17);
 4. the actions: at the `waypoint` level the offsets a_i - c over the action's
    waypoint range and the yaw offset wrap(psi*_i - bearing(p_i, c)) over the
    maximum yaw offset, tracked by the env's cascade; at the `rotor` level the
-   policy runs the cascade itself (eqs. 25-34, `climb_env.control`) on a state
+   policy runs the cascade itself (eqs. 25-34, `climb_env.flight.cascade`) on a state
    rebuilt from the observation (see `reconstruct_state`).
 
 The policy reads only the public ParallelEnv API: the observations, the
@@ -44,10 +44,11 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agents.formation import formation_positions, plan_formation
-from climb_env import control, dynamics
+from climb_env.flight import cascade
+from climb_env.flight import dynamics
 from climb_env.env import ClimbParallelEnv
-from climb_env.scenario import bearing, wrap_angle
-from climb_env.shs import SHS, compute_shs
+from climb_env.sim.task import bearing, wrap_angle
+from climb_env.geometry.shs import SHS, compute_shs
 
 ASSIGNMENTS = ("index", "matched_once", "matched")
 METHODS = ("heuristic", "nlp")
@@ -77,7 +78,7 @@ def reconstruct_state(
     obs: np.ndarray, climber_xyz: np.ndarray, shs_radius: float, max_speed: float,
     w_max: float, slices: dict[str, slice], rotor_level: bool,
 ) -> np.ndarray:
-    """(N, 16) quadrotor states (`climb_env.dynamics` layout) from (N, obs_dim) observations.
+    """(N, 16) quadrotor states (`climb_env.flight.dynamics` layout) from (N, obs_dim) observations.
 
     Position, velocity, roll, pitch, yaw and body rates come from the
     observation (float32, so to ~1e-6 relative) and the climber's position from
@@ -85,7 +86,7 @@ def reconstruct_state(
     action's commanded speeds stand in for them (they differ by the motor lag);
     otherwise the hover value is irrelevant and set to 0. They enter the
     controller only through the small gyroscopic term (eq. 20). `slices` are
-    the observation's rows, `climb_env.scenario.observation_slices(config)`.
+    the observation's rows, `climb_env.sim.task.observation_slices(config)`.
     """
     o = np.asarray(obs, dtype=np.float64)
     state = np.zeros((o.shape[0], dynamics.STATE_DIM))
@@ -214,8 +215,8 @@ class FormationBaseline:
         cfg = self.config
         target = np.c_[c_next + self.offsets[:, :2], z_c + self.offsets[:, 2]]
         command = np.c_[target, np.tile(np.r_[v_climber, 0.0], (self.n, 1)), yaw]
-        w = control.controller_reference(
-            state, self._integral, command, control.LEVEL_POSITION, self.quad, cfg.control, cfg.control_dt
+        w = cascade.controller_reference(
+            state, self._integral, command, cascade.LEVEL_POSITION, self.quad, cfg.control, cfg.control_dt
         )
         return np.clip(2.0 * w / self.quad.w_max - 1.0, -1.0, 1.0)
 

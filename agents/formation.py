@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import minimize
 
-from climb_env.shs import SHS
+from climb_env.geometry.shs import SHS
 
 #: Constraint slack accepted from the NLP solver, relative to da^2 (eq. 12) or d (eq. 11).
 FEASIBILITY_TOL = 1e-9

@@ -18,10 +18,10 @@ import time
 import numba
 import numpy as np
 
-from climb_env.control import (
+from climb_env.flight.cascade import (
     LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, advance_range, simulate, simulate_reference,
 )
-from climb_env.dynamics import QuadrotorParams, hover_state
+from climb_env.flight.dynamics import QuadrotorParams, hover_state
 
 DT = 0.002
 

@@ -64,8 +64,8 @@ def mpe_parallel(steps: int) -> Callable[[], int]:
 
 
 def climb_batched(B: int, steps: int, **overrides: float) -> Callable[[], int]:
-    from climb_env.config import load_config
-    from climb_env.core import ClimbCore
+    from climb_env.config.schema import load_config
+    from climb_env.sim.core import ClimbCore
 
     core = ClimbCore(load_config(CONFIG, wall_pool_size=64, **overrides), num_envs=B)
     core.reset(np.arange(B), list(range(B)))
@@ -103,9 +103,10 @@ def vmas_batched(B: int, steps: int) -> Callable[[], int]:
 
 def breakdown(B: int, steps: int, **overrides: float) -> None:
     """Print where a batched step's time goes: resets, the flight kernel, the post-step kernel."""
-    from climb_env import control, step_kernels
-    from climb_env.config import load_config
-    from climb_env.core import ClimbCore
+    from climb_env.flight import cascade
+    from climb_env.sim import kernels
+    from climb_env.config.schema import load_config
+    from climb_env.sim.core import ClimbCore
 
     spent = {"resets": 0.0, "flight kernel": 0.0, "post-step kernel": 0.0}
 
@@ -120,8 +121,8 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
     core = ClimbCore(load_config(CONFIG, wall_pool_size=64, **overrides), num_envs=B)
     core.reset(np.arange(B), list(range(B)))
     rng = np.random.default_rng(0)
-    advance, post_step = control.advance, step_kernels.post_step
-    control.advance, step_kernels.post_step = timed("flight kernel", advance), timed("post-step kernel", post_step)
+    advance, post_step = cascade.advance, kernels.post_step
+    cascade.advance, kernels.post_step = timed("flight kernel", advance), timed("post-step kernel", post_step)
     n_resets = 0
     try:
         for warm in (True, False):
@@ -137,7 +138,7 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
                 core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
             total = time.perf_counter() - t
     finally:
-        control.advance, step_kernels.post_step = advance, post_step
+        cascade.advance, kernels.post_step = advance, post_step
     print(f"\n== where a step goes, B = {B}, {steps} steps after as many to warm up ==")
     for name, seconds in spent.items():
         print(f"{name:18s} {seconds / steps * 1e3:7.2f} ms/step  {seconds / total:5.0%}")

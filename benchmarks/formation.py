@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.formation import formation_cost, heuristic_distances, optimal_distances, plan_formation  # noqa: E402
 from climb_env.render import TopViewFrame, TopViewRenderer, render_top_view  # noqa: E402
-from climb_env.shs import SHS  # noqa: E402
+from climb_env.geometry.shs import SHS  # noqa: E402
 
 
 def _median_call_time(fn, repeats: int, number: int) -> float:

@@ -17,12 +17,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from climb_env.shs import compute_shs  # noqa: E402
-from climb_env.shs_batch import safe_hovering_spaces  # noqa: E402
-from climb_env.shs_reference import shs_reference  # noqa: E402
-from climb_env.spatial import ray_cast, segment_blocked, signed_distance  # noqa: E402
-from climb_env.wall_bank import WallBank  # noqa: E402
-from climb_env.wallgen import generate_wall  # noqa: E402
+from climb_env.geometry.shs import compute_shs  # noqa: E402
+from climb_env.geometry.shs_batch import safe_hovering_spaces  # noqa: E402
+from climb_env.geometry.reference import shs_reference  # noqa: E402
+from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance  # noqa: E402
+from climb_env.geometry.wall_bank import WallBank  # noqa: E402
+from climb_env.geometry.generator import generate_wall  # noqa: E402
 
 
 def median_us(fn, args_list) -> float:

@@ -19,9 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import climb_env  # noqa: E402
-from climb_env.climber import ClimberParams, climber_trajectory  # noqa: E402
-from climb_env.config import load_config  # noqa: E402
-from climb_env.wallgen import generate_wall  # noqa: E402
+from climb_env.geometry.climber import ClimberParams, climber_trajectory  # noqa: E402
+from climb_env.config.schema import load_config  # noqa: E402
+from climb_env.geometry.generator import generate_wall  # noqa: E402
 
 PAPER = "configs/paper.yaml"  # printed as is, read from the repository root
 

@@ -11,12 +11,12 @@ from typing import Any
 
 __all__ = ["parallel_env", "make_vec_env", "EnvConfig", "load_config"]
 
-# Lazy, so that `import climb_env.wall` does not pull in torch and the whole env.
+# Lazy, so that `import climb_env.geometry.wall` does not pull in torch and the whole env.
 _EXPORTS = {
     "parallel_env": ("climb_env.env", "parallel_env"),
     "make_vec_env": ("climb_env.vec_env", "make_vec_env"),
-    "EnvConfig": ("climb_env.config", "EnvConfig"),
-    "load_config": ("climb_env.config", "load_config"),
+    "EnvConfig": ("climb_env.config.schema", "EnvConfig"),
+    "load_config": ("climb_env.config.schema", "load_config"),
 }
 
 

@@ -25,7 +25,7 @@ The waypoint is tracked with the climber's velocity as feed-forward.
 
 ### Observation space
 A flat float32 `Box` per UAV, world frame, relative to the climber c; the
-rows are `climb_env.scenario.observation_slices(config)` (also `core.obs_slices`),
+rows are `climb_env.sim.task.observation_slices(config)` (also `core.obs_slices`),
 in order:
 
 | slice                 | size     | what                                                     |
@@ -70,7 +70,7 @@ truncated). `step` after the end raises.
 ### Arguments
 `climb_env.parallel_env(config=None, render_mode=None, **overrides)`:
 `config` a YAML path, a mapping or an `EnvConfig`; overrides as in
-`climb_env.config.load_config`.
+`climb_env.config.schema.load_config`.
 """
 
 from __future__ import annotations
@@ -82,11 +82,11 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from climb_env import dynamics
-from climb_env.config import EnvConfig, load_config
-from climb_env.core import ACTION_DIM, ClimbCore
-from climb_env.scenario import REWARD_TERMS
-from climb_env.wall import Wall
+from climb_env.flight import dynamics
+from climb_env.config.schema import EnvConfig, load_config
+from climb_env.sim.core import ACTION_DIM, ClimbCore
+from climb_env.sim.task import REWARD_TERMS
+from climb_env.geometry.wall import Wall
 
 #: Half-width of the strip of wall drawn around the climber, m.
 RENDER_HALF_SPAN = 40.0

@@ -17,8 +17,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from climb_env.config import EnvConfig, load_config
-from climb_env.core import ACTION_DIM, ClimbCore, StepResult
+from climb_env.config.schema import EnvConfig, load_config
+from climb_env.sim.core import ACTION_DIM, ClimbCore, StepResult
 
 
 class ClimbVecEnv(VecEnv):

@@ -22,8 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.formation import Formation, plan_formation  # noqa: E402
 from climb_env.render import TopViewFrame, TopViewRenderer  # noqa: E402
-from climb_env.shs import compute_shs  # noqa: E402
-from climb_env.wall import Wall, generate_wall, segments_intersect  # noqa: E402
+from climb_env.geometry.shs import compute_shs  # noqa: E402
+from climb_env.geometry.generator import generate_wall
+from climb_env.geometry.wall import Wall, segments_intersect  # noqa: E402
 
 
 @dataclass(frozen=True)

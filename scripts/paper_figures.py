@@ -23,8 +23,8 @@ from matplotlib.patches import Polygon, Wedge
 
 import climb_env
 from agents.baseline import FormationBaseline
-from climb_env import dynamics
-from climb_env.wall import Wall
+from climb_env.flight import dynamics
+from climb_env.geometry.wall import Wall
 
 INSTANTS = (2.0, 14.0, 26.0, 38.0, 50.0)  #: s, the snapshots of Fig. 10
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from climb_env.climber import PROFILES, ClimberParams, climber_trajectory
-from climb_env.wallgen import generate_wall
+from climb_env.geometry.climber import PROFILES, ClimberParams, climber_trajectory
+from climb_env.geometry.generator import generate_wall
 
 WALL = generate_wall(4)
 TIMES = np.arange(0.0, 400.0, 0.05)  # long enough to reach the end at 0.5 m/s

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from climb_env.config import EnvConfig, load_config
-from climb_env.configuration import ConfigError, merge_overrides, parse_set_option
+from climb_env.config.schema import EnvConfig, load_config
+from climb_env.config.loading import ConfigError, merge_overrides, parse_set_option
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from climb_env.control import (
+from climb_env.flight.cascade import (
     COUPLING_MODELS, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, PARALLEL_MIN_DRONES,
     CascadeGains, advance_range, mix, simulate, simulate_reference, wrap_angle,
 )
-from climb_env.dynamics import (
+from climb_env.flight.dynamics import (
     EULER, RATES, ROTORS, VEL, QuadrotorParams, hover_state, load_quadrotor_params, rotor_wrench,
 )
 

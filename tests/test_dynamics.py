@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from climb_env.control import LEVEL_ROTOR, CascadeGains, simulate
-from climb_env.dynamics import (
+from climb_env.flight.cascade import LEVEL_ROTOR, CascadeGains, simulate
+from climb_env.flight.dynamics import (
     EULER, POS, RATES, ROTORS, STATE_DIM, VEL, QuadrotorParams, appendix_validation_errors,
     approx_euler_accel, body_accel_from_euler, body_rates_from_euler, euler_rates_from_body,
     hover_state, inverse_dynamics_torque, load_quadrotor_params, rk4_step, rotation_matrix,

@@ -11,12 +11,13 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import climb_env
-from climb_env import dynamics, env as env_module
-from climb_env.config import load_config
-from climb_env.core import CLIMBER_STANDOFF, ClimbCore
-from climb_env.scenario import observation_slices
-from climb_env.scenario import REWARD_TERMS, StepQuantities, reward_terms
-from climb_env.wall import Wall
+from climb_env.flight import dynamics
+from climb_env import env as env_module
+from climb_env.config.schema import load_config
+from climb_env.sim.core import CLIMBER_STANDOFF, ClimbCore
+from climb_env.sim.task import observation_slices
+from climb_env.sim.task import REWARD_TERMS, StepQuantities, reward_terms
+from climb_env.geometry.wall import Wall
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 #: Short episodes keep the API tests fast; small sensor counts keep the brute-force checks cheap.

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import climb_env
-from climb_env.config import load_config
-from climb_env.core import ClimbCore
+from climb_env.config.schema import load_config
+from climb_env.sim.core import ClimbCore
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 ACTION_TYPES = ["waypoint", "velocity", "attitude", "rotor"]

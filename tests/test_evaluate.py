@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from agents import evaluate
-from agents.metrics import METRIC_KEYS
+from evaluation import cli as evaluate
+from evaluation.metrics import METRIC_KEYS
 
 SHORT = ["--set", "episode_seconds=2", "--no-progress"]
 

@@ -10,24 +10,24 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from climb_env import flight
-from climb_env.control import LEVEL_POSITION, CascadeGains, simulate
-from climb_env.dynamics import QuadrotorParams, hover_state
+from climb_env.flight import simd
+from climb_env.flight.cascade import LEVEL_POSITION, CascadeGains, simulate
+from climb_env.flight.dynamics import QuadrotorParams, hover_state
 
-L = flight.LANES
+L = simd.LANES
 
 
 @numba.njit
 def _shift(angles: np.ndarray, steps: np.ndarray, h: float) -> np.ndarray:
-    X = np.zeros(flight.N_ROWS * L)
+    X = np.zeros(simd.N_ROWS * L)
     for a in range(3):
         for l in range(L):
-            X[(flight.R_S + 6 + a) * L + l] = angles[a, l]
-            X[(flight.R_K1 + 6 + a) * L + l] = steps[a, l]
-            X[(flight.R_TRIG + 2 * a) * L + l] = np.sin(angles[a, l])
-            X[(flight.R_TRIG + 2 * a + 1) * L + l] = np.cos(angles[a, l])
-    flight._shift_trig(X, flight.R_TRIG, flight.R_S, flight.R_K1, h, flight.R_TRIG2)
-    return X[flight.R_TRIG2 * L:(flight.R_TRIG2 + 6) * L].reshape(6, L)
+            X[(simd.R_S + 6 + a) * L + l] = angles[a, l]
+            X[(simd.R_K1 + 6 + a) * L + l] = steps[a, l]
+            X[(simd.R_TRIG + 2 * a) * L + l] = np.sin(angles[a, l])
+            X[(simd.R_TRIG + 2 * a + 1) * L + l] = np.cos(angles[a, l])
+    simd._shift_trig(X, simd.R_TRIG, simd.R_S, simd.R_K1, h, simd.R_TRIG2)
+    return X[simd.R_TRIG2 * L:(simd.R_TRIG2 + 6) * L].reshape(6, L)
 
 
 @settings(max_examples=60, deadline=None)

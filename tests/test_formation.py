@@ -18,7 +18,7 @@ from agents.formation import (
     plan_formation,
     priority_order,
 )
-from climb_env.shs import SHS
+from climb_env.geometry.shs import SHS
 
 TOL = 1e-7
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from agents.metrics import (
+from evaluation.metrics import (
     METRIC_KEYS,
     EpisodeRecord,
     angular_coverage,

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from climb_env.shs import compute_shs
-from climb_env.shs_reference import shs_reference
-from climb_env.wall import Wall, resample_polyline
-from climb_env.wallgen import generate_wall
+from climb_env.geometry.shs import compute_shs
+from climb_env.geometry.reference import shs_reference
+from climb_env.geometry.wall import Wall, resample_polyline
+from climb_env.geometry.generator import generate_wall
 
 E = 0.05  # wall resolution of the hand-made walls (m)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from climb_env.shs import compute_shs
-from climb_env.shs_batch import safe_hovering_spaces
-from climb_env.wall_bank import WallBank
-from climb_env.wallgen import generate_wall
+from climb_env.geometry.shs import compute_shs
+from climb_env.geometry.shs_batch import safe_hovering_spaces
+from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.generator import generate_wall
 
 WALLS = [generate_wall(seed, length=80.0, n_chimneys=2, n_overhangs=2) for seed in range(4)]
 

@@ -1,4 +1,4 @@
-"""Batched wall queries (climb_env.spatial) against brute-force numpy and shapely."""
+"""Batched wall queries (climb_env.geometry.queries) against brute-force numpy and shapely."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import shapely
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from climb_env.segment_grid import build_grid
-from climb_env.spatial import ray_cast, segment_blocked, signed_distance
-from climb_env.wall_bank import WallBank
-from climb_env.wall import Wall, resample_polyline
-from climb_env.wallgen import generate_wall
+from climb_env.geometry.segment_grid import build_grid
+from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance
+from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.wall import Wall, resample_polyline
+from climb_env.geometry.generator import generate_wall
 
 GENERATED = [generate_wall(seed, length=60.0, e=0.1) for seed in range(4)]
 

@@ -7,11 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from climb_env import dynamics, reset_kernels, step_kernels
-from climb_env.config import load_config
-from climb_env.core import ClimbCore
-from climb_env.core_reference import reference_air_normals, reference_commands, reference_post_step
-from climb_env.scenario import REWARD_TERMS
+from climb_env.flight import dynamics
+from climb_env.sim import reset_kernels
+from climb_env.sim import kernels
+from climb_env.config.schema import load_config
+from climb_env.sim.core import ClimbCore
+from climb_env.sim.reference import reference_air_normals, reference_commands, reference_post_step
+from climb_env.sim.task import REWARD_TERMS
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 FAST = {"physics_rate": 100.0, "wall__length": 60.0}
@@ -41,7 +43,7 @@ def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np
 
 
 def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, needs_reset: np.ndarray) -> tuple:
-    return step_kernels.post_step(
+    return kernels.post_step(
         core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
         core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
         core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants, core.obs_dim, needs_reset,
@@ -69,16 +71,16 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         np.testing.assert_array_equal(after[0], core.state)  # the same rows restored
         np.testing.assert_array_equal(after[1], core.integral)
         q = ref.quantities
-        np.testing.assert_allclose(f[step_kernels.F_DISTANCE], q.distance_to_climber, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(f[step_kernels.F_NEAREST], q.nearest_uav, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(f[step_kernels.F_CLEARANCE], q.wall_clearance, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(f[step_kernels.F_GAP], q.spread_gap, rtol=1e-12, atol=1e-9)
-        np.testing.assert_array_equal(flags[step_kernels.B_OCCLUDED], q.occluded)
-        np.testing.assert_array_equal(flags[step_kernels.B_IN_FOV], q.in_fov)
-        np.testing.assert_array_equal(flags[step_kernels.B_CONTACT], q.contact)
-        np.testing.assert_array_equal(flags[step_kernels.B_LOST], q.lost)
-        np.testing.assert_array_equal(flags[step_kernels.B_TERMINATED], ref.terminated)
-        np.testing.assert_array_equal(flags[step_kernels.B_TRUNCATED], ref.truncated)
+        np.testing.assert_allclose(f[kernels.F_DISTANCE], q.distance_to_climber, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(f[kernels.F_NEAREST], q.nearest_uav, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(f[kernels.F_CLEARANCE], q.wall_clearance, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(f[kernels.F_GAP], q.spread_gap, rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(flags[kernels.B_OCCLUDED], q.occluded)
+        np.testing.assert_array_equal(flags[kernels.B_IN_FOV], q.in_fov)
+        np.testing.assert_array_equal(flags[kernels.B_CONTACT], q.contact)
+        np.testing.assert_array_equal(flags[kernels.B_LOST], q.lost)
+        np.testing.assert_array_equal(flags[kernels.B_TERMINATED], ref.terminated)
+        np.testing.assert_array_equal(flags[kernels.B_TRUNCATED], ref.truncated)
         np.testing.assert_array_equal(needs_reset, ended)
         for k, name in enumerate(REWARD_TERMS):
             np.testing.assert_allclose(got_terms[k], ref.terms[name], rtol=1e-12, atol=1e-9, err_msg=name)
@@ -87,7 +89,7 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         np.testing.assert_allclose(obs[..., : shs.start], ref.observations[..., : shs.start], rtol=1e-6, atol=1e-6)
         seen["contact"] += int(q.contact.sum())
         seen["occluded"] += int(q.occluded.sum())
-        seen["diverged"] += int(flags[step_kernels.B_DIVERGED].sum())
+        seen["diverged"] += int(flags[kernels.B_DIVERGED].sum())
         seen["truncated"] += int(ref.truncated.sum())
         seen["ended"] += int(ended.sum())
     # The random states did exercise both sides of every branch (alone, a UAV is never truncated
@@ -109,10 +111,10 @@ def test_parallel_and_serial_kernels_agree() -> None:
             core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
             core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants)
     outs = []
-    for kernel in (step_kernels._post_step_parallel, step_kernels._post_step_serial):
+    for kernel in (kernels._post_step_parallel, kernels._post_step_serial):
         core.state[:], core.integral[:] = before
         obs = np.empty((B, core.n_agents, core.obs_dim), np.float32)
-        f, flags = np.empty((4, B, core.n_agents)), np.empty((step_kernels.N_FLAGS, B, core.n_agents), np.bool_)
+        f, flags = np.empty((4, B, core.n_agents)), np.empty((kernels.N_FLAGS, B, core.n_agents), np.bool_)
         terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
         needs_reset = np.zeros(B, dtype=bool)
         kernel(*args, obs, f, flags, terms, rewards, needs_reset)
@@ -130,7 +132,7 @@ def test_pre_step_matches_numpy_command(action_type: str) -> None:
     _scramble(core, rng)
     core.step_count[0] = core.max_steps  # the last step: the index stays in range
     actions = rng.uniform(-1.5, 1.5, (3, core.n_agents, 4))
-    a, t_next, prev_state, cmd = step_kernels.pre_step(
+    a, t_next, prev_state, cmd = kernels.pre_step(
         actions, core.state, core.climber_xy, core.climber_velocity, core.step_count, core.max_steps,
         core.level, core._command_scales,
     )
@@ -143,8 +145,8 @@ def test_pre_step_matches_numpy_command(action_type: str) -> None:
 
 
 def test_air_normals_match_numpy_reference() -> None:
-    from climb_env.core import NORMAL_SMOOTHING
-    from climb_env.wallgen import generate_wall
+    from climb_env.sim.core import NORMAL_SMOOTHING
+    from climb_env.geometry.generator import generate_wall
 
     wall = generate_wall(5, length=60.0)
     rng = np.random.default_rng(3)
@@ -157,7 +159,7 @@ def test_air_normals_match_numpy_reference() -> None:
 
 
 def test_spaced_clear_points_match_a_python_loop() -> None:
-    from climb_env.spatial import signed_distance
+    from climb_env.geometry.queries import signed_distance
 
     cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=2)
@@ -179,7 +181,7 @@ def test_spaced_clear_points_match_a_python_loop() -> None:
 
 def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
     """Same (segment, t, squared distance) as spatial.nearest_segment, bit for bit, near and far."""
-    from climb_env.spatial import nearest_segment
+    from climb_env.geometry.queries import nearest_segment
 
     cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=3)
@@ -194,4 +196,4 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
         for x, y in np.concatenate([rng.uniform(lo, hi, (700, 2)), near, on]):
             args = (points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
                     s * np_, s * nc_, s * ni_, skip, s * nk_)
-            assert step_kernels.nearest_segment_pruned(*args) == nearest_segment(*args)
+            assert kernels.nearest_segment_pruned(*args) == nearest_segment(*args)

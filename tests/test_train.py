@@ -12,8 +12,8 @@ import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from climb_env.config import load_config
-from climb_env.configuration import ConfigError
+from climb_env.config.schema import load_config
+from climb_env.config.loading import ConfigError
 from climb_env.env import ClimbParallelEnv
 from train.checkpoint import CHECKPOINT_DIR, MODEL_FILE, POLICY_FILE, VECNORM_FILE, atomic_write_bytes, load_policy
 from train.cli import main
@@ -176,8 +176,8 @@ def test_shipped_config_round_trips(tmp_path: Path) -> None:
 
 def test_training_eval_matches_climb_eval(run_dir: Path) -> None:
     """train.evaluation (batched core) and climb-eval (ParallelEnv, one episode at a time) agree."""
-    from agents.evaluate import PolicyRunner, run_episode
-    from agents.metrics import episode_metrics
+    from evaluation.cli import PolicyRunner, run_episode
+    from evaluation.metrics import episode_metrics
     from train.evaluation import evaluate_policy_fn
 
     policy = load_policy(run_dir)

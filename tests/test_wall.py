@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 
-from climb_env.wall import Wall, load_csv_points, resample_polyline, segments_intersect
-from climb_env.wallgen import WallParams, generate_wall
+from climb_env.geometry.wall import Wall, load_csv_points, resample_polyline, segments_intersect
+from climb_env.geometry.generator import WallParams, generate_wall
 
 FEATURE_COUNTS = ("n_ridges", "n_dihedrals", "n_chimneys", "n_offwidths", "n_overhangs")
 NONE = {name: 0 for name in FEATURE_COUNTS}

@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import distance_transform_cdt
 
-from climb_env.segment_grid import build_grid
-from climb_env.spatial import ray_cast, signed_distance
-from climb_env.wall_bank import WallBank
-from climb_env.wallgen import generate_wall
+from climb_env.geometry.segment_grid import build_grid
+from climb_env.geometry.queries import ray_cast, signed_distance
+from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.generator import generate_wall
 
 WALLS = [generate_wall(seed, length=60.0) for seed in (1, 2)]
 

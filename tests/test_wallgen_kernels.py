@@ -19,10 +19,11 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import gaussian_filter1d
 
-from climb_env import wallgen, wallgen_kernels
-from climb_env.climber import ClimberParams, _along_wall, climber_trajectory
-from climb_env.wall import Wall, _resample_polyline, _segment_table, resample_polyline
-from climb_env.wallgen import WallParams, generate_wall
+from climb_env.geometry import generator
+from climb_env.geometry import generator_kernels
+from climb_env.geometry.climber import ClimberParams, _along_wall, climber_trajectory
+from climb_env.geometry.wall import Wall, _resample_polyline, _segment_table, resample_polyline
+from climb_env.geometry.generator import WallParams, generate_wall
 
 FEATURE_COUNTS = ("n_ridges", "n_dihedrals", "n_chimneys", "n_offwidths", "n_overhangs")
 
@@ -88,7 +89,7 @@ def feature_polyline_numpy(rng: np.random.Generator, p: WallParams) -> np.ndarra
     """`_feature_polyline` as first written (the features themselves are the generator's)."""
     kinds = [name for name in FEATURE_COUNTS for _ in range(int(getattr(p, name)))]
     order = rng.permutation(len(kinds))
-    shapes = [(kinds[k], wallgen._FEATURES[kinds[k]](rng, p)) for k in order]
+    shapes = [(kinds[k], generator._FEATURES[kinds[k]](rng, p)) for k in order]
     widths = np.array([s[-1, 0] for _, s in shapes])
     n = len(shapes)
     slack = p.length - 2.0 * p.end_margin - widths.sum() - max(n - 1, 0) * p.min_gap
@@ -121,10 +122,10 @@ def midpoint_displacement_numpy(rng: np.random.Generator, n: int, hurst: float) 
 def edge_envelope_numpy(skeleton: np.ndarray, s: np.ndarray) -> np.ndarray:
     v = np.diff(skeleton, axis=0)
     turn = np.arctan2(v[:-1, 0] * v[1:, 1] - v[:-1, 1] * v[1:, 0], np.einsum("ij,ij->i", v[:-1], v[1:]))
-    corner_s = np.r_[0.0, np.cumsum(np.hypot(*v.T))][1:-1][np.abs(turn) > np.radians(wallgen._SHARP_TURN_DEG)]
+    corner_s = np.r_[0.0, np.cumsum(np.hypot(*v.T))][1:-1][np.abs(turn) > np.radians(generator._SHARP_TURN_DEG)]
     if corner_s.size == 0:
         return np.ones_like(s)
-    return corner_ramp_numpy(s, corner_s, wallgen._EDGE_RAMP)
+    return corner_ramp_numpy(s, corner_s, generator._EDGE_RAMP)
 
 
 def roughen_numpy(rng: np.random.Generator, pts: np.ndarray, amplitude: float, p: WallParams) -> np.ndarray:
@@ -132,7 +133,7 @@ def roughen_numpy(rng: np.random.Generator, pts: np.ndarray, amplitude: float, p
     if amplitude == 0:
         return dense
     s = arc_length_numpy(dense)
-    tangent = gaussian_filter1d(unit_tangents_numpy(dense), sigma=wallgen._NORMAL_SMOOTHING / p.e, axis=0,
+    tangent = gaussian_filter1d(unit_tangents_numpy(dense), sigma=generator._NORMAL_SMOOTHING / p.e, axis=0,
                                 mode="nearest")
     grid = int(np.ceil(s[-1] / p.e))
     profile = midpoint_displacement_numpy(rng, grid, p.roughness_hurst)
@@ -145,7 +146,7 @@ def generate_wall_numpy(seed: int, p: WallParams) -> np.ndarray:
     rng = np.random.default_rng(seed)
     skeleton = feature_polyline_numpy(rng, p)
     amplitude = float(p.roughness)
-    for _ in range(wallgen._ROUGHNESS_RETRIES):
+    for _ in range(generator._ROUGHNESS_RETRIES):
         pts = roughen_numpy(rng, skeleton, amplitude, p)
         if Wall(pts, max_spacing=p.e, check_simple=False).is_simple():
             return pts
@@ -193,21 +194,21 @@ def test_resample_takes_any_float_array_layout():
 def test_arc_length_tangent_and_offset_kernels_equal_numpy(seed):
     dense = dense_polyline(seed)
     assume(len(dense) >= 2)  # repeated points can collapse a short polyline; a wall has >= 2
-    assert_same_bits(wallgen_kernels._arc_length(dense), arc_length_numpy(dense))
+    assert_same_bits(generator_kernels._arc_length(dense), arc_length_numpy(dense))
     with np.errstate(invalid="ignore"):  # a repeated point's central difference can be 0 / 0 in both
         tangent = unit_tangents_numpy(dense)
-    assert_same_bits(wallgen_kernels._unit_tangents(dense), tangent)
+    assert_same_bits(generator_kernels._unit_tangents(dense), tangent)
     smooth = gaussian_filter1d(np.nan_to_num(tangent), sigma=2.5, axis=0, mode="nearest")
     r = np.random.default_rng(seed).normal(size=len(dense)) * 0.1
     with np.errstate(invalid="ignore"):
-        assert_same_bits(wallgen_kernels._offset_along_normals(dense, smooth, r), offset_numpy(dense, smooth, r))
+        assert_same_bits(generator_kernels._offset_along_normals(dense, smooth, r), offset_numpy(dense, smooth, r))
 
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), levels=st.integers(1, 13), hurst=st.floats(0.01, 1.0))
 def test_midpoint_levels_kernel_equals_numpy(seed, levels, hurst):
     z = np.random.default_rng(seed).normal(size=2**levels + 1)
-    assert_same_bits(wallgen_kernels._midpoint_levels(z, 0.5**hurst), midpoint_levels_numpy(z, hurst))
+    assert_same_bits(generator_kernels._midpoint_levels(z, 0.5**hurst), midpoint_levels_numpy(z, hurst))
 
 
 @settings(max_examples=200, deadline=None)
@@ -216,7 +217,7 @@ def test_midpoint_levels_kernel_equals_numpy(seed, levels, hurst):
 def test_linspace_kernel_equals_numpy(seed, num, stop, power_of_two):
     if power_of_two:  # the midpoint profile's grid
         stop = float(2 ** (seed % 14))
-    assert_same_bits(wallgen_kernels._linspace(stop, num), np.linspace(0.0, stop, num))
+    assert_same_bits(generator_kernels._linspace(stop, num), np.linspace(0.0, stop, num))
 
 
 @settings(max_examples=200, deadline=None)
@@ -234,7 +235,7 @@ def test_interp_kernel_equals_numpy(seed, on_nodes, shuffled, special):
     if shuffled:
         x = rng.permutation(x)
     with np.errstate(invalid="ignore"):
-        assert_same_bits(wallgen_kernels._interp(x, xp, fp), np.interp(x, xp, fp))
+        assert_same_bits(generator_kernels._interp(x, xp, fp), np.interp(x, xp, fp))
 
 
 @settings(max_examples=100, deadline=None)
@@ -245,7 +246,7 @@ def test_corner_ramp_kernel_equals_numpy(seed, corners, exact):
     corner_s = np.sort(rng.uniform(-1.0, s[-1] + 1.0, size=corners))
     if exact:  # corners on samples, and duplicates
         corner_s = np.sort(np.r_[corner_s, rng.choice(s, size=corners)])
-    assert_same_bits(wallgen_kernels._corner_ramp(s, corner_s, 0.5), corner_ramp_numpy(s, corner_s, 0.5))
+    assert_same_bits(generator_kernels._corner_ramp(s, corner_s, 0.5), corner_ramp_numpy(s, corner_s, 0.5))
 
 
 @settings(max_examples=100, deadline=None)
@@ -262,7 +263,7 @@ def test_uniform_is_numpys_uniform_draw_for_draw():
     drawn = np.sort(np.random.default_rng(0).uniform(-100.0, 100.0, size=(20_000, 2)), axis=1)
     bounds = [(0.3, 0.6), (0.3, 1.0), (0.8, 1.0), (60.0, 130.0), (2.0, 2.0), *drawn.tolist()]
     a, b = np.random.default_rng(7), np.random.default_rng(7)
-    got = [wallgen._uniform(a, lo, hi) for lo, hi in bounds]
+    got = [generator._uniform(a, lo, hi) for lo, hi in bounds]
     want = [b.uniform(lo, hi) for lo, hi in bounds]
     assert_same_bits(np.array(got), np.array(want))
     assert a.random() == b.random()  # and the streams are still in step
@@ -304,7 +305,7 @@ def test_generate_wall_equals_its_numpy_transcription(seed, counts, roughness, e
 
 @pytest.mark.parametrize("config", ["configs/paper.yaml", "configs/rugged.yaml"])
 def test_scenario_walls_equal_their_numpy_transcription(config):
-    from climb_env.config import load_config
+    from climb_env.config.schema import load_config
 
     p = load_config(config).wall
     for seed in range(15):

@@ -15,7 +15,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from climb_env.config import EnvConfig
+from climb_env.config.schema import EnvConfig
 from climb_env.vec_env import ClimbVecEnv
 from train.evaluation import evaluate_policy_fn
 

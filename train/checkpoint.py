@@ -22,9 +22,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from climb_env.config import EnvConfig, load_config
-from climb_env.configuration import to_plain_dict
-from climb_env.core import ACTION_DIM, ClimbCore
+from climb_env.config.schema import EnvConfig, load_config
+from climb_env.config.loading import to_plain_dict
+from climb_env.sim.core import ACTION_DIM, ClimbCore
 
 POLICY_FORMAT = "climb-formation-policy/1"
 CHECKPOINT_DIR = "checkpoint"

@@ -30,7 +30,7 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.callbacks import CallbackList  # noqa: E402
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize  # noqa: E402
 
-from climb_env.configuration import ConfigError  # noqa: E402
+from climb_env.config.loading import ConfigError  # noqa: E402
 from train.callbacks import EvalCallback, PeriodicCallback, RewardTermsCallback, vecnormalize_of  # noqa: E402
 from train.checkpoint import (  # noqa: E402
     CHECKPOINT_DIR,

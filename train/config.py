@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from climb_env.config import EnvConfig, load_config
-from climb_env.configuration import (
+from climb_env.config.schema import EnvConfig, load_config
+from climb_env.config.loading import (
     ConfigError,
     load_dataclass,
     merge_overrides,

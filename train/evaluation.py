@@ -1,4 +1,4 @@
-"""Held-out evaluation during training, with `climb-eval`'s metrics (`agents.metrics`).
+"""Held-out evaluation during training, with `climb-eval`'s metrics (`evaluation.metrics`).
 
 One episode per environment, all run together in one `ClimbCore`; an
 environment that ends early (a contact, a lost UAV) is cut at that step, as
@@ -12,17 +12,17 @@ from typing import Callable
 
 import numpy as np
 
-from agents.metrics import attitude_rate_rms, reconstruction_quality, separation_violation_rate, target_violation_rate
-from climb_env import dynamics
-from climb_env.config import EnvConfig
-from climb_env.core import ClimbCore
+from evaluation.metrics import attitude_rate_rms, reconstruction_quality, separation_violation_rate, target_violation_rate
+from climb_env.flight import dynamics
+from climb_env.config.schema import EnvConfig
+from climb_env.sim.core import ClimbCore
 
 
 def evaluate_policy_fn(
     act: Callable[[np.ndarray], np.ndarray], config: EnvConfig, episodes: int, seed: int = 0
 ) -> dict[str, float]:
     """The mean over `episodes` held-out episodes (seeds seed..seed+episodes-1) of the
-    per-episode metrics of `agents.metrics` under the deterministic `act`:
+    per-episode metrics of `evaluation.metrics` under the deterministic `act`:
     occlusion_rate, out_of_fov_rate, collision_rate (UAV-episodes with a contact),
     separation_violation_rate (pair-steps < da), target_violation_rate (UAV-steps
     < dc), attitude_rate_rms (rad/s), reconstruction_error (m), episode_return, episode_seconds.

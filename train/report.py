@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from agents.metrics import METRIC_KEYS
+from evaluation.metrics import METRIC_KEYS
 
 
 def _cell(s: dict) -> str:

@@ -27,7 +27,7 @@ import math
 import numba
 import numpy as np
 
-from climb_env.dynamics import (
+from climb_env.flight.dynamics import (
     COS_THETA_FLOOR, KERNEL_FASTMATH, P_ARM, P_G, P_INV_IXX, P_INV_IYY, P_INV_IZZ, P_INV_MASS, P_INV_TAU,
     P_IR, P_IXX, P_IYY, P_IZZ, P_KD, P_KL, P_MASS, P_TAU, P_WMAX, STATE_DIM,
 )

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from climb_env.wall import Wall
+from climb_env.geometry.wall import Wall
 
 PROFILES = ("constant", "stop_and_go", "random")
 #: Time grid of the random profile, in units of its smoothness: fine enough

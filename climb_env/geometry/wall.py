@@ -9,7 +9,7 @@ O(segments near the query), not O(wall).
 
 Also here: `Wall.from_csv` (a surveyed profile, errors naming file and line),
 `Wall.rock_polygon` (for rendering) and `resample_polyline`. The random
-generator (`WallParams`, `generate_wall`) lives in `climb_env.wallgen` and is
+generator (`WallParams`, `generate_wall`) lives in `climb_env.geometry.generator` and is
 re-exported from this module.
 """
 
@@ -22,8 +22,8 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-from climb_env.segment_grid import DEFAULT_CELL, build_grid, grid_has_crossing
-from climb_env.spatial import nearest_segment, segments_within
+from climb_env.geometry.segment_grid import DEFAULT_CELL, build_grid, grid_has_crossing
+from climb_env.geometry.queries import nearest_segment, segments_within
 
 #: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
 ON_WALL_TOLERANCE = 1e-6
@@ -424,12 +424,3 @@ def _resample_polyline(pts: np.ndarray, e: float) -> np.ndarray:
     out[row] = pts[m - 1]
     return out
 
-
-def __getattr__(name: str) -> object:
-    # The generator lives in climb_env.wallgen (it imports Wall); re-exported
-    # lazily so that `from climb_env.wall import generate_wall` works too.
-    if name in ("WallParams", "generate_wall"):
-        from climb_env import wallgen
-
-        return getattr(wallgen, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from climb_env.spatial import nearest_segment, segments_within
-from climb_env.wall import ON_WALL_TOLERANCE, Wall, as_wall
+from climb_env.geometry.queries import nearest_segment, segments_within
+from climb_env.geometry.wall import ON_WALL_TOLERANCE, Wall, as_wall
 
 #: A climber closer than this (m) to a vertex is taken to stand on it.
 VERTEX_SNAP = 1e-9

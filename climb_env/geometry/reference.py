@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from climb_env.shs import (
+from climb_env.geometry.shs import (
     SHS,
     CROSS_EPS,
     VERTEX_SNAP,
@@ -25,7 +25,7 @@ from climb_env.shs import (
     _off_wall,
     _shs_from,
 )
-from climb_env.wall import ON_WALL_TOLERANCE, Wall
+from climb_env.geometry.wall import ON_WALL_TOLERANCE, Wall
 
 
 def _snap(w: Wall, c: np.ndarray) -> tuple[np.ndarray, int, int]:

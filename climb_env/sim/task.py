@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from climb_env.config import EnvConfig
+from climb_env.config.schema import EnvConfig
 
 #: An action per UAV: four numbers in [-1, 1] (the action table of `env.py`).
 ACTION_DIM = 4

@@ -10,10 +10,10 @@ from typing import TYPE_CHECKING
 import numba as nb
 import numpy as np
 
-from climb_env.step_kernels import _clearance
+from climb_env.sim.kernels import _clearance
 
 if TYPE_CHECKING:
-    from climb_env.wall import Wall
+    from climb_env.geometry.wall import Wall
 
 
 @nb.njit(cache=True, inline="always")

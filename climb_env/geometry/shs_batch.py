@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING
 import numba as nb
 import numpy as np
 
-from climb_env.shs import _A0, _AE, _ALPHA, _C, _OFF_WALL, _OUT_LEN, _STATUS, _VL, _VR, _shs_kernel
-from climb_env.spatial import _check_queries, _check_range
+from climb_env.geometry.shs import _A0, _AE, _ALPHA, _C, _OFF_WALL, _OUT_LEN, _STATUS, _VL, _VR, _shs_kernel
+from climb_env.geometry.queries import _check_queries, _check_range
 
 if TYPE_CHECKING:
-    from climb_env.wall_bank import WallBank
+    from climb_env.geometry.wall_bank import WallBank
 
 #: Below this many sweeps one thread does them all (a sweep costs about as much as 16 ray
 #: casts, so this matches spatial.PARALLEL_MIN_QUERIES).

@@ -1,4 +1,4 @@
-"""`climb-eval`: run a policy on a scenario and report the metrics (`agents.metrics`).
+"""`climb-eval`: run a policy on a scenario and report the metrics (`evaluation.metrics`).
 
     climb-eval --policy {baseline,baseline-nlp,random,PATH} --config configs/paper.yaml \\
         --episodes 10 --seed 0 --out runs/eval [--video] [--json FILE] [--set key=value ...]
@@ -28,7 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from agents.metrics import METRIC_KEYS, EpisodeRecord, episode_metrics, summarize
+from evaluation.metrics import METRIC_KEYS, EpisodeRecord, episode_metrics, summarize
 
 BUILTIN_POLICIES = ("baseline", "baseline-nlp", "random")
 CSV_COLUMNS = (
@@ -113,8 +113,8 @@ def make_policy(name: str, env: Any, options: dict[str, Any] | None = None) -> P
 # ------------------------------------------------------------------ episodes
 def run_episode(env: Any, policy: PolicyRunner, seed: int, frames: list | None = None) -> tuple[EpisodeRecord, np.ndarray]:
     """One episode; returns its record and the per-UAV-step CSV rows (without the episode column)."""
-    from climb_env import dynamics
-    from climb_env.core import MAX_TILT
+    from climb_env.flight import dynamics
+    from climb_env.sim.core import MAX_TILT
 
     cfg, core = env.config, env.core
     obs, _ = env.reset(seed=seed)
@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
 def prepare(args: argparse.Namespace) -> tuple[Any, PolicyRunner]:
     """Check every input and build the env and policy; UsageError naming the culprit."""
     import climb_env
-    from climb_env.configuration import parse_set_option
+    from climb_env.config.loading import parse_set_option
 
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")

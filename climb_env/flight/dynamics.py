@@ -56,7 +56,7 @@ COS_THETA_FLOOR = 1e-6
 #: semantics kept (a NaN must never be optimised away).
 KERNEL_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "quadrotors"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "config" / "quadrotors"
 DEFAULT_PRESET = "hummingbird"
 
 

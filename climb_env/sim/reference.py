@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from climb_env import control, dynamics
-from climb_env.core import MAX_TILT, NORMAL_SMOOTHING, ClimbCore, StepResult
-from climb_env.scenario import bearing, reward_terms, total_reward
-from climb_env.wall import Wall
+from climb_env.flight import cascade
+from climb_env.flight import dynamics
+from climb_env.sim.core import MAX_TILT, NORMAL_SMOOTHING, ClimbCore, StepResult
+from climb_env.sim.task import bearing, reward_terms, total_reward
+from climb_env.geometry.wall import Wall
 
 
 def reference_post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray) -> tuple[StepResult, np.ndarray]:
@@ -54,7 +55,7 @@ def reference_commands(core: ClimbCore, a: np.ndarray, c_next: np.ndarray, v_nex
     xy = core.state[:, 0:2]
     yaw = bearing(xy, c) + a[:, 3] * np.deg2rad(act.max_yaw_offset_deg)
     z_c = cfg.geometry.climber_height
-    if core.level == control.LEVEL_POSITION:
+    if core.level == cascade.LEVEL_POSITION:
         cmd = np.zeros((len(a), 7))  # target xyz, feed-forward velocity xyz, yaw
         cmd[:, 0:2] = c + act.waypoint_range * a[:, :2]
         cmd[:, 2] = z_c + act.altitude_range * a[:, 2]
@@ -63,10 +64,10 @@ def reference_commands(core: ClimbCore, a: np.ndarray, c_next: np.ndarray, v_nex
         return cmd
     cmd = np.empty((len(a), 4))
     cmd[:, 3] = yaw
-    if core.level == control.LEVEL_VELOCITY:
+    if core.level == cascade.LEVEL_VELOCITY:
         cmd[:, :3] = act.max_speed * a[:, :3]
         return cmd
-    if core.level == control.LEVEL_ATTITUDE:
+    if core.level == cascade.LEVEL_ATTITUDE:
         tilt = np.deg2rad(act.max_tilt_deg)
         cmd[:, 0] = core.params.mass * core.params.g * (1.0 + act.thrust_range * a[:, 0])
         cmd[:, 1:3] = tilt * a[:, 1:3]

@@ -13,10 +13,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from climb_env import control, dynamics, reset_kernels, step_kernels
-from climb_env.climber import climber_trajectory
-from climb_env.config import EnvConfig
-from climb_env.scenario import (
+from climb_env.flight import cascade
+from climb_env.flight import dynamics
+from climb_env.sim import reset_kernels
+from climb_env.sim import kernels
+from climb_env.geometry.climber import climber_trajectory
+from climb_env.config.schema import EnvConfig
+from climb_env.sim.task import (
     ACTION_DIM,
     REWARD_TERMS,
     StepQuantities,
@@ -26,11 +29,12 @@ from climb_env.scenario import (
     pairwise_distances,
     wrap_angle,
 )
-from climb_env.shs import SHS, compute_shs
-from climb_env.shs_batch import safe_hovering_spaces
-from climb_env.spatial import ray_cast, segment_blocked, signed_distance
-from climb_env.wall_bank import WallBank
-from climb_env.wall import Wall, generate_wall
+from climb_env.geometry.shs import SHS, compute_shs
+from climb_env.geometry.shs_batch import safe_hovering_spaces
+from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance
+from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.generator import generate_wall
+from climb_env.geometry.wall import Wall
 
 #: The climber's body centre sits this far into the air from the rock, so that
 #: sight lines and rays from it do not start exactly on a wall segment.
@@ -77,10 +81,10 @@ class ClimbCore:
         self.substeps = config.substeps
         self.max_steps = config.max_steps
         self.level = {
-            "waypoint": control.LEVEL_POSITION,
-            "velocity": control.LEVEL_VELOCITY,
-            "attitude": control.LEVEL_ATTITUDE,
-            "rotor": control.LEVEL_ROTOR,
+            "waypoint": cascade.LEVEL_POSITION,
+            "velocity": cascade.LEVEL_VELOCITY,
+            "attitude": cascade.LEVEL_ATTITUDE,
+            "rotor": cascade.LEVEL_ROTOR,
         }[config.action_type]
         B, N, T = num_envs, config.n_agents, config.max_steps
         self.bank: WallBank | None = None  # sized by the first walls, see _place_wall
@@ -101,14 +105,14 @@ class ClimbCore:
         self._others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
         self._uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
         self._climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
-        self._uav_ray_table = step_kernels.ray_table(self._uav_ray_dirs)
-        self._climber_ray_table = step_kernels.ray_table(self._climber_ray_dirs)
+        self._uav_ray_table = kernels.ray_table(self._uav_ray_dirs)
+        self._climber_ray_table = kernels.ray_table(self._climber_ray_dirs)
         #: Named slices of the observation vector (the table in `env.py`).
         self.obs_slices = observation_slices(config)
         self.obs_dim = self.obs_slices["shs"].stop
-        self._obs_start = np.array([self.obs_slices[name].start for name in step_kernels.OBS_ORDER], dtype=np.int64)
-        self._constants = step_kernels.pack_constants(config, MAX_TILT, CLIMBER_STANDOFF)
-        self._command_scales = step_kernels.pack_command_scales(config, self.params.mass, self.params.g,
+        self._obs_start = np.array([self.obs_slices[name].start for name in kernels.OBS_ORDER], dtype=np.int64)
+        self._constants = kernels.pack_constants(config, MAX_TILT, CLIMBER_STANDOFF)
+        self._command_scales = kernels.pack_command_scales(config, self.params.mass, self.params.g,
                                                                 self.params.w_max)
         # Query index arrays for the all-environments case, made once (step is called far more than reset).
         R_uav, R_cl = len(self._uav_ray_dirs), len(self._climber_ray_dirs)
@@ -240,18 +244,18 @@ class ClimbCore:
         """`step` without its checks, for a caller that made them (the ParallelEnv, naming the
         agent): `actions` (B, N, 4) finite float64, every environment running."""
         # One kernel call for the clip, the step index and `_command` (its numpy reference).
-        a, t_next, prev_state, command = step_kernels.pre_step(
+        a, t_next, prev_state, command = kernels.pre_step(
             actions, self.state, self.climber_xy, self.climber_velocity, self.step_count, self.max_steps,
             self.level, self._command_scales,
         )
-        control.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
+        cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
                         self.config.physics_dt, self.substeps)
         self.step_count = t_next
         # The rest in one kernel call (numpy reference: `core_reference.reference_post_step`): the safety net for a
         # UAV whose state diverged inside the step (a tumble through the Euler singularity: it keeps
         # its last finite state and is terminated), measure(), reward_terms(), total_reward(), the
         # episode ends (updating needs_reset) and observe().
-        obs, f, flags, term_rows, rewards = step_kernels.post_step(
+        obs, f, flags, term_rows, rewards = kernels.post_step(
             self.bank._arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
             self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
             self._uav_ray_table, self._climber_ray_table, self._obs_start, self._constants, self.obs_dim,
@@ -261,12 +265,12 @@ class ClimbCore:
         if self.config.observation.include_shs:
             obs[..., self.obs_slices["shs"]] = self._shs_features(self._env_index)[:, None, :]
         q = StepQuantities(
-            f[step_kernels.F_DISTANCE], flags[step_kernels.B_OCCLUDED], flags[step_kernels.B_IN_FOV],
-            f[step_kernels.F_NEAREST], f[step_kernels.F_CLEARANCE], flags[step_kernels.B_CONTACT],
-            flags[step_kernels.B_LOST], f[step_kernels.F_GAP],
+            f[kernels.F_DISTANCE], flags[kernels.B_OCCLUDED], flags[kernels.B_IN_FOV],
+            f[kernels.F_NEAREST], f[kernels.F_CLEARANCE], flags[kernels.B_CONTACT],
+            flags[kernels.B_LOST], f[kernels.F_GAP],
         )
         terms = dict(zip(REWARD_TERMS, term_rows))
-        return StepResult(obs, rewards, flags[step_kernels.B_TERMINATED], flags[step_kernels.B_TRUNCATED], terms, q)
+        return StepResult(obs, rewards, flags[kernels.B_TERMINATED], flags[kernels.B_TRUNCATED], terms, q)
 
     # ------------------------------------------------------------ measurement
     def climber_now(self) -> tuple[np.ndarray, np.ndarray]:

@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from climb_env.climber import ClimberParams
-from climb_env.configuration import ConfigError, load_dataclass, merge_overrides, read_yaml
-from climb_env.control import CascadeGains
-from climb_env.dynamics import substeps_per_control
-from climb_env.wall import WallParams
+from climb_env.geometry.climber import ClimberParams
+from climb_env.config.loading import ConfigError, load_dataclass, merge_overrides, read_yaml
+from climb_env.flight.cascade import CascadeGains
+from climb_env.flight.dynamics import substeps_per_control
+from climb_env.geometry.generator import WallParams
 
 ACTION_TYPES = ("waypoint", "velocity", "attitude", "rotor")
 
@@ -207,7 +207,7 @@ def load_config(
     A relative `wall_file` is resolved against the YAML file's folder.
     """
     if isinstance(config, EnvConfig):
-        from climb_env.configuration import to_plain_dict
+        from climb_env.config.loading import to_plain_dict
 
         data, source, base = to_plain_dict(config), "<EnvConfig>", Path.cwd()
     elif isinstance(config, (str, Path)):

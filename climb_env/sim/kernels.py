@@ -10,7 +10,7 @@ clearance (eqs. 11-14), the range readings, the reward terms and the
 observation rows. At B = 1 the numpy path is ~100 small array calls; here
 it is one call, and for large B the environments run in parallel.
 
-The wall queries call the same numba routines as `climb_env.spatial`
+The wall queries call the same numba routines as `climb_env.geometry.queries`
 (`_cast`, `_side_sign`; `nearest_segment` with cell pruning) on the bank's flat arrays, without
 the per-query validation: the positions are finite by construction (a
 diverged UAV keeps its last finite state) and every slot holds a wall.
@@ -22,10 +22,10 @@ import math
 import numba as nb
 import numpy as np
 
-from climb_env.config import EnvConfig
-from climb_env.control import COMMAND_WIDTH
-from climb_env.scenario import REWARD_TERMS
-from climb_env.spatial import PARALLEL_MIN_QUERIES, _cast, _cast_inv, _point_segment, _side_sign
+from climb_env.config.schema import EnvConfig
+from climb_env.flight.cascade import COMMAND_WIDTH
+from climb_env.sim.task import REWARD_TERMS
+from climb_env.geometry.queries import PARALLEL_MIN_QUERIES, _cast, _cast_inv, _point_segment, _side_sign
 
 # Indices of the packed float constants (`pack_constants`).
 K_REACH, K_L, K_ZC, K_MAX_SPEED, K_HALF_FOV, K_CONTACT, K_LOST, K_BAND = range(8)

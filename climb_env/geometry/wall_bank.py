@@ -1,5 +1,5 @@
 """`WallBank`: the walls of B environments in fixed-capacity rows, for the batched queries of
-`climb_env.spatial` (ray casts, sight lines, clearance; SPEC §1-3 geometry).
+`climb_env.geometry.queries` (ray casts, sight lines, clearance; SPEC §1-3 geometry).
 
 Environments that reset onto the same wall (a training pool of walls, repeated seeds) share
 one row: the bank holds each distinct wall once, and a slot (an environment) points to its
@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
-from climb_env.segment_grid import DEFAULT_CELL, SegmentGrid, build_grid, grid_shape_for
+from climb_env.geometry.segment_grid import DEFAULT_CELL, SegmentGrid, build_grid, grid_shape_for
 
 if TYPE_CHECKING:
-    from climb_env.wall import Wall
+    from climb_env.geometry.wall import Wall
 
 #: Walls whose grids a WallBank keeps (by identity) for repeated set_wall calls.
 GRID_CACHE_SIZE = 256
@@ -76,7 +76,7 @@ class WallBank:
         A `Wall` (immutable) already stored is shared, not copied; one seen recently is not
         re-binned: its grid and skip field come from a small cache.
         """
-        from climb_env.wall import Wall, as_wall
+        from climb_env.geometry.wall import Wall, as_wall
 
         if not 0 <= int(slot) < self.n_slots:
             raise ValueError(f"slot must be in [0, {self.n_slots}), got {slot}")

@@ -3,7 +3,7 @@
 A wall's segments are binned into a uniform grid whose cells list, in CSR
 arrays, the ids of the segments whose bounding box overlaps them (segments are
 at most a few cm long, so each lands in 1-4 cells). Queries on it
-(`climb_env.spatial`) then cost O(cells touched + segments in them),
+(`climb_env.geometry.queries`) then cost O(cells touched + segments in them),
 independent of the wall's length; `grid_has_crossing` is the wall's
 simplicity check on the same grid.
 """

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from climb_env.wall import Wall, _resample_polyline
-from climb_env.wallgen_kernels import (
+from climb_env.geometry.wall import Wall, _resample_polyline
+from climb_env.geometry.generator_kernels import (
     _arc_length, _corner_ramp, _interp, _linspace, _midpoint_levels, _offset_along_normals, _unit_tangents,
 )
 

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 if TYPE_CHECKING:
-    from climb_env.wall_bank import WallBank
+    from climb_env.geometry.wall_bank import WallBank
 
 #: Below this many queries the kernels run serially: waking numba's thread pool costs more
 #: than it saves (and on a loaded machine, milliseconds per call).

@@ -32,10 +32,10 @@ from functools import cached_property
 import numba
 import numpy as np
 
-from .dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients, rk4_step
+from climb_env.flight.dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients, rk4_step
 # The command levels and the controller's constants live with the kernel that reads them
 # (flight.py, with the gain vector's indices G_*); the levels are part of this module's interface.
-from .flight import (  # noqa: F401
+from climb_env.flight.simd import (  # noqa: F401
     LANES, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, MIX_ZERO, N_GAINS, TILT_COS_FLOOR,
     advance_range,
 )

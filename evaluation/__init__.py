@@ -1,0 +1,1 @@
+"""Evaluation: the metrics, the batched episode runner and the `climb-eval` command."""
