@@ -63,9 +63,14 @@ A UAV is terminated when it touches the rock (closer than its radius plus the
 contact margin, or crossing the wall between two steps), is lost (farther than
 `lost_distance` from the climber or `altitude_band` off its height) or flips
 (roll or pitch beyond 75 degrees, or a state that diverged within the step:
-it keeps its last finite state). The episode ends for every UAV when one
-is terminated (the others are truncated) or at the time limit (all
-truncated). `step` after the end raises.
+it keeps its last finite state); it is terminated as well when it touches
+another UAV (centres closer than two airframe radii, `safety.uav_radius`)
+or the climber (closer than `safety.uav_radius + safety.climber_radius`).
+The episode ends for every UAV when one is terminated (the others are
+truncated) or at the time limit (all truncated). `infos[agent]["end_cause"]`
+names why (`climb_env.sim.task.END_CAUSES`: "none" while flying,
+"rock_contact", "uav_contact", "climber_contact", "flipped", "lost",
+"time_limit", "mate_ended"). `step` after the end raises.
 
 ### Arguments
 `climb_env.parallel_env(config=None, render_mode=None, **overrides)`:
@@ -85,7 +90,8 @@ from pettingzoo import ParallelEnv
 from climb_env.flight import dynamics
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.core import ACTION_DIM, ClimbCore
-from climb_env.sim.task import REWARD_TERMS
+from climb_env.geometry.queries import segment_blocked
+from climb_env.sim.task import END_CAUSES, REWARD_TERMS
 from climb_env.geometry.wall import Wall
 
 #: Half-width of the strip of wall drawn around the climber, m.
@@ -181,10 +187,11 @@ class ClimbParallelEnv(ParallelEnv):
         terms = zip(*[result.terms[k][0].tolist() for k in REWARD_TERMS])
         measured = [x[0].tolist() for x in (q.occluded, q.in_fov, q.distance_to_climber, q.nearest_uav,
                                             q.wall_clearance)]
+        causes = [END_CAUSES[c] for c in result.end_cause[0].tolist()]
         infos = {
             a: {"terms": dict(zip(REWARD_TERMS, t)), "occluded": occ, "in_fov": fov, "distance_to_climber": d,
-                "nearest_uav": near, "wall_clearance": clear}
-            for a, t, occ, fov, d, near, clear in zip(names, terms, *measured)
+                "nearest_uav": near, "wall_clearance": clear, "end_cause": cause}
+            for a, t, occ, fov, d, near, clear, cause in zip(names, terms, *measured, causes)
         }
         if self.core.needs_reset[0]:
             self.agents = []
@@ -242,14 +249,15 @@ class ClimbParallelEnv(ParallelEnv):
             rock = None
         shs = core.shs(0)
         xy = core.state[:, dynamics.POS][:, :2]
-        q = core.measure()
+        eye = np.repeat(core.climber_eye(), self.config.n_agents, axis=0)
+        occluded = segment_blocked(core.bank, np.zeros(len(xy), dtype=np.intp), eye, xy)
         t = core.step_count[0] * self.config.control_dt
         return TopViewFrame(
             wall=strip,
             climber=c,
             uav_positions=xy,
             uav_yaws=core.state[:, dynamics.EULER][:, 2],
-            occluded=q.occluded[0],
+            occluded=occluded,
             camera_half_fov=np.deg2rad(self.config.camera.fov_deg) / 2,
             sector_radius=0.0 if shs.empty else shs.radius,
             sector_a0=shs.a0 - shs.climber,

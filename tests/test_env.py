@@ -16,7 +16,8 @@ from climb_env import env as env_module
 from climb_env.config.schema import load_config
 from climb_env.sim.core import CLIMBER_STANDOFF, ClimbCore
 from climb_env.sim.task import observation_slices
-from climb_env.sim.task import REWARD_TERMS, StepQuantities, reward_terms
+from climb_env.sim import reference
+from climb_env.sim.task import REWARD_TERMS, StepQuantities, TermScales, reward_terms
 from climb_env.geometry.wall import Wall
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -156,7 +157,8 @@ def _quantities(**values) -> StepQuantities:
     base = dict(
         distance_to_climber=np.array([[6.0]]), occluded=np.array([[False]]), in_fov=np.array([[True]]),
         nearest_uav=np.array([[np.inf]]), wall_clearance=np.array([[5.0]]), contact=np.array([[False]]),
-        lost=np.array([[False]]), spread_gap=np.array([[np.pi]]),
+        lost=np.array([[False]]), spread_gap=np.array([[np.pi]]), uav_contact=np.array([[False]]),
+        climber_contact=np.array([[False]]),
     )
     base.update({k: np.array([[v]]) for k, v in values.items()})
     return StepQuantities(**base)
@@ -179,14 +181,14 @@ def _quantities(**values) -> StepQuantities:
 )
 def test_reward_term_known_answers(values: dict, term: str, expected: float) -> None:
     cfg = load_config(CONFIGS / "paper.yaml")
-    terms = reward_terms(_quantities(**values), np.zeros((1, 1, 2)), np.zeros((1, 1, 4)), cfg)
+    terms = reward_terms(_quantities(**values), np.zeros((1, 1, 2)), np.zeros((1, 1, 4)), TermScales.of(cfg))
     assert set(terms) == set(REWARD_TERMS)
     assert terms[term][0, 0] == pytest.approx(expected)
 
 
 def test_smoothness_term() -> None:
     cfg = load_config(CONFIGS / "paper.yaml")
-    terms = reward_terms(_quantities(), np.array([[[0.3, -0.4]]]), np.array([[[1.0, 0, 0, -1.0]]]), cfg)
+    terms = reward_terms(_quantities(), np.array([[[0.3, -0.4]]]), np.array([[[1.0, 0, 0, -1.0]]]), TermScales.of(cfg))
     assert terms["smoothness"][0, 0] == pytest.approx(-(0.25 + 2.0))
 
 
@@ -215,10 +217,10 @@ def test_measured_occlusion_separation_and_contact() -> None:
     core.reset(np.array([0]), [0])
     # UAV 0 behind the fin (climber at x = 0, UAV at x = 10, both low); 1 and 2 in the open, 1.5 m apart.
     _scene(core, _fin_wall(), np.array([0.0, 0.0]), np.array([[10.0, 1.0], [-3.0, 6.0], [-1.5, 6.0]]))
-    q = core.measure()
+    q = reference.measure(core)
     assert q.occluded[0].tolist() == [True, False, False]
     np.testing.assert_allclose(q.nearest_uav[0, 1:], 1.5)
-    terms = reward_terms(q, np.zeros((1, 3, 2)), np.zeros((1, 3, 4)), cfg)
+    terms = reward_terms(q, np.zeros((1, 3, 2)), np.zeros((1, 3, 4)), TermScales.of(cfg))
     np.testing.assert_allclose(terms["separation"][0, 1:], -0.5)
     assert terms["line_of_sight"][0].tolist() == [0.0, 1.0, 1.0]
     eye = np.array([0.0, CLIMBER_STANDOFF])

@@ -1,4 +1,5 @@
-"""The fused post-step kernel against the numpy reference (measure, reward_terms, observe)."""
+"""The fused kernels against their numpy spelling (task.py and sim/reference.py): decode, measure,
+reward terms, episode ends, observe."""
 
 from __future__ import annotations
 
@@ -10,10 +11,11 @@ import pytest
 from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
+from climb_env.geometry import bank_queries
 from climb_env.config.schema import load_config
 from climb_env.sim.core import ClimbCore
-from climb_env.sim.reference import reference_air_normals, reference_commands, reference_post_step
-from climb_env.sim.task import REWARD_TERMS
+from climb_env.sim import reference
+from climb_env.sim.task import ACTION_TYPES, END_CAUSES, REWARD_TERMS, ActionContext, decode_actions
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 FAST = {"physics_rate": 100.0, "wall__length": 60.0}
@@ -44,7 +46,7 @@ def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np
 
 def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, needs_reset: np.ndarray) -> tuple:
     return kernels.post_step(
-        core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
+        core.bank.arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
         core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
         core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants, core.obs_dim, needs_reset,
     )
@@ -64,10 +66,10 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         prev_state, action = _scramble(core, rng)
         before = (core.state.copy(), core.integral.copy())
         needs_reset = np.zeros(core.num_envs, dtype=bool)
-        obs, f, flags, got_terms, rewards = _post_step(core, prev_state, action, needs_reset)
+        obs, f, flags, cause, got_terms, rewards = _post_step(core, prev_state, action, needs_reset)
         after = (core.state.copy(), core.integral.copy())
         core.state[:], core.integral[:] = before
-        ref, ended = reference_post_step(core, prev_state, action)
+        ref, ended = reference.post_step(core, prev_state, action)
         np.testing.assert_array_equal(after[0], core.state)  # the same rows restored
         np.testing.assert_array_equal(after[1], core.integral)
         q = ref.quantities
@@ -79,6 +81,9 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         np.testing.assert_array_equal(flags[kernels.B_IN_FOV], q.in_fov)
         np.testing.assert_array_equal(flags[kernels.B_CONTACT], q.contact)
         np.testing.assert_array_equal(flags[kernels.B_LOST], q.lost)
+        np.testing.assert_array_equal(flags[kernels.B_UAV_CONTACT], q.uav_contact)
+        np.testing.assert_array_equal(flags[kernels.B_CLIMBER_CONTACT], q.climber_contact)
+        np.testing.assert_array_equal(cause, ref.end_cause)
         np.testing.assert_array_equal(flags[kernels.B_TERMINATED], ref.terminated)
         np.testing.assert_array_equal(flags[kernels.B_TRUNCATED], ref.truncated)
         np.testing.assert_array_equal(needs_reset, ended)
@@ -92,10 +97,18 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
         seen["diverged"] += int(flags[kernels.B_DIVERGED].sum())
         seen["truncated"] += int(ref.truncated.sum())
         seen["ended"] += int(ended.sum())
+        for name in END_CAUSES:
+            seen.setdefault(f"cause {name}", 0)
+            seen[f"cause {name}"] += int((cause == END_CAUSES.index(name)).sum())
     # The random states did exercise both sides of every branch (alone, a UAV is never truncated
     # by another's failure, and rarely survives to the time limit).
+    # The random states are too far apart for UAV-UAV and UAV-climber contact, which
+    # test_contact_causes_end_the_episode drives directly.
+    # ("time_limit" too: test_hovering_to_the_time_limit.)
+    for name in ("none", "uav_contact", "climber_contact", "time_limit"):
+        del seen[f"cause {name}"]
     if cfg.n_agents == 1:
-        del seen["truncated"]
+        del seen["truncated"], seen["cause mate_ended"]
     assert all(seen.values()), seen
 
 
@@ -107,18 +120,19 @@ def test_parallel_and_serial_kernels_agree() -> None:
     core.reset(np.arange(B), list(range(B)))
     prev_state, action = _scramble(core, np.random.default_rng(1))
     before = (core.state.copy(), core.integral.copy())
-    args = (core.bank._arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
+    args = (core.bank.arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
             core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
             core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants)
     outs = []
     for kernel in (kernels._post_step_parallel, kernels._post_step_serial):
         core.state[:], core.integral[:] = before
         obs = np.empty((B, core.n_agents, core.obs_dim), np.float32)
-        f, flags = np.empty((4, B, core.n_agents)), np.empty((kernels.N_FLAGS, B, core.n_agents), np.bool_)
+        f, flags = np.empty((kernels.N_FLOATS, B, core.n_agents)), np.empty((kernels.N_FLAGS, B, core.n_agents), np.bool_)
+        cause = np.empty((B, core.n_agents), np.int8)
         terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
         needs_reset = np.zeros(B, dtype=bool)
-        kernel(*args, obs, f, flags, terms, rewards, needs_reset)
-        outs.append((obs, f, flags, terms, rewards, needs_reset, core.state.copy()))
+        kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset)
+        outs.append((obs, f, flags, cause, terms, rewards, needs_reset, core.state.copy()))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
 
@@ -139,9 +153,64 @@ def test_pre_step_matches_numpy_command(action_type: str) -> None:
     np.testing.assert_array_equal(a, np.clip(actions, -1.0, 1.0))
     np.testing.assert_array_equal(t_next, np.minimum(core.step_count + 1, core.max_steps))
     np.testing.assert_array_equal(prev_state, core.state)
-    idx = np.arange(3)
-    expected = reference_commands(core, a.reshape(-1, 4), core.climber_xy[idx, t_next], core.climber_velocity[idx, t_next])
+    idx = np.repeat(np.arange(3), core.n_agents)
+    ctx = ActionContext(core.state[:, 0:2], core.climber_xy[idx, t_next[idx]], core.climber_velocity[idx, t_next[idx]])
+    expected = decode_actions(action_type, a.reshape(-1, 4), ctx, _scales(core))
     np.testing.assert_allclose(cmd, expected, rtol=1e-12, atol=1e-9)
+
+
+def _scales(core: ClimbCore):  # noqa: ANN202
+    from climb_env.sim.task import ActionScales
+
+    return ActionScales.of(core.config, core.params)
+
+
+@pytest.mark.parametrize("action_type", list(ACTION_TYPES))
+def test_encode_inverts_decode(action_type: str) -> None:
+    """Each action type's encode (the baseline's way back from a command) undoes its decode."""
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, action_type=action_type)
+    core = ClimbCore(cfg, num_envs=1)
+    rng = np.random.default_rng(7)
+    K = 50
+    ctx = ActionContext(rng.uniform(-20, 20, (K, 2)), rng.uniform(-5, 5, (K, 2)), rng.normal(0, 1, (K, 2)))
+    # Inside the range, and yaw offsets short of +-180 deg (where the wrap makes the sign ambiguous).
+    a = rng.uniform(-0.95, 0.95, (K, 4))
+    kind = ACTION_TYPES[action_type]
+    cmd = kind.decode(a, ctx, _scales(core))
+    assert cmd.shape == (K, kind.command_width)
+    np.testing.assert_allclose(kind.encode(cmd, ctx, _scales(core)), a, atol=1e-12)
+
+
+def test_reset_observation_is_the_step_kernels() -> None:
+    """The first observation after a reset (kernels.observe) equals the numpy spelling, and a step's."""
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, n_agents=3, observation__include_shs=True)
+    core = ClimbCore(cfg, num_envs=3)
+    core.reset(np.arange(3), [11, 12, 13])
+    np.testing.assert_allclose(core.observe(), reference.observe(core), rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(core.observe([2, 0]), core.observe()[[2, 0]])
+    result = core.step(np.zeros((3, 3, 4)))
+    np.testing.assert_array_equal(result.observations, core.observe())
+
+
+def test_contact_causes_end_the_episode() -> None:
+    """Two UAVs driven together end the episode with "uav_contact"; one flown onto the climber,
+    with "climber_contact"; their mates with "mate_ended"."""
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, n_agents=3, action_type="velocity")
+    core = ClimbCore(cfg, num_envs=2)
+    core.reset(np.arange(2), [5, 6])
+    eye = core.climber_eye()
+    z = cfg.geometry.climber_height
+    # Env 0: UAVs 0 and 1 almost on top of each other; env 1: UAV 2 0.7 m out from the climber's
+    # body (closer than the radii's 0.8 m) and 0.75 m from the rock (clear of the 0.5 m contact).
+    core.state[0, 0:3] = core.state[1, 0:3] + [0.1, 0.0, 0.0]
+    out = eye[1] + 0.7 * core.climber_normal[1, 0]
+    core.state[5, 0:3] = [out[0], out[1], z]
+    result = core.step(np.zeros((2, 3, 4)))
+    names = [[END_CAUSES[c] for c in row] for row in result.end_cause]
+    assert names[0] == ["uav_contact", "uav_contact", "mate_ended"]
+    assert names[1] == ["mate_ended", "mate_ended", "climber_contact"]
+    assert result.terminated.tolist() == [[True, True, False], [False, False, True]]
+    assert core.needs_reset.all()
 
 
 def test_air_normals_match_numpy_reference() -> None:
@@ -153,7 +222,7 @@ def test_air_normals_match_numpy_reference() -> None:
     # Inside, at and beyond both ends (clamped), and exactly on vertices.
     s = np.concatenate([rng.uniform(-2.0, wall.length + 2.0, 500), [0.0, wall.length], wall.cumulative_length[::50]])
     got = reset_kernels.air_normals(wall, s, NORMAL_SMOOTHING)
-    np.testing.assert_allclose(got, reference_air_normals(wall, s), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got, reference.air_normals(wall, s), rtol=0, atol=1e-12)
     on_wall = (s >= 0.0) & (s <= wall.length)  # beyond an end by > 1 m the chord is a point
     np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
 
@@ -175,7 +244,7 @@ def test_spaced_clear_points_match_a_python_loop() -> None:
         for p, ok in zip(pts, clear):
             if ok and len(expected) < n and all(np.hypot(*(p - q)) >= gap for q in expected):
                 expected.append(p)
-        got = reset_kernels.spaced_clear_points(core.bank._arrays(), b, pts, n, gap, need, 20.0)
+        got = reset_kernels.spaced_clear_points(core.bank.arrays(), b, pts, n, gap, need, 20.0)
         np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
 
 
@@ -186,7 +255,7 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
     cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [0, 1, 2])
-    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = core.bank._arrays()
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = core.bank.arrays()
     rng = np.random.default_rng(5)
     for b in range(3):
         wall, s = core.walls[b], slot_row[b]
@@ -196,4 +265,15 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
         for x, y in np.concatenate([rng.uniform(lo, hi, (700, 2)), near, on]):
             args = (points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
                     s * np_, s * nc_, s * ni_, skip, s * nk_)
-            assert kernels.nearest_segment_pruned(*args) == nearest_segment(*args)
+            assert bank_queries.nearest_segment_pruned(*args) == nearest_segment(*args)
+
+
+def test_hovering_to_the_time_limit() -> None:
+    """UAVs holding still (zero velocity commands) end by the time limit, every one "time_limit"."""
+    cfg = load_config(CONFIGS / "paper.yaml", **FAST, n_agents=3, action_type="velocity", episode_seconds=0.4)
+    core = ClimbCore(cfg, num_envs=2)
+    core.reset(np.arange(2), [5, 6])
+    for _ in range(core.max_steps):
+        result = core.step(np.zeros((2, 3, 4)))
+    assert result.truncated.all() and not result.terminated.any()
+    assert {END_CAUSES[c] for c in result.end_cause.ravel()} == {"time_limit"}

@@ -10,16 +10,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Mapping
 
 from climb_env.geometry.climber import ClimberParams
 from climb_env.config.loading import ConfigError, load_dataclass, merge_overrides, read_yaml
 from climb_env.flight.cascade import CascadeGains
 from climb_env.flight.dynamics import substeps_per_control
 from climb_env.geometry.generator import WallParams
-
-ACTION_TYPES = ("waypoint", "velocity", "attitude", "rotor")
-
+from climb_env.sim.task import ACTION_TYPES, RewardWeights
 
 def _positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -109,33 +107,16 @@ class ActionConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    uav_radius: float = 0.3  #: m, the airframe's radius
+    uav_radius: float = 0.3  #: m, the airframe's radius; two UAVs closer than 2 radii touch
+    climber_radius: float = 0.5  #: m; a UAV centre closer than uav_radius + this to the climber touches
     contact_margin: float = 0.2  #: m; closer than radius + margin to the rock is a contact
     lost_distance: float = 60.0  #: m from the climber: the UAV is lost (terminated)
     altitude_band: float = 15.0  #: m above or below the climber's height: lost
 
     def __post_init__(self) -> None:
-        for name in ("uav_radius", "lost_distance", "altitude_band"):
+        for name in ("uav_radius", "climber_radius", "lost_distance", "altitude_band"):
             _positive(f"safety.{name}", getattr(self, name))
         _non_negative("safety.contact_margin", self.contact_margin)
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the named reward terms (each reported in `infos`)."""
-
-    line_of_sight: float = 1.0
-    field_of_view: float = 0.5
-    separation: float = 2.0
-    target_distance: float = 2.0
-    wall_contact: float = 20.0
-    compactness: float = 0.5
-    spread: float = 0.5
-    smoothness: float = 0.05
-
-    def __post_init__(self) -> None:
-        for f in self.__dataclass_fields__:
-            _non_negative(f"reward.{f}", getattr(self, f))
 
 
 @dataclass(frozen=True)
@@ -143,7 +124,7 @@ class EnvConfig:
     """One scenario. See `configs/paper.yaml` for the paper's."""
 
     n_agents: int = 5
-    action_type: Literal["waypoint", "velocity", "attitude", "rotor"] = "waypoint"
+    action_type: str = "waypoint"  #: a row of the action table, `climb_env.sim.task.ACTION_TYPES`
     control_rate: float = 25.0  #: Hz, policy steps per second
     physics_rate: float = 500.0  #: Hz, RK4 steps per second; a multiple of control_rate
     episode_seconds: float = 60.0  #: time limit (truncation)

@@ -25,7 +25,7 @@ PARALLEL_MIN_QUERIES = 512
 
 # ------------------------------------------------------------------ kernels
 @nb.njit(cache=True, inline="always")
-def _point_segment(px, py, ax, ay, bx, by):
+def point_segment(px, py, ax, ay, bx, by):
     """(squared distance, t) from p to segment [a, b]."""
     vx = bx - ax
     vy = by - ay
@@ -63,7 +63,7 @@ def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0,
                 c = sb + ix * ny + iy
                 for k in range(start[c], start[c + 1]):
                     j = items[ib + k]
-                    d2, t = _point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
+                    d2, t = point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
                     if d2 < best or (d2 == best and j < best_j):
                         best, best_j, best_t = d2, j, t
         # Unscanned segments lie in unscanned cells: at least `gap` away from p.
@@ -104,7 +104,7 @@ def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, sta
                 if stamp[j] or lo <= j <= hi:
                     continue
                 stamp[j] = 1
-                d2, _ = _point_segment(cx, cy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
+                d2, _ = point_segment(cx, cy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
                 if d2 <= r2:
                     out[n] = j
                     n += 1
@@ -152,17 +152,17 @@ def _slab(o, d, inv_d, lo, hi, t0, t1):
 
 
 @nb.njit(cache=True, inline="always")
-def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
+def cast_ray(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none
-    (`_cast_inv` with the direction's reciprocals)."""
+    (`cast_ray_inv` with the direction's reciprocals)."""
     inv_dx = 1.0 / dx if dx != 0.0 else np.inf
     inv_dy = 1.0 / dy if dy != 0.0 else np.inf
-    return _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy,
+    return cast_ray_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy,
                      tmax, t_open)
 
 
 @nb.njit(cache=True)
-def _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy, tmax,
+def cast_ray_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy, tmax,
               t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none;
     inv_dx, inv_dy are 1 / dx, 1 / dy (inf for a zero component).
@@ -235,7 +235,7 @@ def _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox,
 
 
 @nb.njit(cache=True, inline="always")
-def _side_sign(pts, pb, nseg, j, t, px, py):
+def side_sign(pts, pb, nseg, j, t, px, py):
     """+1 if p is in the air (left) seen from its nearest wall point (segment j, param t), else -1."""
     ax, ay = pts[pb + j, 0], pts[pb + j, 1]
     vx, vy = pts[pb + j + 1, 0] - ax, pts[pb + j + 1, 1] - ay
@@ -278,7 +278,7 @@ def _first_bad(slots, n_slots, slot_row, a, b, b_nonzero):
     return 0, -1
 
 
-def _check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = False,
+def check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = False,
                    **arrays: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     """Validate Q queries in one numba pass; ValueError names the argument and the query."""
     s = np.ascontiguousarray(slots, dtype=np.int64)
@@ -304,7 +304,7 @@ def _check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = Fal
     return s, out
 
 
-def _check_range(max_range: float) -> float:
+def check_range(max_range: float) -> float:
     if not (np.isfinite(max_range) and max_range > 0):
         raise ValueError(f"max_range must be finite and > 0, got {max_range}")
     return float(max_range)
@@ -316,7 +316,7 @@ def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip,
     for q in nb.prange(slots.shape[0]):
         s = slot_row[slots[q]]
         n = np.hypot(d[q, 0], d[q, 1])
-        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
+        t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
         out[q] = min(t, max_range)
 
@@ -331,10 +331,10 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
     Range sensing for the UAVs (the map of SPEC §8 replaced by sensors).
     Directions need not be unit; a zero direction is an error.
     """
-    s, (o, d) = _check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
+    s, (o, d) = check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
     out = np.empty(s.size)
     kernel = _ray_cast_kernel if s.size >= PARALLEL_MIN_QUERIES else _ray_cast_kernel_serial
-    kernel(*bank._arrays(), s, o, d, _check_range(max_range), out)
+    kernel(*bank.arrays(), s, o, d, check_range(max_range), out)
     return out
 
 
@@ -349,7 +349,7 @@ def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, 
         if length == 0.0:
             out[k] = False
             continue
-        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
+        t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
         out[k] = t < length * (1.0 - 1e-12)
 
@@ -363,10 +363,10 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
 
     The viewshed test of eq. 1-3 (SPEC §3.1), batched; contacts at p or q do not count.
     """
-    s, (pp, qq) = _check_queries(bank, slots, p=p, q=q)
+    s, (pp, qq) = check_queries(bank, slots, p=p, q=q)
     out = np.empty(s.size, np.bool_)
     kernel = _blocked_kernel if s.size >= PARALLEL_MIN_QUERIES else _blocked_kernel_serial
-    kernel(*bank._arrays(), s, pp, qq, out)
+    kernel(*bank.arrays(), s, pp, qq, out)
     return out
 
 
@@ -377,7 +377,7 @@ def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_,
         s = slot_row[slots[q]]
         j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
                                    x[q, 0], x[q, 1], s * np_, s * nc_, s * ni_, skip, s * nk_)
-        sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
+        sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
         out[q] = sign * min(np.sqrt(d2), max_range)
 
 
@@ -391,8 +391,8 @@ def signed_distance(bank: WallBank, slots: np.ndarray, points: np.ndarray, max_r
     Beyond the wall's ends the side is that of the end segment's line. Used for
     the clearance constraints (eqs. 11-14) and collisions.
     """
-    s, (x,) = _check_queries(bank, slots, points=points)
+    s, (x,) = check_queries(bank, slots, points=points)
     out = np.empty(s.size)
     kernel = _sdf_kernel if s.size >= PARALLEL_MIN_QUERIES else _sdf_kernel_serial
-    kernel(*bank._arrays(), s, x, _check_range(max_range), out)
+    kernel(*bank.arrays(), s, x, check_range(max_range), out)
     return out

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from climb_env.geometry.shs import _A0, _AE, _ALPHA, _C, _OFF_WALL, _OUT_LEN, _STATUS, _VL, _VR, _shs_kernel
-from climb_env.geometry.queries import _check_queries, _check_range
+from climb_env.geometry.queries import check_queries, check_range
 
 if TYPE_CHECKING:
     from climb_env.geometry.wall_bank import WallBank
@@ -62,11 +62,11 @@ def safe_hovering_spaces(bank: WallBank, slots: np.ndarray, climbers: np.ndarray
         ValueError: naming the argument and the query (a slot out of range or empty, a climber
             not finite or off its wall, a bad radius).
     """
-    s, (c,) = _check_queries(bank, slots, climbers=climbers)
-    r = _check_range(radius)
+    s, (c,) = check_queries(bank, slots, climbers=climbers)
+    r = check_range(radius)
     out = np.empty((s.size, _OUT_LEN))
     n_chunks = min(s.size, 4 * nb.get_num_threads()) if s.size >= PARALLEL_MIN_SWEEPS else 1
-    _batch_kernel(*bank._arrays(), s, c, r, n_chunks, out)
+    _batch_kernel(*bank.arrays(), s, c, r, n_chunks, out)
     off = np.flatnonzero(out[:, _STATUS] == _OFF_WALL)
     if off.size:
         q = int(off[0])

@@ -146,7 +146,7 @@ class WallBank:
         skip = distance_transform_cdt(empty, metric="chessboard").reshape(-1) if (~empty).any() else np.zeros(nx * ny)
         return grid, skip.astype(np.int32)
 
-    def _arrays(self) -> tuple:
+    def arrays(self) -> tuple:
         # Flat views: the kernels index a row by offsets rather than slicing per query.
         return (self.points.reshape(-1, 2), self.n_points, self.origin, self.cells, self.shape,
                 self.start.reshape(-1), self.items.reshape(-1), self.skip.reshape(-1),

@@ -19,19 +19,20 @@ from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.geometry.climber import climber_trajectory
 from climb_env.config.schema import EnvConfig
+from climb_env.geometry.bank_queries import ray_table
 from climb_env.sim.task import (
     ACTION_DIM,
+    ACTION_TYPES,
+    OBSERVED_BY_KERNEL,
     REWARD_TERMS,
+    ActionScales,
     StepQuantities,
-    angular_gaps,
     bearing,
     observation_slices,
-    pairwise_distances,
-    wrap_angle,
 )
 from climb_env.geometry.shs import SHS, compute_shs
 from climb_env.geometry.shs_batch import safe_hovering_spaces
-from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance
+from climb_env.geometry.queries import ray_cast
 from climb_env.geometry.wall_bank import WallBank
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.wall import Wall
@@ -57,6 +58,7 @@ class StepResult:
     rewards: np.ndarray  #: (B, N)
     terminated: np.ndarray  #: (B, N) bool: wall contact, lost, flipped
     truncated: np.ndarray  #: (B, N) bool: time limit, or another UAV of the env terminated
+    end_cause: np.ndarray  #: (B, N) int8 index into `task.END_CAUSES` ("none" while flying)
     terms: dict[str, np.ndarray]  #: the unweighted reward terms, (B, N) each
     quantities: StepQuantities  #: the measurements behind the terms
 
@@ -80,12 +82,7 @@ class ClimbCore:
         self._packed_params, self._packed_gains = self.params.pack(), self.gains.pack()
         self.substeps = config.substeps
         self.max_steps = config.max_steps
-        self.level = {
-            "waypoint": cascade.LEVEL_POSITION,
-            "velocity": cascade.LEVEL_VELOCITY,
-            "attitude": cascade.LEVEL_ATTITUDE,
-            "rotor": cascade.LEVEL_ROTOR,
-        }[config.action_type]
+        self.level = ACTION_TYPES[config.action_type].level
         B, N, T = num_envs, config.n_agents, config.max_steps
         self.bank: WallBank | None = None  # sized by the first walls, see _place_wall
         self.walls: list[Wall | None] = [None] * B
@@ -105,21 +102,16 @@ class ClimbCore:
         self._others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
         self._uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
         self._climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
-        self._uav_ray_table = kernels.ray_table(self._uav_ray_dirs)
-        self._climber_ray_table = kernels.ray_table(self._climber_ray_dirs)
+        self._uav_ray_table = ray_table(self._uav_ray_dirs)
+        self._climber_ray_table = ray_table(self._climber_ray_dirs)
         #: Named slices of the observation vector (the table in `env.py`).
         self.obs_slices = observation_slices(config)
         self.obs_dim = self.obs_slices["shs"].stop
-        self._obs_start = np.array([self.obs_slices[name].start for name in kernels.OBS_ORDER], dtype=np.int64)
+        self._obs_start = np.array([self.obs_slices[name].start for name in OBSERVED_BY_KERNEL], dtype=np.int64)
         self._constants = kernels.pack_constants(config, MAX_TILT, CLIMBER_STANDOFF)
-        self._command_scales = kernels.pack_command_scales(config, self.params.mass, self.params.g,
-                                                                self.params.w_max)
-        # Query index arrays for the all-environments case, made once (step is called far more than reset).
-        R_uav, R_cl = len(self._uav_ray_dirs), len(self._climber_ray_dirs)
-        self._uav_slots = np.repeat(self._env_index, N)
-        self._uav_ray_slots = np.repeat(self._env_index, N * R_uav)
-        self._uav_ray_dirs_all = np.tile(self._uav_ray_dirs, (B * N, 1))
-        self._climber_ray_slots = np.repeat(self._env_index, R_cl)
+        self._command_scales = ActionScales.of(config, self.params).pack()
+        # The climber's rays for all environments, for `global_state` (made once: it is called every step).
+        self._climber_ray_slots = np.repeat(self._env_index, len(self._climber_ray_dirs))
         self._climber_ray_dirs_all = np.tile(self._climber_ray_dirs, (B, 1))
         self.state_dim = self._state_size()
         if config.wall_file is not None:
@@ -215,7 +207,7 @@ class ClimbCore:
             cand = np.empty((k, 2))
             cand[:, 0] = c[0] + r * np.cos(ang)
             cand[:, 1] = c[1] + r * np.sin(ang)
-            chosen = reset_kernels.spaced_clear_points(self.bank._arrays(), b, cand, n, g.da + 0.5, clearance,
+            chosen = reset_kernels.spaced_clear_points(self.bank.arrays(), b, cand, n, g.da + 0.5, clearance,
                                                       self.config.sensors.ray_range)
             if len(chosen) == n:
                 return chosen
@@ -251,12 +243,11 @@ class ClimbCore:
         cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
                         self.config.physics_dt, self.substeps)
         self.step_count = t_next
-        # The rest in one kernel call (numpy reference: `core_reference.reference_post_step`): the safety net for a
-        # UAV whose state diverged inside the step (a tumble through the Euler singularity: it keeps
-        # its last finite state and is terminated), measure(), reward_terms(), total_reward(), the
-        # episode ends (updating needs_reset) and observe().
-        obs, f, flags, term_rows, rewards = kernels.post_step(
-            self.bank._arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
+        # The rest in one kernel call: measure, reward terms, episode ends (updating needs_reset) and
+        # observe, as task.py spells them; a UAV whose state diverged inside the step (a tumble through
+        # the Euler singularity) keeps its last finite state and is terminated.
+        obs, f, flags, cause, term_rows, rewards = kernels.post_step(
+            self.bank.arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
             self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
             self._uav_ray_table, self._climber_ray_table, self._obs_start, self._constants, self.obs_dim,
             self.needs_reset,
@@ -265,12 +256,12 @@ class ClimbCore:
         if self.config.observation.include_shs:
             obs[..., self.obs_slices["shs"]] = self._shs_features(self._env_index)[:, None, :]
         q = StepQuantities(
-            f[kernels.F_DISTANCE], flags[kernels.B_OCCLUDED], flags[kernels.B_IN_FOV],
-            f[kernels.F_NEAREST], f[kernels.F_CLEARANCE], flags[kernels.B_CONTACT],
-            flags[kernels.B_LOST], f[kernels.F_GAP],
+            f[kernels.F_DISTANCE], flags[kernels.B_OCCLUDED], flags[kernels.B_IN_FOV], f[kernels.F_NEAREST],
+            f[kernels.F_CLEARANCE], flags[kernels.B_CONTACT], flags[kernels.B_LOST], f[kernels.F_GAP],
+            flags[kernels.B_UAV_CONTACT], flags[kernels.B_CLIMBER_CONTACT],
         )
         terms = dict(zip(REWARD_TERMS, term_rows))
-        return StepResult(obs, rewards, flags[kernels.B_TERMINATED], flags[kernels.B_TRUNCATED], terms, q)
+        return StepResult(obs, rewards, flags[kernels.B_TERMINATED], flags[kernels.B_TRUNCATED], cause, terms, q)
 
     # ------------------------------------------------------------ measurement
     def climber_now(self) -> tuple[np.ndarray, np.ndarray]:
@@ -283,42 +274,6 @@ class ClimbCore:
         t = self.step_count
         return self.climber_xy[self._env_index, t] + CLIMBER_STANDOFF * self.climber_normal[self._env_index, t]
 
-    def measure(self, prev_xy: np.ndarray | None = None) -> StepQuantities:
-        """The per-UAV quantities of the current state (sight lines, distances, contacts)."""
-        cfg = self.config
-        B, N = self.num_envs, self.n_agents
-        pos = self.state[:, dynamics.POS].reshape(B, N, 3)
-        xy = pos[..., :2]
-        eye = self.climber_eye()
-        eye3 = np.empty((B, 3))
-        eye3[:, :2] = eye
-        eye3[:, 2] = cfg.geometry.climber_height
-        slots = self._uav_slots
-        flat_xy = xy.reshape(B * N, 2)
-        eye_rep = np.repeat(eye, N, axis=0)
-        if prev_xy is None:
-            occluded = segment_blocked(self.bank, slots, eye_rep, flat_xy).reshape(B, N)
-            crossed = np.zeros((B, N), dtype=bool)
-        else:
-            # One query batch for both: the sight lines, and the paths flown during the step (tunnelling).
-            blocked = segment_blocked(
-                self.bank, np.concatenate([slots, slots]), np.concatenate([eye_rep, prev_xy]),
-                np.concatenate([flat_xy, flat_xy]),
-            ).reshape(2, B, N)
-            occluded, crossed = blocked[0], blocked[1]
-        yaw = self.state[:, dynamics.EULER][:, 2].reshape(B, N)
-        off_axis = np.abs(wrap_angle(bearing(xy, eye[:, None, :]) - yaw))
-        in_fov = off_axis <= 0.5 * np.deg2rad(cfg.camera.fov_deg)
-        clearance = signed_distance(self.bank, slots, flat_xy, cfg.sensors.ray_range).reshape(B, N)
-        contact = (clearance < cfg.safety.uav_radius + cfg.safety.contact_margin) | crossed
-        rel = pos - eye3[:, None, :]
-        distance = np.sqrt(np.einsum("bnk,bnk->bn", rel, rel))
-        planar = np.hypot(rel[..., 0], rel[..., 1])
-        lost = (planar > cfg.safety.lost_distance) | (np.abs(rel[..., 2]) > cfg.safety.altitude_band)
-        nearest = pairwise_distances(pos).min(axis=2) if N > 1 else np.full((B, N), np.inf)
-        gaps = angular_gaps(np.arctan2(rel[..., 1], rel[..., 0]))
-        return StepQuantities(distance, occluded, in_fov, nearest, clearance, contact, lost, gaps)
-
     def shs(self, b: int) -> SHS:
         """The safe hovering space of environment b at the current step (SPEC §3)."""
         c = self.climber_xy[b, self.step_count[b]]
@@ -326,38 +281,15 @@ class ClimbCore:
 
     # ------------------------------------------------------------ observation
     def observe(self, env_ids: np.ndarray | None = None) -> np.ndarray:
-        """(len(env_ids), N, obs_dim) float32 observations (all envs by default); see `env.py`."""
-        cfg = self.config
+        """(len(env_ids), N, obs_dim) float32 observations (all envs by default), by the step's kernel."""
         idx = self._env_index if env_ids is None else np.asarray(env_ids, dtype=np.intp)
-        B, N = len(idx), self.n_agents
-        l = cfg.geometry.shs_radius
-        rows = self.state.reshape(self.num_envs, N, dynamics.STATE_DIM)[idx]
-        pos, vel = rows[..., dynamics.POS], rows[..., dynamics.VEL]
-        euler, rates = rows[..., dynamics.EULER], rows[..., dynamics.RATES]
-        t = self.step_count[idx]
-        c, vc = self.climber_xy[idx, t], self.climber_velocity[idx, t]
-        eye = self.climber_eye()[idx]
-        c3 = np.empty((B, 3))
-        c3[:, :2] = c
-        c3[:, 2] = cfg.geometry.climber_height
-        yaw = euler[..., 2]
-        look_error = bearing(pos[..., :2], eye[:, None, :]) - yaw
-        sl = self.obs_slices
-        out = np.empty((B, N, self.obs_dim), dtype=np.float32)
-        out[..., sl["relative_position"]] = (pos - c3[:, None, :]) / l
-        out[..., sl["velocity"]] = vel / cfg.action.max_speed
-        out[..., sl["roll_pitch"]] = euler[..., :2]
-        out[..., sl["sin_cos_yaw"]] = np.stack([np.sin(yaw), np.cos(yaw)], axis=-1)
-        out[..., sl["body_rates"]] = rates / np.pi
-        out[..., sl["sin_cos_look_error"]] = np.stack([np.sin(look_error), np.cos(look_error)], axis=-1)
-        out[..., sl["climber_velocity"]] = (vc / cfg.action.max_speed)[:, None, :]
-        out[..., sl["other_uavs"]] = ((pos[:, self._others, :] - pos[:, :, None, :]) / l).reshape(B, N, 3 * (N - 1))
-        uav_ranges, climber_ranges = self._ranges(idx, pos[..., :2], eye)
-        out[..., sl["uav_ranges"]] = uav_ranges
-        out[..., sl["climber_ranges"]] = climber_ranges[:, None, :]
-        out[..., sl["last_action"]] = self.last_action[idx]
-        if cfg.observation.include_shs:
-            out[..., sl["shs"]] = self._shs_features(idx)[:, None, :]
+        out = kernels.observe(
+            idx, self.bank.arrays(), self.state, self.climber_xy, self.climber_normal, self.climber_velocity,
+            self.step_count, self.last_action, self._others, self._uav_ray_table, self._climber_ray_table,
+            self._obs_start, self._constants, self.obs_dim,
+        )
+        if self.config.observation.include_shs:
+            out[..., self.obs_slices["shs"]] = self._shs_features(idx)[:, None, :]
         return out
 
     def global_state(self) -> np.ndarray:
@@ -374,33 +306,17 @@ class ClimbCore:
              euler[..., :2], np.sin(euler[..., 2:]), np.cos(euler[..., 2:])],
             axis=-1,
         ).reshape(B, N * 10)
-        ranges = self._ranges(self._env_index, None, self.climber_eye())[1]
+        ranges = self._climber_ranges()
         return np.concatenate([vc / cfg.action.max_speed, per_uav, ranges], axis=-1).astype(np.float32)
 
-    def _ranges(self, idx: np.ndarray, xy: np.ndarray | None, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Range readings / ray_range, in one ray-cast batch: (B, N, uav_rays) from the UAVs at xy
-        (None: skipped), (B, climber_rays) from the climber's eye."""
-        B, N = len(idx), self.n_agents
-        R_u = len(self._uav_ray_dirs) if xy is not None else 0
-        R_c = len(self._climber_ray_dirs)
+    def _climber_ranges(self) -> np.ndarray:
+        """(B, climber_rays) the climber's range readings / ray_range, for every environment."""
         reach = self.config.sensors.ray_range
-        if idx is self._env_index:  # all environments, in order: the cached index arrays
-            u_dirs, u_slots = self._uav_ray_dirs_all, self._uav_ray_slots
-            c_dirs, c_slots = self._climber_ray_dirs_all, self._climber_ray_slots
-        else:
-            u_dirs, u_slots = np.tile(self._uav_ray_dirs, (B * N, 1)), np.repeat(idx, N * R_u)
-            c_dirs, c_slots = np.tile(self._climber_ray_dirs, (B, 1)), np.repeat(idx, R_c)
-        if R_u == 0:
-            u_dirs, u_slots = u_dirs[:0], u_slots[:0]
-            origins = np.repeat(eye, R_c, axis=0)
-        else:
-            origins = np.concatenate([np.repeat(xy.reshape(B * N, 2), R_u, axis=0), np.repeat(eye, R_c, axis=0)])
-        if len(origins) == 0:
-            return np.zeros((B, N, 0)), np.zeros((B, 0))
-        hits = ray_cast(self.bank, np.concatenate([u_slots, c_slots]), origins,
-                        np.concatenate([u_dirs, c_dirs]), reach) / reach
-        split = B * N * R_u
-        return hits[:split].reshape(B, N, R_u), hits[split:].reshape(B, R_c)
+        if len(self._climber_ray_dirs) == 0:
+            return np.zeros((self.num_envs, 0))
+        origins = np.repeat(self.climber_eye(), len(self._climber_ray_dirs), axis=0)
+        hits = ray_cast(self.bank, self._climber_ray_slots, origins, self._climber_ray_dirs_all, reach) / reach
+        return hits.reshape(self.num_envs, -1)
 
     def _shs_features(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), 5): alpha / 2 pi, (a0 - c) / l, (a_end - c) / l. Computes the SHS, so only on request."""

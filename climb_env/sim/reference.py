@@ -1,84 +1,123 @@
-"""The readable numpy versions of the batched core's fused kernels, kept as the references the
-tests compare the kernels with (tests/test_step_kernels.py):
+"""Test oracles: the readable numpy spelling of the simulation wing's kernels, each named after the
+kernel it checks (tests/test_step_kernels.py compares them).
 
-- `reference_post_step`: `step_kernels.post_step` from `ClimbCore.measure`, `scenario.reward_terms`,
-  `scenario.total_reward` and `ClimbCore.observe`;
-- `reference_commands`: `step_kernels.pre_step`'s action scalings (the env's action table);
-- `reference_air_normals`: `reset_kernels.air_normals`.
+- `measure` and `observe`: the step kernel's `_measure` and `_observe` (with task.py's
+  `reward_terms`, `total_reward` and `episode_ends`, `post_step` is the whole `kernels.post_step`);
+- `air_normals`: `reset_kernels.air_normals`.
+
+Nothing outside the tests calls them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from climb_env.flight import cascade
 from climb_env.flight import dynamics
-from climb_env.sim.core import MAX_TILT, NORMAL_SMOOTHING, ClimbCore, StepResult
-from climb_env.sim.task import bearing, reward_terms, total_reward
+from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance
 from climb_env.geometry.wall import Wall
+from climb_env.sim.core import MAX_TILT, NORMAL_SMOOTHING, ClimbCore, StepResult
+from climb_env.sim.task import (
+    TermScales, StepQuantities, angular_gaps, bearing, episode_ends, pairwise_distances, reward_terms, total_reward,
+    wrap_angle,
+)
 
 
-def reference_post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray) -> tuple[StepResult, np.ndarray]:
-    """The numpy reference of the fused `step_kernels.post_step`, from the state the dynamics
-    reached (restoring diverged rows in place, as step does), the step index already advanced.
+def measure(core: ClimbCore, prev_xy: np.ndarray | None = None) -> StepQuantities:
+    """The per-UAV quantities of the core's current state (sight lines, distances, contacts);
+    `prev_xy` (B*N, 2), the positions before the step, adds the crossing test (tunnelling)."""
+    cfg = core.config
+    B, N = core.num_envs, core.n_agents
+    pos = core.state[:, dynamics.POS].reshape(B, N, 3)
+    xy = pos[..., :2]
+    eye = core.climber_eye()
+    eye3 = np.c_[eye, np.full(B, cfg.geometry.climber_height)]
+    slots = np.repeat(np.arange(B), N)
+    flat_xy = xy.reshape(B * N, 2)
+    eye_rep = np.repeat(eye, N, axis=0)
+    occluded = segment_blocked(core.bank, slots, eye_rep, flat_xy).reshape(B, N)
+    crossed = np.zeros((B, N), dtype=bool)
+    if prev_xy is not None:
+        crossed = segment_blocked(core.bank, slots, prev_xy, flat_xy).reshape(B, N)
+    yaw = core.state[:, dynamics.EULER][:, 2].reshape(B, N)
+    in_fov = np.abs(wrap_angle(bearing(xy, eye[:, None, :]) - yaw)) <= 0.5 * np.deg2rad(cfg.camera.fov_deg)
+    clearance = signed_distance(core.bank, slots, flat_xy, cfg.sensors.ray_range).reshape(B, N)
+    contact = (clearance < cfg.safety.uav_radius + cfg.safety.contact_margin) | crossed
+    rel = pos - eye3[:, None, :]
+    distance = np.sqrt(np.einsum("bnk,bnk->bn", rel, rel))
+    lost = (np.hypot(rel[..., 0], rel[..., 1]) > cfg.safety.lost_distance) | (np.abs(rel[..., 2]) > cfg.safety.altitude_band)
+    nearest = pairwise_distances(pos).min(axis=2) if N > 1 else np.full((B, N), np.inf)
+    gaps = angular_gaps(np.arctan2(rel[..., 1], rel[..., 0]))
+    uav_contact = nearest < 2.0 * cfg.safety.uav_radius
+    climber_contact = distance < cfg.safety.uav_radius + cfg.safety.climber_radius
+    return StepQuantities(distance, occluded, in_fov, nearest, clearance, contact, lost, gaps, uav_contact,
+                          climber_contact)
 
-    Returns the step's result and the (B, N) environments' ends; `needs_reset` is not touched.
+
+def observe(core: ClimbCore) -> np.ndarray:
+    """(B, N, obs_dim) float32 observations of every environment (the table of `env.py`)."""
+    cfg = core.config
+    B, N = core.num_envs, core.n_agents
+    l = cfg.geometry.shs_radius
+    rows = core.state.reshape(B, N, dynamics.STATE_DIM)
+    pos, vel = rows[..., dynamics.POS], rows[..., dynamics.VEL]
+    euler, rates = rows[..., dynamics.EULER], rows[..., dynamics.RATES]
+    c, vc = core.climber_now()
+    eye = core.climber_eye()
+    c3 = np.c_[c, np.full(B, cfg.geometry.climber_height)]
+    yaw = euler[..., 2]
+    look_error = bearing(pos[..., :2], eye[:, None, :]) - yaw
+    sl = core.obs_slices
+    out = np.zeros((B, N, core.obs_dim), dtype=np.float32)
+    out[..., sl["relative_position"]] = (pos - c3[:, None, :]) / l
+    out[..., sl["velocity"]] = vel / cfg.action.max_speed
+    out[..., sl["roll_pitch"]] = euler[..., :2]
+    out[..., sl["sin_cos_yaw"]] = np.stack([np.sin(yaw), np.cos(yaw)], axis=-1)
+    out[..., sl["body_rates"]] = rates / np.pi
+    out[..., sl["sin_cos_look_error"]] = np.stack([np.sin(look_error), np.cos(look_error)], axis=-1)
+    out[..., sl["climber_velocity"]] = (vc / cfg.action.max_speed)[:, None, :]
+    others = pos[:, core._others, :] - pos[:, :, None, :]
+    out[..., sl["other_uavs"]] = (others / l).reshape(B, N, 3 * (N - 1))
+    reach = cfg.sensors.ray_range
+    for name, origins, dirs in (("uav_ranges", pos[..., :2].reshape(B * N, 2), core._uav_ray_dirs),
+                                ("climber_ranges", eye, core._climber_ray_dirs)):
+        k, R = len(origins), len(dirs)
+        if R == 0:
+            continue
+        slots = np.repeat(np.arange(B), k // B * R)
+        hits = ray_cast(core.bank, slots, np.repeat(origins, R, axis=0), np.tile(dirs, (k, 1)), reach) / reach
+        hits = hits.reshape(B, -1, R)
+        out[..., sl[name]] = hits if name == "uav_ranges" else hits.reshape(B, 1, R)
+    out[..., sl["last_action"]] = core.last_action
+    if cfg.observation.include_shs:
+        out[..., sl["shs"]] = core._shs_features(np.arange(B))[:, None, :]
+    return out
+
+
+def post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray) -> tuple[StepResult, np.ndarray]:
+    """`kernels.post_step` in numpy, from the state the dynamics reached (restoring diverged rows in
+    place, as the step does), the step index already advanced, under the clipped `action`.
+
+    Returns the step's result and the (B,) environments that ended; `needs_reset` is not touched.
     """
     B, N = core.num_envs, core.n_agents
     diverged = ~(np.isfinite(core.state).all(axis=1) & np.isfinite(core.integral).all(axis=1))
     core.state[diverged] = prev_state[diverged]
     core.integral[diverged] = 0.0
-    diverged = diverged.reshape(B, N)
-    q = core.measure(prev_state[:, 0:2])
+    q = measure(core, prev_state[:, 0:2])
     rates = core.state[:, dynamics.RATES].reshape(B, N, 3)[..., :2]
-    terms = reward_terms(q, rates, action - core.last_action, core.config)
-    rewards = total_reward(terms, core.config)
+    terms = reward_terms(q, rates, action - core.last_action, TermScales.of(core.config))
+    rewards = total_reward(terms, core.config.reward)
     euler = core.state[:, dynamics.EULER].reshape(B, N, 3)
-    flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT)
-    terminated = q.contact | q.lost | flipped | diverged
-    env_failed = terminated.any(axis=1)
-    time_up = (core.step_count >= core.max_steps) & ~env_failed
-    truncated = (env_failed[:, None] & ~terminated) | time_up[:, None]
+    flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT) | diverged.reshape(B, N)
+    terminated, truncated, cause = episode_ends(q, flipped, core.step_count >= core.max_steps)
     saved, core.last_action = core.last_action, action
-    obs = core.observe()
+    obs = observe(core)
     core.last_action = saved
-    return StepResult(obs, rewards, terminated, truncated, terms, q), env_failed | time_up
+    return StepResult(obs, rewards, terminated, truncated, cause, terms, q), (terminated | truncated).any(axis=1)
 
 
-def reference_commands(core: ClimbCore, a: np.ndarray, c_next: np.ndarray, v_next: np.ndarray) -> np.ndarray:
-    """Physical commands (B*N, C) for the controller from normalised actions (B*N, 4).
-
-    The numpy reference of `step_kernels.pre_step` (tested against it)."""
-    cfg, act = core.config, core.config.action
-    N = core.n_agents
-    c = np.repeat(c_next, N, axis=0)
-    xy = core.state[:, 0:2]
-    yaw = bearing(xy, c) + a[:, 3] * np.deg2rad(act.max_yaw_offset_deg)
-    z_c = cfg.geometry.climber_height
-    if core.level == cascade.LEVEL_POSITION:
-        cmd = np.zeros((len(a), 7))  # target xyz, feed-forward velocity xyz, yaw
-        cmd[:, 0:2] = c + act.waypoint_range * a[:, :2]
-        cmd[:, 2] = z_c + act.altitude_range * a[:, 2]
-        cmd[:, 3:5] = np.repeat(v_next, N, axis=0)
-        cmd[:, 6] = yaw
-        return cmd
-    cmd = np.empty((len(a), 4))
-    cmd[:, 3] = yaw
-    if core.level == cascade.LEVEL_VELOCITY:
-        cmd[:, :3] = act.max_speed * a[:, :3]
-        return cmd
-    if core.level == cascade.LEVEL_ATTITUDE:
-        tilt = np.deg2rad(act.max_tilt_deg)
-        cmd[:, 0] = core.params.mass * core.params.g * (1.0 + act.thrust_range * a[:, 0])
-        cmd[:, 1:3] = tilt * a[:, 1:3]
-        return cmd
-    return 0.5 * (a + 1.0) * core.params.w_max
-
-
-def reference_air_normals(wall: Wall, s: np.ndarray) -> np.ndarray:
-    """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m.
-
-    The numpy reference of `reset_kernels.air_normals` (tested against it)."""
+def air_normals(wall: Wall, s: np.ndarray) -> np.ndarray:
+    """Unit normals into the air at arc lengths s, from a chord of +-NORMAL_SMOOTHING m."""
     ends = wall.point_at(np.concatenate([s + NORMAL_SMOOTHING, s - NORMAL_SMOOTHING]))  # one batched lookup
     chord = ends[: len(s)] - ends[len(s):]
     chord /= np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)

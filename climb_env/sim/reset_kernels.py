@@ -5,15 +5,12 @@ trajectory, and the UAVs' start positions. Per environment, but every reset of a
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numba as nb
 import numpy as np
 
-from climb_env.sim.kernels import _clearance
+from climb_env.geometry.bank_queries import bank_clearance
+from climb_env.geometry.wall import Wall
 
-if TYPE_CHECKING:
-    from climb_env.geometry.wall import Wall
 
 
 @nb.njit(cache=True, inline="always")
@@ -47,7 +44,7 @@ def _air_normals(cum, pts, seg, seg_len, s, half_chord, out):
         out[k, 1] = cx / n
 
 
-def air_normals(wall: "Wall", s: np.ndarray, half_chord: float) -> np.ndarray:
+def air_normals(wall: Wall, s: np.ndarray, half_chord: float) -> np.ndarray:
     """(T, 2) unit normals into the air (SPEC §1: air on the left) at arc lengths s, from the chord
     W(s + half_chord) - W(s - half_chord); numpy reference: `core._air_normals`."""
     out = np.empty((len(s), 2))
@@ -66,7 +63,7 @@ def _spaced_clear(bank, slot, points, n, min_gap, min_clearance, reach, out):
                 ok = False
                 break
         # The clearance (the costly test) only for a point the spacing keeps.
-        if ok and _clearance(bank, slot, points[k, 0], points[k, 1], reach) > min_clearance:
+        if ok and bank_clearance(bank, slot, points[k, 0], points[k, 1], reach) > min_clearance:
             out[count] = k
             count += 1
             if count == n:
@@ -78,7 +75,7 @@ def spaced_clear_points(bank: tuple, slot: int, points: np.ndarray, n: int, min_
                         min_clearance: float, reach: float) -> np.ndarray:
     """Up to n of the (K, 2) points, in order, each kept if its clearance from the wall of
     environment `slot` exceeds `min_clearance` and it is >= min_gap from all kept before it (the
-    UAVs' start positions: in the air, da + margin apart). `bank` is `WallBank._arrays()`."""
+    UAVs' start positions: in the air, da + margin apart). `bank` is `WallBank.arrays()`."""
     pts = np.ascontiguousarray(points, dtype=np.float64)
     out = np.empty(n, np.int64)
     count = _spaced_clear(bank, int(slot), pts, int(n), float(min_gap), float(min_clearance), float(reach), out)

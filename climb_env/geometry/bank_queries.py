@@ -1,0 +1,146 @@
+"""Single wall queries on a `WallBank`'s flat arrays (`WallBank.arrays()`), for use inside other
+numba kernels: the step's sight lines, clearances and range readings, the reset's start positions.
+
+They call the same routines as `climb_env.geometry.queries` (`cast_ray`, `side_sign`; the
+nearest-segment search with cell pruning) without the per-query validation, which the callers
+make once for a whole batch (positions finite by construction, every slot holding a wall).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from climb_env.geometry.queries import cast_ray, cast_ray_inv, point_segment, side_sign
+
+
+@nb.njit(cache=True, inline="always")
+def bank_ray(bank, s, ox, oy, direction, reach):
+    """As queries.ray_cast for one query: distance to the first hit, capped at reach.
+    `direction` is a row of a `ray_table`: a unit vector and its reciprocals."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[s]
+    t = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+                  skip, s * nk_, ox, oy, direction[0], direction[1], direction[2], direction[3], reach, 0.0)
+    return min(t, reach)
+
+
+def ray_table(directions: np.ndarray) -> np.ndarray:
+    """(R, 4) rows (dx, dy, 1 / dx, 1 / dy) of the unit vectors along `directions` (R, 2), for `bank_ray`:
+    the normalisation and the reciprocals of a fixed sensor, done once rather than per ray."""
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 2)
+    unit = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+    with np.errstate(divide="ignore"):
+        inverse = np.where(unit != 0.0, 1.0 / unit, np.inf)
+    return np.ascontiguousarray(np.hstack([unit, inverse]))
+
+
+@nb.njit(cache=True, inline="always")
+def bank_blocked(bank, s, px, py, qx, qy):
+    """As queries.segment_blocked for one query: the open segment p-q meets the wall."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[s]
+    dx = qx - px
+    dy = qy - py
+    length = np.hypot(dx, dy)
+    if length == 0.0:
+        return False
+    t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
+              skip, s * nk_, px, py, dx / length, dy / length, length, 1e-12 * max(length, 1.0))
+    return t < length * (1.0 - 1e-12)
+
+
+@nb.njit(cache=True, inline="always")
+def _scan_cell(pts, pb, start, items, ib, c, px, py, best, best_j, best_t):
+    """Fold cell c's segments into the best (squared distance, then lowest id) so far."""
+    for k in range(start[c], start[c + 1]):
+        j = items[ib + k]
+        d2, t = point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
+        if d2 < best or (d2 == best and j < best_j):
+            best, best_j, best_t = d2, j, t
+    return best, best_j, best_t
+
+
+@nb.njit(cache=True, inline="always")
+def _far(g1, g2, best):
+    """A box at distances (g1, g2) along the axes from p lies beyond best, with a safety margin."""
+    return g1 * g1 + g2 * g2 > best * (1.0 + 1e-9) + 1e-300
+
+
+@nb.njit(cache=True, inline="always")
+def _axis_gap(p, lo, hi):
+    return max(lo - p, 0.0, p - hi)
+
+
+@nb.njit(cache=True, inline="always")
+def _scan_edge(pts, pb, start, items, ib, sb, ny, column, fixed, lo, hi, px, py, ox, oy, cell, best, best_j, best_t):
+    """Fold one edge of a ring: grid column `fixed` over rows lo..hi (column=True), or row
+    `fixed` over columns lo..hi, skipping the edge, then each cell, farther from p than the best."""
+    pf, of, pv, ov = (px, ox, py, oy) if column else (py, oy, px, ox)
+    g = _axis_gap(pf, of + fixed * cell, of + (fixed + 1) * cell)
+    if _far(g, _axis_gap(pv, ov + lo * cell, ov + (hi + 1) * cell), best):
+        return best, best_j, best_t
+    for v in range(lo, hi + 1):
+        if _far(g, _axis_gap(pv, ov + v * cell, ov + (v + 1) * cell), best):
+            continue
+        c = fixed * ny + v if column else v * ny + fixed
+        best, best_j, best_t = _scan_cell(pts, pb, start, items, ib, sb + c, px, py, best, best_j, best_t)
+    return best, best_j, best_t
+
+
+@nb.njit(cache=True)
+def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, sb, ib, skip, kb):
+    """queries.nearest_segment (same rings, same stop, same answer: segment, t, squared distance),
+    skipping the parts of a ring (edge columns, edge rows, cells) farther from p than the best so far.
+
+    A segment's nearest point to p lies in a cell the segment is listed in, so a skipped box
+    hides no segment closer than the best; the best after each ring, hence the stop, is the
+    reference's. The margin keeps rounding on the safe side, and ties resolve by the lowest id
+    whatever the order, as in the reference.
+    """
+    ox, oy = origin[0], origin[1]
+    ci = min(max(int((px - ox) / cell), 0), nx - 1)
+    cj = min(max(int((py - oy) / cell), 0), ny - 1)
+    best = np.inf
+    best_j = -1
+    best_t = 0.0
+    r = max(skip[kb + ci * ny + cj], 0)
+    while True:
+        i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
+        ya, yb = max(j0, 0), min(j1, ny - 1)
+        # The ring's edge columns, all its rows; then its edge rows, between the edge columns.
+        for side in range(2):
+            ix = i0 if side == 0 else i1
+            if 0 <= ix < nx and not (side == 1 and i1 == i0):
+                best, best_j, best_t = _scan_edge(pts, pb, start, items, ib, sb, ny, True, ix, ya, yb, px, py, ox, oy,
+                                                  cell, best, best_j, best_t)
+        xa, xb = max(i0 + 1, 0), min(i1 - 1, nx - 1)
+        for side in range(2 if xa <= xb else 0):
+            iy = j0 if side == 0 else j1
+            if 0 <= iy < ny and not (side == 1 and j1 == j0):
+                best, best_j, best_t = _scan_edge(pts, pb, start, items, ib, sb, ny, False, iy, xa, xb, px, py, ox, oy,
+                                                  cell, best, best_j, best_t)
+        # Unscanned segments lie in unscanned cells: at least `gap` away from p (as the reference).
+        gap = np.inf
+        if i0 > 0:
+            gap = min(gap, px - (ox + i0 * cell))
+        if i1 < nx - 1:
+            gap = min(gap, ox + (i1 + 1) * cell - px)
+        if j0 > 0:
+            gap = min(gap, py - (oy + j0 * cell))
+        if j1 < ny - 1:
+            gap = min(gap, oy + (j1 + 1) * cell - py)
+        if gap == np.inf or (best_j >= 0 and gap > 0 and gap * gap >= best):
+            return best_j, best_t, best
+        r += 1
+
+
+@nb.njit(cache=True, inline="always")
+def bank_clearance(bank, s, x, y, reach):
+    """As queries.signed_distance for one query: signed distance to the wall, capped at +-reach."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[s]
+    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
+                                      x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
+    sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
+    return sign * min(np.sqrt(d2), reach)
