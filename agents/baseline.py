@@ -47,7 +47,7 @@ from agents.formation import formation_positions, plan_formation
 from climb_env.flight import cascade
 from climb_env.flight import dynamics
 from climb_env.env import ClimbParallelEnv
-from climb_env.sim.task import bearing, wrap_angle
+from climb_env.sim.task import ACTION_TYPES, ActionContext, ActionScales, bearing
 from climb_env.geometry.shs import SHS, compute_shs
 
 ASSIGNMENTS = ("index", "matched_once", "matched")
@@ -133,6 +133,7 @@ class FormationBaseline:
         self.n = cfg.n_agents
         self.rotor_level = cfg.action_type == "rotor"
         self.quad = dynamics.load_quadrotor_params(cfg.quadrotor)
+        self.scales = ActionScales.of(cfg, self.quad)
         self.obs_slices = env.core.obs_slices
         self.reset()
 
@@ -171,14 +172,10 @@ class FormationBaseline:
         yaw_cmd = self.yaw_set_points if self.params.yaw == "formation" else bearing(xy, c_next)
         if self.rotor_level:
             return self._rotor_actions(state, c_next, km.climber_velocity, km.climber_height, yaw_cmd)
-        out = np.zeros((self.n, 4))
-        planar = self.offsets[:, :2] / act.waypoint_range
-        # Scale the whole offset (not each component) so that a far set point keeps its direction.
-        out[:, :2] = planar / np.maximum(1.0, np.abs(planar).max(axis=1, keepdims=True))
-        out[:, 2] = self.offsets[:, 2] / act.altitude_range
-        look = wrap_angle(yaw_cmd - bearing(xy, c_next))
-        out[:, 3] = np.clip(look / np.deg2rad(act.max_yaw_offset_deg), -1.0, 1.0) if act.max_yaw_offset_deg > 0 else 0.0
-        return out
+        ctx = ActionContext(xy, np.broadcast_to(c_next, xy.shape), np.broadcast_to(km.climber_velocity, xy.shape))
+        target = np.c_[c_next + self.offsets[:, :2], km.climber_height + self.offsets[:, 2]]
+        command = np.c_[target, np.zeros((self.n, 3)), yaw_cmd]
+        return ACTION_TYPES["waypoint"].encode(command, ctx, self.scales)
 
     # ------------------------------------------------------------ internals
     def _plan(self, c: np.ndarray, rel_xy: np.ndarray) -> None:
@@ -215,10 +212,11 @@ class FormationBaseline:
         cfg = self.config
         target = np.c_[c_next + self.offsets[:, :2], z_c + self.offsets[:, 2]]
         command = np.c_[target, np.tile(np.r_[v_climber, 0.0], (self.n, 1)), yaw]
-        w = cascade.controller_reference(
+        w = cascade.rotor_commands(
             state, self._integral, command, cascade.LEVEL_POSITION, self.quad, cfg.control, cfg.control_dt
         )
-        return np.clip(2.0 * w / self.quad.w_max - 1.0, -1.0, 1.0)
+        ctx = ActionContext(state[:, 0:2], np.broadcast_to(c_next, (self.n, 2)), np.broadcast_to(v_climber, (self.n, 2)))
+        return ACTION_TYPES["rotor"].encode(w, ctx, self.scales)
 
 
 def run_episode(env: ClimbParallelEnv, policy: FormationBaseline, seed: int) -> dict[str, float]:

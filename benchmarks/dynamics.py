@@ -2,8 +2,8 @@
 
     python benchmarks/dynamics.py [--substeps 10] [--repeats 15]
 
-Compares ``control.simulate`` (numba; prange over chunks from PARALLEL_MIN_DRONES drones) with
-the numpy reference run as a plain per-drone Python loop (``simulate_reference`` on one drone
+Compares ``cascade.simulate`` (numba; prange over chunks from PARALLEL_MIN_DRONES drones) with
+the numpy reference run as a plain per-drone Python loop (``flight.reference.simulate`` on one drone
 at a time) and batched over K. Targets: >= 2e6 drone-substeps/s at K = 5 (10 substeps per
 call), >= 5e6 at K = 5120. Prints medians and ratios. The per-drone loop at K = 5120 is timed on
 a subset of drones and scaled (its cost is linear in K).
@@ -18,8 +18,9 @@ import time
 import numba
 import numpy as np
 
+from climb_env.flight import reference
 from climb_env.flight.cascade import (
-    LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, advance_range, simulate, simulate_reference,
+    LEVEL_POSITION, PARALLEL_MIN_DRONES, CascadeGains, advance_range, simulate,
 )
 from climb_env.flight.dynamics import QuadrotorParams, hover_state
 
@@ -65,11 +66,11 @@ def main(argv: list[str] | None = None) -> None:
 
         def per_drone() -> None:
             for s, i, c in rows:
-                simulate_reference(s, i, c, LEVEL_POSITION, params, gains, DT, n)
+                reference.simulate(s, i, c, LEVEL_POSITION, params, gains, DT, n)
 
         t_loop = median_time(per_drone, max(3, args.repeats // 3)) * K / sub
         sb, ib, cb = state.copy(), integ.copy(), cmd.copy()
-        t_batch = median_time(lambda: simulate_reference(sb, ib, cb, LEVEL_POSITION, params, gains, DT, n),
+        t_batch = median_time(lambda: reference.simulate(sb, ib, cb, LEVEL_POSITION, params, gains, DT, n),
                               max(3, args.repeats // 3))
         for name, t in (("numba kernel", t_kernel), ("numpy batched over K", t_batch),
                         ("python loop per drone" + (" (scaled)" if sub < K else ""), t_loop)):

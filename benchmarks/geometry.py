@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from climb_env.geometry.shs import compute_shs  # noqa: E402
 from climb_env.geometry.shs_batch import safe_hovering_spaces  # noqa: E402
-from climb_env.geometry.reference import shs_reference  # noqa: E402
+from climb_env.geometry import reference  # noqa: E402
 from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance  # noqa: E402
 from climb_env.geometry.wall_bank import WallBank  # noqa: E402
 from climb_env.geometry.generator import generate_wall  # noqa: E402
@@ -41,13 +41,13 @@ def bench_shs(n_positions: int = 1000, n_brute: int = 100) -> None:
     compute_shs(wall, cs[0], 15.0)  # compile
     near = [len(wall.segments_near(c, 15.0)) for c in cs[:200]]
     fast = median_us(lambda c: compute_shs(wall, c, 15.0), [(c,) for c in cs])
-    brute = median_us(lambda c: shs_reference(wall, c, 15.0), [(c,) for c in cs[:n_brute]])
+    brute = median_us(lambda c: reference.compute_shs(wall, c, 15.0), [(c,) for c in cs[:n_brute]])
     fast_same = median_us(lambda c: compute_shs(wall, c, 15.0), [(c,) for c in cs[:n_brute]])
     empty = np.mean([compute_shs(wall, c, 15.0).empty for c in cs])
     print(f"SHS on {wall} (e = 0.05 m), radius 15 m, {n_positions} climber positions")
     print(f"  segments within the radius: median {np.median(near):.0f}, max {max(near)}")
     print(f"  compute_shs      median {fast:9.1f} us/call   (empty SHS at {100 * empty:.1f}% of positions)")
-    print(f"  brute force      median {brute:9.1f} us/call   (shs_reference, {n_brute} positions)")
+    print(f"  brute force      median {brute:9.1f} us/call   (reference.compute_shs, {n_brute} positions)")
     print(f"  ratio            {brute / fast_same:9.1f} x     (same {n_brute} positions)")
 
 

@@ -9,9 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from climb_env.flight import reference
 from climb_env.flight.cascade import (
     COUPLING_MODELS, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, PARALLEL_MIN_DRONES,
-    CascadeGains, advance_range, mix, simulate, simulate_reference, wrap_angle,
+    CascadeGains, advance_range, mix, simulate, wrap_angle,
 )
 from climb_env.flight.dynamics import (
     EULER, RATES, ROTORS, VEL, QuadrotorParams, hover_state, load_quadrotor_params, rotor_wrench,
@@ -215,7 +216,7 @@ def test_kernel_equals_numpy_reference(level: int, model: str, lag: float) -> No
     s2, integ2 = s.copy(), integ.copy()
     for _ in range(5):
         simulate(s, integ, cmd, level, params, gains, DT, N_SUB)
-        simulate_reference(s2, integ2, cmd, level, params, gains, DT, N_SUB)
+        reference.simulate(s2, integ2, cmd, level, params, gains, DT, N_SUB)
     np.testing.assert_allclose(s, s2, rtol=0, atol=1e-9)
     np.testing.assert_allclose(integ, integ2, rtol=0, atol=1e-9)
 

@@ -17,7 +17,7 @@ from climb_env.config.schema import load_config
 from climb_env.sim.core import CLIMBER_STANDOFF, ClimbCore
 from climb_env.sim.task import observation_slices
 from climb_env.sim import reference
-from climb_env.sim.task import REWARD_TERMS, StepQuantities, TermScales, reward_terms
+from climb_env.sim.task import ACTION_TYPES, REWARD_TERMS, StepQuantities, TermScales, reward_terms
 from climb_env.geometry.wall import Wall
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -61,9 +61,21 @@ def test_rgb_array_frame() -> None:
 # ------------------------------------------------------------ observation table
 def _docstring_rows() -> list[tuple[str, str]]:
     """(what, size) of each row of the observation table in env.py's docstring."""
-    text = env_module.__doc__.split("### Observation space", 1)[1].split("###", 1)[0]
+    return [(r[0], r[1]) for r in _table_rows("Observation space")]
+
+
+def _table_rows(section: str) -> list[list[str]]:
+    """The cells of each row of a table in env.py's docstring section, header and rule skipped."""
+    text = env_module.__doc__.split(f"### {section}", 1)[1].split("###", 1)[0]
     rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines() if line.startswith("|")]
-    return [(r[0], r[1]) for r in rows[2:]]  # skip the header and the rule
+    return rows[2:]
+
+
+def test_docstring_action_table_matches_the_registry() -> None:
+    rows = _table_rows("Action space")
+    assert [r[0] for r in rows] == list(ACTION_TYPES)
+    for name, *columns in rows:
+        assert tuple(columns) == ACTION_TYPES[name].columns, name
 
 
 def test_docstring_table_matches_slices() -> None:

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from climb_env.geometry.shs import compute_shs
-from climb_env.geometry.reference import shs_reference
+from climb_env.geometry import reference
 from climb_env.geometry.wall import Wall, resample_polyline
 from climb_env.geometry.generator import generate_wall
 
@@ -22,7 +22,7 @@ def wall_of(corners, e: float = E) -> Wall:
 
 def both(wall, c, radius, **kw):
     fast = compute_shs(wall, c, radius)
-    ref = shs_reference(wall, c, radius, **kw)
+    ref = reference.compute_shs(wall, c, radius, **kw)
     return fast, ref
 
 
@@ -94,7 +94,7 @@ def test_closed_cave_is_empty():
 )
 def test_bad_input_names_the_argument(kwargs, name):
     args = dict(wall=wall_of([(-5, 0), (5, 0)]), climber=(0.0, 0.0), radius=3.0) | kwargs
-    for fn in (compute_shs, shs_reference):
+    for fn in (compute_shs, reference.compute_shs):
         with pytest.raises(ValueError, match=name):
             fn(**args)
 
@@ -211,8 +211,8 @@ def test_sector_is_free_and_tight_on_random_walls(data, w, radius):
 @given(data=st.data(), w=smooth_walls(), f=st.floats(0.0, 1.0))
 def test_independent_of_the_tangent_at_a_vertex(data, w, f):
     c = w.points[data.draw(st.integers(1, len(w) - 2))]
-    a = shs_reference(w, c, 10.0, tangent_fraction=0.0)
-    b = shs_reference(w, c, 10.0, tangent_fraction=f)
+    a = reference.compute_shs(w, c, 10.0, tangent_fraction=0.0)
+    b = reference.compute_shs(w, c, 10.0, tangent_fraction=f)
     assert a.alpha == pytest.approx(b.alpha, abs=1e-9)
     fast = compute_shs(w, c, 10.0)
     if fast.empty and 0.0 < b.alpha < SLIVER:

@@ -250,7 +250,7 @@ def test_spaced_clear_points_match_a_python_loop() -> None:
 
 def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
     """Same (segment, t, squared distance) as spatial.nearest_segment, bit for bit, near and far."""
-    from climb_env.geometry.queries import nearest_segment
+    from climb_env.geometry.segment_grid import nearest_segment
 
     cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=3)

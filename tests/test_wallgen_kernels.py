@@ -22,7 +22,7 @@ from scipy.ndimage import gaussian_filter1d
 from climb_env.geometry import generator
 from climb_env.geometry import generator_kernels
 from climb_env.geometry.climber import ClimberParams, _along_wall, climber_trajectory
-from climb_env.geometry.wall import Wall, _resample_polyline, _segment_table, resample_polyline
+from climb_env.geometry.wall import Wall, resample_polyline_kernel, _segment_table, resample_polyline
 from climb_env.geometry.generator import WallParams, generate_wall
 
 FEATURE_COUNTS = ("n_ridges", "n_dihedrals", "n_chimneys", "n_offwidths", "n_overhangs")
@@ -176,7 +176,7 @@ def dense_polyline(seed: int) -> np.ndarray:
        e=st.floats(1e-3, 5.0))
 def test_resample_kernel_equals_numpy(seed, n, repeats, e):
     pts = polyline(seed, n, repeats)
-    assert_same_bits(_resample_polyline(pts, e), resample_numpy(pts, e))
+    assert_same_bits(resample_polyline_kernel(pts, e), resample_numpy(pts, e))
     assert_same_bits(resample_polyline(pts, e), resample_numpy(pts, e))
 
 
@@ -194,21 +194,21 @@ def test_resample_takes_any_float_array_layout():
 def test_arc_length_tangent_and_offset_kernels_equal_numpy(seed):
     dense = dense_polyline(seed)
     assume(len(dense) >= 2)  # repeated points can collapse a short polyline; a wall has >= 2
-    assert_same_bits(generator_kernels._arc_length(dense), arc_length_numpy(dense))
+    assert_same_bits(generator_kernels.arc_length(dense), arc_length_numpy(dense))
     with np.errstate(invalid="ignore"):  # a repeated point's central difference can be 0 / 0 in both
         tangent = unit_tangents_numpy(dense)
-    assert_same_bits(generator_kernels._unit_tangents(dense), tangent)
+    assert_same_bits(generator_kernels.unit_tangents(dense), tangent)
     smooth = gaussian_filter1d(np.nan_to_num(tangent), sigma=2.5, axis=0, mode="nearest")
     r = np.random.default_rng(seed).normal(size=len(dense)) * 0.1
     with np.errstate(invalid="ignore"):
-        assert_same_bits(generator_kernels._offset_along_normals(dense, smooth, r), offset_numpy(dense, smooth, r))
+        assert_same_bits(generator_kernels.offset_along_normals(dense, smooth, r), offset_numpy(dense, smooth, r))
 
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), levels=st.integers(1, 13), hurst=st.floats(0.01, 1.0))
 def test_midpoint_levels_kernel_equals_numpy(seed, levels, hurst):
     z = np.random.default_rng(seed).normal(size=2**levels + 1)
-    assert_same_bits(generator_kernels._midpoint_levels(z, 0.5**hurst), midpoint_levels_numpy(z, hurst))
+    assert_same_bits(generator_kernels.midpoint_levels(z, 0.5**hurst), midpoint_levels_numpy(z, hurst))
 
 
 @settings(max_examples=200, deadline=None)
@@ -217,7 +217,7 @@ def test_midpoint_levels_kernel_equals_numpy(seed, levels, hurst):
 def test_linspace_kernel_equals_numpy(seed, num, stop, power_of_two):
     if power_of_two:  # the midpoint profile's grid
         stop = float(2 ** (seed % 14))
-    assert_same_bits(generator_kernels._linspace(stop, num), np.linspace(0.0, stop, num))
+    assert_same_bits(generator_kernels.linspace(stop, num), np.linspace(0.0, stop, num))
 
 
 @settings(max_examples=200, deadline=None)
@@ -235,7 +235,7 @@ def test_interp_kernel_equals_numpy(seed, on_nodes, shuffled, special):
     if shuffled:
         x = rng.permutation(x)
     with np.errstate(invalid="ignore"):
-        assert_same_bits(generator_kernels._interp(x, xp, fp), np.interp(x, xp, fp))
+        assert_same_bits(generator_kernels.interp(x, xp, fp), np.interp(x, xp, fp))
 
 
 @settings(max_examples=100, deadline=None)
@@ -246,7 +246,7 @@ def test_corner_ramp_kernel_equals_numpy(seed, corners, exact):
     corner_s = np.sort(rng.uniform(-1.0, s[-1] + 1.0, size=corners))
     if exact:  # corners on samples, and duplicates
         corner_s = np.sort(np.r_[corner_s, rng.choice(s, size=corners)])
-    assert_same_bits(generator_kernels._corner_ramp(s, corner_s, 0.5), corner_ramp_numpy(s, corner_s, 0.5))
+    assert_same_bits(generator_kernels.corner_ramp(s, corner_s, 0.5), corner_ramp_numpy(s, corner_s, 0.5))
 
 
 @settings(max_examples=100, deadline=None)

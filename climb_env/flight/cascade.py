@@ -3,7 +3,7 @@
 One call of :func:`simulate` advances K drones in place by ``n_substeps`` physics
 steps; at every substep it runs the controller for the command level, then one RK4
 step of the full model (``dynamics``), in the SIMD kernel of ``flight.py``; the numpy
-functions here (``controller_reference``, ``simulate_reference``) are the readable
+functions here (``rotor_commands``, ``reference.simulate``) are the readable
 versions it is tested against. Command levels (one per call):
 
 - ``LEVEL_POSITION`` (K, 7): p* (3), feed-forward v* (3), psi*  -> PD(+I) -> A (eq. 29)
@@ -32,7 +32,7 @@ from functools import cached_property
 import numba
 import numpy as np
 
-from climb_env.flight.dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients, rk4_step
+from climb_env.flight.dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients
 # The command levels and the controller's constants live with the kernel that reads them
 # (flight.py, with the gain vector's indices G_*); the levels are part of this module's interface.
 from climb_env.flight.simd import (  # noqa: F401
@@ -166,7 +166,7 @@ def mix(u1: np.ndarray, tau: np.ndarray, params: QuadrotorParams) -> np.ndarray:
     return np.sqrt(np.clip(s, 0.0, smax))
 
 
-def controller_reference(
+def rotor_commands(
     state: np.ndarray, integral: np.ndarray, command: np.ndarray, level: int,
     params: QuadrotorParams, gains: CascadeGains, dt: float,
 ) -> np.ndarray:
@@ -229,16 +229,6 @@ def controller_reference(
                         iyy * (wth - cy * dphi * dpsi) + ir * dphi * wg,
                         izz * (wpsi - cz * dphi * dth)], -1)
     return mix(u1, tau, params)
-
-
-def simulate_reference(
-    state: np.ndarray, integral: np.ndarray, command: np.ndarray, level: int,
-    params: QuadrotorParams, gains: CascadeGains, dt: float, n_substeps: int,
-) -> None:
-    """The numpy twin of :func:`simulate` (controller + ``rk4_step`` per substep), in place."""
-    for _ in range(n_substeps):
-        cmd = controller_reference(state, integral, command, level, params, gains, dt)
-        state[:] = rk4_step(state, cmd, params, dt)
 
 
 # ----------------------------------------------------------------------------- numba kernel

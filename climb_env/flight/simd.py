@@ -1,7 +1,7 @@
 """The fused flight kernel: the cascade (eqs. 25-34) then one RK4 step of eqs. 18-20 per
 substep, for blocks of ``LANES`` drones at once (SIMD).
 
-`control.simulate` is its public face (argument checks, threads); `control.controller_reference`
+`cascade.simulate` is its public face (argument checks, threads); `cascade.rotor_commands`
 and `dynamics.rk4_step` are the readable numpy versions it is tested against
 (tests/test_control.py).
 
@@ -308,7 +308,7 @@ def _mix(X, P) -> None:  # noqa: ANN001
 
 @numba.njit(inline="always", **_FAST)
 def _controller(X, level, P, G, dt, tan_tilt) -> None:  # noqa: ANN001
-    """The rotor commands (W rows) of the cascade at the command level (``controller_reference``)."""
+    """The rotor commands (W rows) of the cascade at the command level (``rotor_commands``)."""
     if level == LEVEL_ROTOR:
         for i in range(4):
             for l in range(LANES):
@@ -324,7 +324,7 @@ def _controller(X, level, P, G, dt, tan_tilt) -> None:  # noqa: ANN001
 # ------------------------------------------------------------------ blocks of drones
 @numba.njit(**_FAST)
 def advance_range(state, integral, command, level, P, G, dt, n_sub, first, last) -> None:  # noqa: ANN001
-    """Drones first..last-1 of `control.simulate`, LANES at a time (serial)."""
+    """Drones first..last-1 of `cascade.simulate`, LANES at a time (serial)."""
     X = np.zeros(N_ROWS * LANES)
     tan_tilt = math.tan(G[G_MAX_TILT])
     width = command.shape[1]

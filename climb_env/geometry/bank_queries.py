@@ -11,7 +11,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from climb_env.geometry.queries import cast_ray, cast_ray_inv, point_segment, side_sign
+from climb_env.geometry.queries import cast_ray, cast_ray_inv, side_sign
+from climb_env.geometry.segment_grid import point_segment
 
 
 @nb.njit(cache=True, inline="always")

@@ -24,7 +24,7 @@ slots (chimneys, cracks) go into -y, ridges stick out into +y.
 Speed: a fresh wall is generated at every environment reset, so the per-point
 work runs in small numba kernels. Each one does numpy's arithmetic in numpy's
 order (np.hypot is libm's hypot in both; cumulative sums are sequential;
-`_interp`/`_linspace` follow np.interp/np.linspace), so a seed still gives the
+`interp`/`linspace` follow np.interp/np.linspace), so a seed still gives the
 same wall bit for bit: tests/test_wallgen_kernels.py holds them to the numpy.
 """
 
@@ -36,9 +36,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from climb_env.geometry.wall import Wall, _resample_polyline
+from climb_env.geometry.wall import Wall, resample_polyline_kernel
 from climb_env.geometry.generator_kernels import (
-    _arc_length, _corner_ramp, _interp, _linspace, _midpoint_levels, _offset_along_normals, _unit_tangents,
+    arc_length, corner_ramp, interp, linspace, midpoint_levels, offset_along_normals, unit_tangents,
 )
 
 #: The size-range fields and the bounds each end of the range must respect.
@@ -251,8 +251,8 @@ def _midpoint_displacement(rng: np.random.Generator, n: int, hurst: float) -> np
     size = 2**levels
     # One draw of every normal, in the order the levels use them (the two ends, then 1, 2, 4, ...
     # midpoints): the same stream as one draw per level, for a fraction of the calls.
-    r = _midpoint_levels(rng.normal(size=size + 1), 0.5**hurst)
-    r = _interp(_linspace(float(size), n + 1), np.arange(size + 1.0), r)
+    r = midpoint_levels(rng.normal(size=size + 1), 0.5**hurst)
+    r = interp(linspace(float(size), n + 1), np.arange(size + 1.0), r)
     r -= r.mean()
     peak = np.abs(r).max()
     return r / peak if peak > 0 else r
@@ -260,15 +260,15 @@ def _midpoint_displacement(rng: np.random.Generator, n: int, hurst: float) -> np
 
 def _roughen(rng: np.random.Generator, pts: np.ndarray, amplitude: float, p: WallParams) -> np.ndarray:
     """Steps 2 and 3 of the module docstring: resample, displace along smoothed normals, resample."""
-    dense = _resample_polyline(pts, p.e)
+    dense = resample_polyline_kernel(pts, p.e)
     if amplitude == 0:
         return dense
-    s = _arc_length(dense)
-    tangent = gaussian_filter1d(_unit_tangents(dense), sigma=_NORMAL_SMOOTHING / p.e, axis=0, mode="nearest")
+    s = arc_length(dense)
+    tangent = gaussian_filter1d(unit_tangents(dense), sigma=_NORMAL_SMOOTHING / p.e, axis=0, mode="nearest")
     grid = int(np.ceil(s[-1] / p.e))
     profile = _midpoint_displacement(rng, grid, p.roughness_hurst)
-    r = amplitude * _interp(s, _linspace(s[-1], grid + 1), profile) * _edge_envelope(pts, s)
-    return _resample_polyline(_offset_along_normals(dense, tangent, r), p.e)
+    r = amplitude * interp(s, linspace(s[-1], grid + 1), profile) * _edge_envelope(pts, s)
+    return resample_polyline_kernel(offset_along_normals(dense, tangent, r), p.e)
 
 
 def _edge_envelope(skeleton: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -278,7 +278,7 @@ def _edge_envelope(skeleton: np.ndarray, s: np.ndarray) -> np.ndarray:
     corner_s = np.cumsum(np.hypot(v[:, 0], v[:, 1]))[:-1][np.abs(turn) > np.radians(_SHARP_TURN_DEG)]
     if corner_s.size == 0:
         return np.ones_like(s)
-    return _corner_ramp(s, corner_s, _EDGE_RAMP)
+    return corner_ramp(s, corner_s, _EDGE_RAMP)
 
 
 def generate_wall(seed: int, params: WallParams | None = None, **overrides: object) -> Wall:

@@ -11,7 +11,7 @@ import numpy as np
 
 
 @nb.njit(cache=True)
-def _midpoint_levels(z: np.ndarray, factor: float) -> np.ndarray:
+def midpoint_levels(z: np.ndarray, factor: float) -> np.ndarray:
     """Midpoint displacement on 2^L + 1 points from the 2^L + 1 normals `z`, scale x `factor` per level.
 
     The ends are z[0], z[1]; level by level (step 2^L, ..., 2), the midpoint
@@ -34,7 +34,7 @@ def _midpoint_levels(z: np.ndarray, factor: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _linspace(stop: float, num: int) -> np.ndarray:
+def linspace(stop: float, num: int) -> np.ndarray:
     """`np.linspace(0.0, stop, num)` for num >= 2 and step = stop / (num - 1) > 0.
 
     As numpy computes it: j * step + 0.0, and the last point exactly `stop`.
@@ -48,7 +48,7 @@ def _linspace(stop: float, num: int) -> np.ndarray:
 
 
 @nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
-def _interp(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+def interp(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
     """`np.interp(x, xp, fp)` for strictly increasing xp, in numpy's arithmetic.
 
     A nan stays nan; the ends clamp to fp[0] and fp[-1]; a sample on a node takes
@@ -84,7 +84,7 @@ def _interp(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _arc_length(pts: np.ndarray) -> np.ndarray:
+def arc_length(pts: np.ndarray) -> np.ndarray:
     """Arc length at each vertex: 0, then the running (sequential) sum of the segment lengths."""
     s = np.empty(pts.shape[0])
     s[0] = 0.0
@@ -94,7 +94,7 @@ def _arc_length(pts: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
-def _unit_tangents(pts: np.ndarray) -> np.ndarray:
+def unit_tangents(pts: np.ndarray) -> np.ndarray:
     """Unit tangents of m >= 2 points: `np.gradient` along the polyline (central differences,
     one-sided at the ends), each divided by its length."""
     m = pts.shape[0]
@@ -112,7 +112,7 @@ def _unit_tangents(pts: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
-def _offset_along_normals(pts: np.ndarray, tangent: np.ndarray, r: np.ndarray) -> np.ndarray:
+def offset_along_normals(pts: np.ndarray, tangent: np.ndarray, r: np.ndarray) -> np.ndarray:
     """pts[i] + r[i] * n[i], n the unit ccw normal (into the air) of the tangent."""
     out = np.empty_like(pts)
     for i in range(pts.shape[0]):
@@ -124,7 +124,7 @@ def _offset_along_normals(pts: np.ndarray, tangent: np.ndarray, r: np.ndarray) -
 
 
 @nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
-def _corner_ramp(s: np.ndarray, corner_s: np.ndarray, ramp: float) -> np.ndarray:
+def corner_ramp(s: np.ndarray, corner_s: np.ndarray, ramp: float) -> np.ndarray:
     """clip(distance from each s to the nearest of the sorted `corner_s` / ramp, 0, 1)."""
     last = corner_s.size - 1
     k = np.searchsorted(corner_s, s)  # the corners either side of s are k - 1 and k

@@ -1,5 +1,6 @@
-"""Batched wall queries on the segment grid (`segment_grid.py`; SPEC §1-3 geometry): the
-nearest segment, segments within a radius, ray casts, sight lines, signed distance.
+"""Batched wall queries on the walls of a `WallBank` (SPEC §1-3 geometry): ray casts, sight
+lines, signed distance (the single-wall grid searches, nearest segment and segments within a
+radius, are `segment_grid`'s).
 
 `WallBank` (wall_bank.py) holds the walls of B environments (one grid per
 stored wall); `ray_cast`, `segment_blocked` and `signed_distance` answer Q
@@ -10,13 +11,11 @@ Side convention (SPEC §1): air to the left of increasing index.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numba as nb
 import numpy as np
 
-if TYPE_CHECKING:
-    from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.segment_grid import point_segment
+from climb_env.geometry.wall_bank import WallBank
 
 #: Below this many queries the kernels run serially: waking numba's thread pool costs more
 #: than it saves (and on a loaded machine, milliseconds per call).
@@ -24,98 +23,6 @@ PARALLEL_MIN_QUERIES = 512
 
 
 # ------------------------------------------------------------------ kernels
-@nb.njit(cache=True, inline="always")
-def point_segment(px, py, ax, ay, bx, by):
-    """(squared distance, t) from p to segment [a, b]."""
-    vx = bx - ax
-    vy = by - ay
-    vv = vx * vx + vy * vy
-    t = ((px - ax) * vx + (py - ay) * vy) / vv
-    t = min(max(t, 0.0), 1.0)
-    dx = px - (ax + t * vx)
-    dy = py - (ay + t * vy)
-    return dx * dx + dy * dy, t
-
-
-@nb.njit(cache=True)
-def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0, ib=0, skip=None, kb=0):
-    """Nearest segment to p by growing rings of cells: (segment, t, squared distance).
-
-    `pb`, `sb`, `ib` offset a slot's rows in a `WallBank`'s flat arrays; with
-    its chessboard distance field `skip` (offset `kb`) the rings known to be
-    empty are not scanned.
-    """
-    ci = min(max(int((px - origin[0]) / cell), 0), nx - 1)
-    cj = min(max(int((py - origin[1]) / cell), 0), ny - 1)
-    best = np.inf
-    best_j = -1
-    best_t = 0.0
-    r = 0
-    if skip is not None:
-        r = max(skip[kb + ci * ny + cj], 0)
-    while True:
-        i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
-        for ix in range(max(i0, 0), min(i1, nx - 1) + 1):
-            edge_x = ix == i0 or ix == i1
-            for iy in range(max(j0, 0), min(j1, ny - 1) + 1):
-                if not edge_x and iy != j0 and iy != j1:
-                    continue  # inner cells were scanned by earlier rings
-                c = sb + ix * ny + iy
-                for k in range(start[c], start[c + 1]):
-                    j = items[ib + k]
-                    d2, t = point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
-                    if d2 < best or (d2 == best and j < best_j):
-                        best, best_j, best_t = d2, j, t
-        # Unscanned segments lie in unscanned cells: at least `gap` away from p.
-        gap = np.inf
-        if i0 > 0:
-            gap = min(gap, px - (origin[0] + i0 * cell))
-        if i1 < nx - 1:
-            gap = min(gap, origin[0] + (i1 + 1) * cell - px)
-        if j0 > 0:
-            gap = min(gap, py - (origin[1] + j0 * cell))
-        if j1 < ny - 1:
-            gap = min(gap, origin[1] + (j1 + 1) * cell - py)
-        if gap == np.inf or (best_j >= 0 and gap > 0 and gap * gap >= best):
-            return best_j, best_t, best
-        r += 1
-
-
-@nb.njit(cache=True)
-def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, out, lo=0, hi=-1):
-    """Ids of segments within `radius` of c into `out` (unsorted, unique); returns the count.
-
-    Ids in [lo, hi] are left out (the caller has them already).
-
-    `stamp` (one int per segment, zero on entry) marks ids already taken and is
-    reset before returning, so the call allocates nothing.
-    """
-    r2 = radius * radius
-    i0 = min(max(int((cx - radius - origin[0]) / cell), 0), nx - 1)
-    i1 = min(max(int((cx + radius - origin[0]) / cell), 0), nx - 1)
-    j0 = min(max(int((cy - radius - origin[1]) / cell), 0), ny - 1)
-    j1 = min(max(int((cy + radius - origin[1]) / cell), 0), ny - 1)
-    n = 0
-    for ix in range(i0, i1 + 1):
-        for iy in range(j0, j1 + 1):
-            c = ix * ny + iy
-            for k in range(start[c], start[c + 1]):
-                j = items[k]
-                if stamp[j] or lo <= j <= hi:
-                    continue
-                stamp[j] = 1
-                d2, _ = point_segment(cx, cy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
-                if d2 <= r2:
-                    out[n] = j
-                    n += 1
-    for ix in range(i0, i1 + 1):
-        for iy in range(j0, j1 + 1):
-            c = ix * ny + iy
-            for k in range(start[c], start[c + 1]):
-                stamp[items[k]] = 0
-    return n
-
-
 @nb.njit(cache=True, inline="always")
 def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by, t_lo, t_hi):
     """Ray parameter t in [t_lo, t_hi) where o + t d meets segment [a, b], inf if none.

@@ -14,16 +14,16 @@ from climb_env.geometry.shs import (
     SHS,
     CROSS_EPS,
     VERTEX_SNAP,
-    _A0,
-    _AE,
-    _ALPHA,
-    _C,
-    _OUT_LEN,
-    _VL,
-    _VR,
-    _check_inputs,
-    _off_wall,
-    _shs_from,
+    OUT_A0,
+    OUT_AE,
+    OUT_ALPHA,
+    OUT_C,
+    OUT_LEN,
+    OUT_VL,
+    OUT_VR,
+    check_inputs,
+    off_wall,
+    shs_from_output,
 )
 from climb_env.geometry.wall import ON_WALL_TOLERANCE, Wall
 
@@ -32,7 +32,7 @@ def _snap(w: Wall, c: np.ndarray) -> tuple[np.ndarray, int, int]:
     """(snapped c, segment i, vertex index or -1), as the kernel does."""
     loc = w.locate(c)
     if loc.distance > ON_WALL_TOLERANCE:
-        raise _off_wall(c, loc.distance)
+        raise off_wall(c, loc.distance)
     i = loc.segment
     p = w.points[i] + loc.t * w.segment_vectors[i]
     for k in (i, i + 1):
@@ -84,7 +84,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def shs_reference(
+def compute_shs(
     wall: Wall | np.ndarray, climber: np.ndarray, radius: float, tangent_fraction: float = 0.0
 ) -> SHS:
     """SPEC §3 (eqs. 1-4) literally, in numpy: the reference `compute_shs` is tested against.
@@ -94,7 +94,7 @@ def shs_reference(
     reaches the disk. At a vertex, u_t is the incoming direction rotated
     towards the outgoing one by `tangent_fraction` of the corner's turn.
     """
-    w, c0, r = _check_inputs(wall, climber, radius)
+    w, c0, r = check_inputs(wall, climber, radius)
     c, i, vertex = _snap(w, c0)
     pts = w.points
     m = len(pts)
@@ -129,10 +129,10 @@ def shs_reference(
         k = int(np.argmax(np.where(vis, cand_beta, -np.inf)))
         best.append((float(cand_beta[k]), cand[k]))
     (beta_r, v_r), (beta_l, v_l) = best
-    out = np.empty(_OUT_LEN)
-    out[_ALPHA] = np.pi - beta_r - beta_l
-    out[_C] = c
-    out[_A0] = c + r * (v_r - c) / np.hypot(*(v_r - c))
-    out[_AE] = c + r * (v_l - c) / np.hypot(*(v_l - c))
-    out[_VR], out[_VL] = v_r, v_l
-    return _shs_from(out, r)
+    out = np.empty(OUT_LEN)
+    out[OUT_ALPHA] = np.pi - beta_r - beta_l
+    out[OUT_C] = c
+    out[OUT_A0] = c + r * (v_r - c) / np.hypot(*(v_r - c))
+    out[OUT_AE] = c + r * (v_l - c) / np.hypot(*(v_l - c))
+    out[OUT_VR], out[OUT_VL] = v_r, v_l
+    return shs_from_output(out, r)

@@ -4,7 +4,7 @@ Two implementations of the same sweep:
 
 - `compute_shs`, the fast one (a numba kernel, O(vertices within the radius)),
   called every control step;
-- `shs_reference` (in `climb_env/shs_reference.py`), a readable pure-numpy
+- `reference.compute_shs` (in `climb_env/geometry/reference.py`), a readable pure-numpy
   transcription of SPEC §3 that unwraps the sight angle along the WHOLE wall
   and tests every candidate's visibility by brute force, O(m + n^2); the tests
   compare the two.
@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from climb_env.geometry.queries import nearest_segment, segments_within
+from climb_env.geometry.segment_grid import nearest_segment, segments_within
 from climb_env.geometry.wall import ON_WALL_TOLERANCE, Wall, as_wall
 
 #: A climber closer than this (m) to a vertex is taken to stand on it.
@@ -62,12 +62,12 @@ class SHS:
 
 
 # Layout of the kernel's output vector.
-_STATUS, _ALPHA, _C, _A0, _AE, _VR, _VL = 0, 1, slice(2, 4), slice(4, 6), slice(6, 8), slice(8, 10), slice(10, 12)
-_OUT_LEN = 12
-_OK, _OFF_WALL = 0.0, 1.0
+OUT_STATUS, OUT_ALPHA, OUT_C, OUT_A0, OUT_AE, OUT_VR, OUT_VL = 0, 1, slice(2, 4), slice(4, 6), slice(6, 8), slice(8, 10), slice(10, 12)
+OUT_LEN = 12
+STATUS_OK, STATUS_OFF_WALL = 0.0, 1.0
 
 
-def _check_inputs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -> tuple[Wall, np.ndarray, float]:
+def check_inputs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -> tuple[Wall, np.ndarray, float]:
     try:
         w = as_wall(wall)
     except ValueError as exc:
@@ -84,18 +84,18 @@ def _check_inputs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -
     return w, c, r
 
 
-def _off_wall(c: np.ndarray, distance: float) -> ValueError:
+def off_wall(c: np.ndarray, distance: float) -> ValueError:
     return ValueError(
         f"climber {c.tolist()} is {distance:.3g} m from the wall (more than {ON_WALL_TOLERANCE:g} m): not on it"
     )
 
 
-def _shs_from(out: np.ndarray, radius: float) -> SHS:
-    alpha = float(out[_ALPHA])
+def shs_from_output(out: np.ndarray, radius: float) -> SHS:
+    alpha = float(out[OUT_ALPHA])
     empty = not alpha > 0
     return SHS(
-        climber=out[_C].copy(), radius=radius, alpha=0.0 if empty else alpha,
-        a0=out[_A0].copy(), a_end=out[_AE].copy(), v_r=out[_VR].copy(), v_l=out[_VL].copy(), empty=empty,
+        climber=out[OUT_C].copy(), radius=radius, alpha=0.0 if empty else alpha,
+        a0=out[OUT_A0].copy(), a_end=out[OUT_AE].copy(), v_r=out[OUT_VR].copy(), v_l=out[OUT_VL].copy(), empty=empty,
     )
 
 
@@ -286,13 +286,13 @@ def _best_visible(pts, near, n_near, lo, hi, cx, cy, xs, ys, bs, n):
 
 
 @nb.njit(cache=True)
-def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, buf, cx, cy, radius, out):
-    """The sweep of SPEC §3 (eqs. 2-4) around c; fills `out` (layout _STATUS.._VL)."""
+def shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, buf, cx, cy, radius, out):
+    """The sweep of SPEC §3 (eqs. 2-4) around c; fills `out` (layout OUT_STATUS..OUT_VL)."""
     nseg = pts.shape[0] - 1
     i, t, d2 = nearest_segment(pts, origin, cell, nx, ny, start, items, cx, cy)
     if d2 > 1e-12:  # ON_WALL_TOLERANCE squared
-        out[_STATUS] = _OFF_WALL
-        out[_ALPHA] = np.sqrt(d2)
+        out[OUT_STATUS] = STATUS_OFF_WALL
+        out[OUT_ALPHA] = np.sqrt(d2)
         return
     vx, vy = pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1]
     cx, cy = pts[i, 0] + t * vx, pts[i, 1] + t * vy
@@ -352,8 +352,8 @@ def _shs_kernel(pts, origin, cell, nx, ny, start, items, stamp, near, buf, cx, c
         alpha = np.pi - beta_l - beta_r
     vlx, vly = (xl[kl], yl[kl]) if kl >= 0 else (cx + radius * ux, cy + radius * uy)
     vrx, vry = (xr[kr], yr[kr]) if kr >= 0 else (cx - radius * ux, cy - radius * uy)
-    out[_STATUS] = _OK
-    out[_ALPHA] = alpha
+    out[OUT_STATUS] = STATUS_OK
+    out[OUT_ALPHA] = alpha
     out[2], out[3] = cx, cy
     s = radius / np.hypot(vrx - cx, vry - cy)
     out[4], out[5] = cx + s * (vrx - cx), cy + s * (vry - cy)
@@ -374,11 +374,11 @@ def compute_shs(wall: Wall | np.ndarray, climber: np.ndarray, radius: float) -> 
         ValueError: naming `wall`, `climber` (not finite, or farther than 1e-6 m
             from the wall) or `radius` (not finite or <= 0).
     """
-    w, c, r = _check_inputs(wall, climber, radius)
+    w, c, r = check_inputs(wall, climber, radius)
     g = w.grid
-    out = np.empty(_OUT_LEN)
-    _shs_kernel(w.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items, w._stamp, w._near_buf,
+    out = np.empty(OUT_LEN)
+    shs_kernel(w.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items, w._stamp, w._near_buf,
                 w._sweep_buf, c[0], c[1], r, out)
-    if out[_STATUS] == _OFF_WALL:
-        raise _off_wall(c, float(out[_ALPHA]))
-    return _shs_from(out, r)
+    if out[OUT_STATUS] == STATUS_OFF_WALL:
+        raise off_wall(c, float(out[OUT_ALPHA]))
+    return shs_from_output(out, r)

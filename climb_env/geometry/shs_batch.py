@@ -8,19 +8,18 @@ batched core needs at every step when the SHS is part of the observation
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 
-from climb_env.geometry.shs import _A0, _AE, _ALPHA, _C, _OFF_WALL, _OUT_LEN, _STATUS, _VL, _VR, _shs_kernel
 from climb_env.geometry.queries import check_queries, check_range
-
-if TYPE_CHECKING:
-    from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.shs import (
+    OUT_A0, OUT_AE, OUT_ALPHA, OUT_C, OUT_LEN, OUT_STATUS, OUT_VL, OUT_VR, STATUS_OFF_WALL, shs_kernel,
+)
+from climb_env.geometry.wall_bank import WallBank
 
 #: Below this many sweeps one thread does them all (a sweep costs about as much as 16 ray
-#: casts, so this matches spatial.PARALLEL_MIN_QUERIES).
+#: casts, so this matches queries.PARALLEL_MIN_QUERIES).
 PARALLEL_MIN_SWEEPS = 32
 
 
@@ -49,7 +48,7 @@ def _batch_kernel(points, n_points, origin, cells, shape, start, items, skip, np
         buf = np.empty((6, 2 * np_ + 4))
         for q in range(chunk * Q // n_chunks, (chunk + 1) * Q // n_chunks):
             r = slot_row[slots[q]]
-            _shs_kernel(points[r * np_: r * np_ + n_points[r]], origin[r], cells[r], shape[r, 0], shape[r, 1],
+            shs_kernel(points[r * np_: r * np_ + n_points[r]], origin[r], cells[r], shape[r, 0], shape[r, 1],
                         start[r * nc_: (r + 1) * nc_], items[r * ni_: (r + 1) * ni_], stamp, near, buf,
                         climbers[q, 0], climbers[q, 1], radius, out[q])
 
@@ -64,15 +63,15 @@ def safe_hovering_spaces(bank: WallBank, slots: np.ndarray, climbers: np.ndarray
     """
     s, (c,) = check_queries(bank, slots, climbers=climbers)
     r = check_range(radius)
-    out = np.empty((s.size, _OUT_LEN))
+    out = np.empty((s.size, OUT_LEN))
     n_chunks = min(s.size, 4 * nb.get_num_threads()) if s.size >= PARALLEL_MIN_SWEEPS else 1
     _batch_kernel(*bank.arrays(), s, c, r, n_chunks, out)
-    off = np.flatnonzero(out[:, _STATUS] == _OFF_WALL)
+    off = np.flatnonzero(out[:, OUT_STATUS] == STATUS_OFF_WALL)
     if off.size:
         q = int(off[0])
-        raise ValueError(f"climbers[{q}] = {c[q].tolist()} is {out[q, _ALPHA]:.3g} m from the wall of slot {s[q]}: "
+        raise ValueError(f"climbers[{q}] = {c[q].tolist()} is {out[q, OUT_ALPHA]:.3g} m from the wall of slot {s[q]}: "
                          f"not on it")
-    alpha = out[:, _ALPHA]
+    alpha = out[:, OUT_ALPHA]
     empty = ~(alpha > 0)
-    return SHSBatch(climber=out[:, _C], radius=r, alpha=np.where(empty, 0.0, alpha), a0=out[:, _A0],
-                    a_end=out[:, _AE], v_r=out[:, _VR], v_l=out[:, _VL], empty=empty)
+    return SHSBatch(climber=out[:, OUT_C], radius=r, alpha=np.where(empty, 0.0, alpha), a0=out[:, OUT_A0],
+                    a_end=out[:, OUT_AE], v_r=out[:, OUT_VR], v_l=out[:, OUT_VL], empty=empty)

@@ -22,8 +22,7 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-from climb_env.geometry.segment_grid import DEFAULT_CELL, build_grid, grid_has_crossing
-from climb_env.geometry.queries import nearest_segment, segments_within
+from climb_env.geometry.segment_grid import DEFAULT_CELL, build_grid, grid_has_crossing, nearest_segment, segments_within
 
 #: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
 ON_WALL_TOLERANCE = 1e-6
@@ -393,11 +392,11 @@ def resample_polyline(points: np.ndarray, e: float) -> np.ndarray:
         raise ValueError("points must be finite")
     if isinstance(e, bool) or not (isinstance(e, (int, float)) and np.isfinite(e) and e > 0):
         raise ValueError(f"e must be a finite number > 0, got {e!r}")
-    return _resample_polyline(pts, float(e))
+    return resample_polyline_kernel(pts, float(e))
 
 
 @nb.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in numpy
-def _resample_polyline(pts: np.ndarray, e: float) -> np.ndarray:
+def resample_polyline_kernel(pts: np.ndarray, e: float) -> np.ndarray:
     """`resample_polyline`'s kernel, unchecked: `pts` (m, 2) finite float64, m >= 1, and e > 0.
 
     Segment i -> i+1 of length L is cut into k = ceil(L / (e (1 - 1e-9)))

@@ -11,15 +11,11 @@ private copies (~64 MB) did not, and the queries spent a third of their time wai
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import TYPE_CHECKING
-
 import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
 from climb_env.geometry.segment_grid import DEFAULT_CELL, SegmentGrid, build_grid, grid_shape_for
-
-if TYPE_CHECKING:
-    from climb_env.geometry.wall import Wall
+from climb_env.geometry.wall import Wall, as_wall
 
 #: Walls whose grids a WallBank keeps (by identity) for repeated set_wall calls.
 GRID_CACHE_SIZE = 256
@@ -76,7 +72,6 @@ class WallBank:
         A `Wall` (immutable) already stored is shared, not copied; one seen recently is not
         re-binned: its grid and skip field come from a small cache.
         """
-        from climb_env.geometry.wall import Wall, as_wall
 
         if not 0 <= int(slot) < self.n_slots:
             raise ValueError(f"slot must be in [0, {self.n_slots}), got {slot}")
