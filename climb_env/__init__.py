@@ -1,8 +1,8 @@
 """climb-formation: a PettingZoo environment of camera quadrotors filming a climber.
 
     import climb_env
-    env = climb_env.parallel_env("configs/paper.yaml")        # PettingZoo ParallelEnv
-    venv = climb_env.make_vec_env(64, "configs/paper.yaml")    # SB3 VecEnv, 64 * n slots
+    env = climb_env.parallel_env("paper")        # PettingZoo ParallelEnv; a packaged scenario or a YAML path
+    venv = climb_env.make_vec_env(64, "rugged")   # SB3 VecEnv, 64 * n slots
 """
 
 from __future__ import annotations

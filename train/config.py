@@ -63,7 +63,7 @@ class SacSettings:
 class TrainConfig:
     """One training run (PPO by default, SAC as an option), one policy shared by all UAVs."""
 
-    env_config: str = "configs/paper.yaml"  #: the scenario YAML (relative to the working directory)
+    env_config: str = "paper"  #: a packaged scenario's name, or a scenario YAML (relative to the working directory)
     env_overrides: dict = field(default_factory=dict)  #: dotted or nested env keys, e.g. {"reward.separation": 4}
     algorithm: Literal["ppo", "sac"] = "ppo"
     n_envs: int = 128  #: environments; the VecEnv has n_envs * n_agents slots

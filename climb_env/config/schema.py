@@ -14,6 +14,7 @@ from typing import Any, Literal, Mapping
 
 from climb_env.geometry.climber import ClimberParams
 from climb_env.config.loading import ConfigError, load_dataclass, merge_overrides, read_yaml
+from climb_env.config.packaged import scenario_file
 from climb_env.flight.cascade import CascadeGains
 from climb_env.flight.dynamics import substeps_per_control
 from climb_env.geometry.generator import WallParams
@@ -151,7 +152,7 @@ class EnvConfig:
     wall_pool_size: int = 0  #: > 0: draw walls from this many seeds only (cached: fast resets)
     wall_seed_offset: int = 0  #: added to every wall seed: training and held-out walls differ by it
     random_start: bool = True  #: draw the climber's start along the wall; False: climber.start_s
-    quadrotor: str = "hummingbird"  #: a preset in configs/quadrotors/ or a YAML path
+    quadrotor: str = "hummingbird"  #: a packaged preset (climb_env/config/quadrotors/) or a YAML path
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     wall: WallParams = field(default_factory=WallParams)
     climber: ClimberParams = field(default_factory=ClimberParams)
@@ -200,7 +201,8 @@ class EnvConfig:
 def load_config(
     config: str | Path | Mapping[str, Any] | EnvConfig | None = None, **overrides: Any
 ) -> EnvConfig:
-    """An `EnvConfig` from a YAML path, a mapping, or an `EnvConfig`, with overrides.
+    """An `EnvConfig` from a packaged scenario's name (`"paper"`, `"rugged"`), a YAML path, a
+    mapping, or an `EnvConfig`, with overrides.
 
     Overrides are keyword arguments, top-level (`n_agents=3`), dotted through
     `__` (`geometry__dc=4.0`) or as section mappings (`geometry={"dc": 4.0}`).
@@ -211,7 +213,7 @@ def load_config(
 
         data, source, base = to_plain_dict(config), "<EnvConfig>", Path.cwd()
     elif isinstance(config, (str, Path)):
-        path = Path(config)
+        path = scenario_file(config)
         data, source, base = read_yaml(path), str(path), path.resolve().parent
     elif config is None:
         data, source, base = {}, "<defaults>", Path.cwd()

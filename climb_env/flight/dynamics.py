@@ -35,6 +35,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from climb_env.config.packaged import packaged_file, packaged_names
+
 POS = slice(0, 3)
 VEL = slice(3, 6)
 EULER = slice(6, 9)
@@ -56,14 +58,13 @@ COS_THETA_FLOOR = 1e-6
 #: semantics kept (a NaN must never be optimised away).
 KERNEL_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "config" / "quadrotors"
 DEFAULT_PRESET = "hummingbird"
 
 
 @dataclass(frozen=True)
 class QuadrotorParams:
     """Physical parameters of one quadrotor (eqs. 18-20). Defaults: AscTec
-    Hummingbird as modelled in ETH's RotorS (``configs/quadrotors/hummingbird.yaml``).
+    Hummingbird as modelled in ETH's RotorS (preset ``hummingbird``).
 
     Raises ValueError naming the field if a value is non-finite or out of range.
     """
@@ -129,15 +130,15 @@ class QuadrotorParams:
 
 
 def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> QuadrotorParams:
-    """Load a preset ``configs/quadrotors/<name>.yaml`` or a YAML file path.
+    """Load a packaged preset (``climb_env/config/quadrotors/<name>.yaml``) or a YAML file path.
 
     The YAML holds the fields of ``QuadrotorParams`` (unknown keys are an error).
     """
-    path = Path(name_or_path)
+    path: Path | None = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
-        path = CONFIG_DIR / f"{name_or_path}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+        path = packaged_file("quadrotors", str(name_or_path))
+    if path is None or not path.is_file():
+        known = packaged_names("quadrotors")
         raise ValueError(f"name_or_path: no quadrotor preset {str(name_or_path)!r} (known: {known})")
     data = yaml.safe_load(path.read_text()) or {}
     allowed = {f.name for f in fields(QuadrotorParams)}

@@ -1,5 +1,5 @@
 # PPO, one policy shared by the 5 UAVs of the paper's scenario (waypoint actions).
-env_config: configs/paper.yaml
+env_config: paper          # a packaged scenario (climb_env/config/scenarios/paper.yaml)
 env_overrides:
   wall_pool_size: 256        # training walls: seeds 0..255
   wall_seed_offset: 0

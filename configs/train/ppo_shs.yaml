@@ -1,7 +1,7 @@
 # PPO with the SHS as privileged observation (observation.include_shs): the
 # policy sees the free sector the baseline plans in, on top of the range rays.
 # Reward weights are those the shipped ppo_waypoint run ended with.
-env_config: configs/paper.yaml
+env_config: paper          # a packaged scenario (climb_env/config/scenarios/paper.yaml)
 env_overrides:
   wall_pool_size: 256        # training walls: seeds 0..255
   wall_seed_offset: 0
