@@ -20,7 +20,7 @@ numba.set_num_threads(1)  # one small env: threads only contend
 
 
 def paper_env(**overrides):
-    return climb_env.parallel_env("configs/paper.yaml", **overrides)
+    return climb_env.parallel_env("paper", **overrides)
 
 
 def test_params_are_checked():

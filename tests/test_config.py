@@ -9,28 +9,24 @@ import pytest
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.config.loading import ConfigError, merge_overrides, parse_set_option
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-
-
-@pytest.mark.parametrize("name", ["paper.yaml", "rugged.yaml"])
-def test_shipped_scenarios_load(name: str) -> None:
-    cfg = load_config(CONFIGS / name)
+def test_shipped_scenarios_load(scenario: str) -> None:
+    cfg = load_config(scenario)
     assert isinstance(cfg, EnvConfig)
     assert cfg.substeps * cfg.physics_dt == pytest.approx(cfg.control_dt)
 
 
 def test_paper_scenario_is_the_papers() -> None:
-    cfg = load_config(CONFIGS / "paper.yaml")
+    cfg = load_config("paper")
     assert cfg.n_agents == 5
     assert cfg.geometry.climber_height == 20.0
     assert cfg.climber.profile == "constant"
 
 
 def test_overrides_reach_nested_sections() -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", n_agents=3, geometry__dc=4.0, camera={"fov_deg": 60})
+    cfg = load_config("paper", n_agents=3, geometry__dc=4.0, camera={"fov_deg": 60})
     assert (cfg.n_agents, cfg.geometry.dc, cfg.camera.fov_deg) == (3, 4.0, 60.0)
     # the other keys of a section keep their file values
-    assert cfg.geometry.da == load_config(CONFIGS / "paper.yaml").geometry.da
+    assert cfg.geometry.da == load_config("paper").geometry.da
 
 
 def test_unknown_key_names_key_and_file(tmp_path: Path) -> None:

@@ -196,6 +196,7 @@ def test_saturation_never_produces_nan(level: int, a: float, b: float, c: float)
     assert np.all((s[:, ROTORS] >= 0) & (s[:, ROTORS] <= P.w_max + 1e-9))
 
 
+@pytest.mark.reference
 @pytest.mark.parametrize("lag", [0.0, 0.0125])
 @pytest.mark.parametrize("model", COUPLING_MODELS)
 @pytest.mark.parametrize("level", [LEVEL_POSITION, LEVEL_VELOCITY, LEVEL_ATTITUDE, LEVEL_ROTOR])
@@ -220,6 +221,7 @@ def test_kernel_equals_numpy_reference(level: int, model: str, lag: float) -> No
     np.testing.assert_allclose(integ, integ2, rtol=0, atol=1e-9)
 
 
+@pytest.mark.reference
 def test_parallel_path_equals_serial() -> None:
     K = PARALLEL_MIN_DRONES + 37
     rng = np.random.default_rng(9)

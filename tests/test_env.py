@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,37 +18,29 @@ from climb_env.sim.task import observation_slices
 from climb_env.sim.task import REWARD_TERMS, StepQuantities, reward_terms
 from climb_env.geometry.wall import Wall
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-#: Short episodes keep the API tests fast; small sensor counts keep the brute-force checks cheap.
-FAST = {"episode_seconds": 2.0, "wall_pool_size": 4}
 
-
-def make(**overrides):
-    return climb_env.parallel_env(CONFIGS / "paper.yaml", **{**FAST, **overrides})
-
-
-def test_metadata() -> None:
-    md = make().metadata
+def test_metadata(short_env) -> None:
+    md = short_env().metadata
     assert re.fullmatch(r"[a-z_]+_v\d+", md["name"])
     assert set(md["render_modes"]) == {"human", "rgb_array"}
     assert md["render_fps"] > 0
     assert md["is_parallelizable"] is True
 
 
-def test_parallel_api() -> None:
-    parallel_api_test(make(action_type="velocity"), num_cycles=60)
+def test_parallel_api(short_env) -> None:
+    parallel_api_test(short_env(action_type="velocity"), num_cycles=60)
 
 
-def test_parallel_seed() -> None:
-    parallel_seed_test(lambda: make(action_type="velocity"), num_cycles=20)
+def test_parallel_seed(short_env) -> None:
+    parallel_seed_test(lambda: short_env(action_type="velocity"), num_cycles=20)
 
 
-def test_render_through_aec_conversion() -> None:
-    render_test(lambda render_mode=None: parallel_to_aec(make(render_mode=render_mode)))
+def test_render_through_aec_conversion(short_env) -> None:
+    render_test(lambda render_mode=None: parallel_to_aec(short_env(render_mode=render_mode)))
 
 
-def test_rgb_array_frame() -> None:
-    env = make(render_mode="rgb_array")
+def test_rgb_array_frame(short_env) -> None:
+    env = short_env(render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
@@ -66,7 +57,7 @@ def _docstring_rows() -> list[tuple[str, str]]:
 
 
 def test_docstring_table_matches_slices() -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", observation__include_shs=True, n_agents=4)
+    cfg = load_config("paper", observation__include_shs=True, n_agents=4)
     slices = observation_slices(cfg)
     rows = _docstring_rows()
     assert len(rows) == len(slices)
@@ -93,8 +84,8 @@ def _brute_ray_cast(points: np.ndarray, origins: np.ndarray, dirs: np.ndarray, r
     return out
 
 
-def test_observation_slices_hold_what_the_table_says() -> None:
-    env = make(action_type="velocity", sensors={"uav_rays": 8, "climber_rays": 6, "ray_range": 15.0})
+def test_observation_slices_hold_what_the_table_says(short_env) -> None:
+    env = short_env(action_type="velocity", sensors={"uav_rays": 8, "climber_rays": 6, "ray_range": 15.0})
     obs, _ = env.reset(seed=3)
     rng = np.random.default_rng(0)
     for _ in range(5):
@@ -130,9 +121,9 @@ def test_observation_slices_hold_what_the_table_says() -> None:
     assert sl["shs"].stop - sl["shs"].start == 0 and rows.shape[1] == sl["shs"].stop
 
 
-def test_include_shs_appends_five_features() -> None:
-    plain = make(action_type="velocity")
-    with_shs = make(action_type="velocity", observation__include_shs=True)
+def test_include_shs_appends_five_features(short_env) -> None:
+    plain = short_env(action_type="velocity")
+    with_shs = short_env(action_type="velocity", observation__include_shs=True)
     a, _ = plain.reset(seed=5)
     b, _ = with_shs.reset(seed=5)
     assert b["uav_0"].shape[0] == a["uav_0"].shape[0] + 5
@@ -144,8 +135,8 @@ def test_include_shs_appends_five_features() -> None:
     assert 0 < b["uav_3"][-5] < 1
 
 
-def test_state_shape() -> None:
-    env = make()
+def test_state_shape(short_env) -> None:
+    env = short_env()
     env.reset(seed=0)
     assert env.state().shape == env.state_space.shape
     assert env.state().dtype == np.float32
@@ -178,14 +169,14 @@ def _quantities(**values) -> StepQuantities:
     ],
 )
 def test_reward_term_known_answers(values: dict, term: str, expected: float) -> None:
-    cfg = load_config(CONFIGS / "paper.yaml")
+    cfg = load_config("paper")
     terms = reward_terms(_quantities(**values), np.zeros((1, 1, 2)), np.zeros((1, 1, 4)), cfg)
     assert set(terms) == set(REWARD_TERMS)
     assert terms[term][0, 0] == pytest.approx(expected)
 
 
 def test_smoothness_term() -> None:
-    cfg = load_config(CONFIGS / "paper.yaml")
+    cfg = load_config("paper")
     terms = reward_terms(_quantities(), np.array([[[0.3, -0.4]]]), np.array([[[1.0, 0, 0, -1.0]]]), cfg)
     assert terms["smoothness"][0, 0] == pytest.approx(-(0.25 + 2.0))
 
@@ -209,8 +200,8 @@ def _fin_wall() -> np.ndarray:
     return np.r_[np.c_[xs, np.zeros(250)][:-1], fin, np.c_[np.linspace(5.05, 30, 250), np.zeros(250)][1:]]
 
 
-def test_measured_occlusion_separation_and_contact() -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", n_agents=3, **FAST)
+def test_measured_occlusion_separation_and_contact(short_config) -> None:
+    cfg = short_config(n_agents=3)
     core = ClimbCore(cfg)
     core.reset(np.array([0]), [0])
     # UAV 0 behind the fin (climber at x = 0, UAV at x = 10, both low); 1 and 2 in the open, 1.5 m apart.
@@ -228,8 +219,8 @@ def test_measured_occlusion_separation_and_contact() -> None:
     assert not q.contact.any()
 
 
-def test_uav_driven_into_rock_is_terminated_and_mates_truncated() -> None:
-    env = make(action_type="velocity", episode_seconds=20.0)
+def test_uav_driven_into_rock_is_terminated_and_mates_truncated(short_env) -> None:
+    env = short_env(action_type="velocity", episode_seconds=20.0)
     env.reset(seed=1)
     core = env.core
     c = core.climber_xy[0, 0]
@@ -251,9 +242,9 @@ def test_uav_driven_into_rock_is_terminated_and_mates_truncated() -> None:
 
 # -------------------------------------------------------------------- parity
 @pytest.mark.parametrize("action_type", ["waypoint", "attitude"])
-def test_parallel_env_matches_batched_core(action_type: str) -> None:
+def test_parallel_env_matches_batched_core(action_type: str, short_config) -> None:
     seeds = [11, 12, 13]
-    cfg = load_config(CONFIGS / "paper.yaml", action_type=action_type, **FAST)
+    cfg = short_config(action_type=action_type)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), seeds)
     envs = [climb_env.parallel_env(cfg) for _ in seeds]

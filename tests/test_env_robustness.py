@@ -11,22 +11,16 @@ import climb_env
 from climb_env.config.schema import load_config
 from climb_env.sim.core import ClimbCore
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 ACTION_TYPES = ["waypoint", "velocity", "attitude", "rotor"]
-FAST = {"episode_seconds": 2.0, "wall_pool_size": 4}
-
-
-def make(**overrides):
-    return climb_env.parallel_env(CONFIGS / "paper.yaml", **{**FAST, **overrides})
 
 
 @pytest.mark.parametrize("action_type", ACTION_TYPES)
-def test_out_of_range_actions_are_clipped(action_type: str) -> None:
+def test_out_of_range_actions_are_clipped(action_type: str, short_env) -> None:
     rng = np.random.default_rng(1)
     raw = rng.uniform(-4, 4, (5, 5, 4))
     runs = []
     for actions in (raw, np.clip(raw, -1, 1)):
-        env = make(action_type=action_type)
+        env = short_env(action_type=action_type)
         env.reset(seed=2)
         out = []
         for a in actions:
@@ -43,8 +37,8 @@ def test_out_of_range_actions_are_clipped(action_type: str) -> None:
 
 @pytest.mark.parametrize("action_type", ACTION_TYPES)
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_non_finite_action_names_the_agent(action_type: str, bad: float) -> None:
-    env = make(action_type=action_type)
+def test_non_finite_action_names_the_agent(action_type: str, bad: float, short_env) -> None:
+    env = short_env(action_type=action_type)
     env.reset(seed=0)
     actions = {a: np.zeros(4) for a in env.agents}
     actions["uav_3"] = np.array([0.0, bad, 0.0, 0.0])
@@ -53,8 +47,8 @@ def test_non_finite_action_names_the_agent(action_type: str, bad: float) -> None
 
 
 @pytest.mark.parametrize("shape", [(3,), (4, 1), (5,), ()])
-def test_wrong_action_shape_names_the_agent(shape: tuple) -> None:
-    env = make()
+def test_wrong_action_shape_names_the_agent(shape: tuple, short_env) -> None:
+    env = short_env()
     env.reset(seed=0)
     actions = {a: np.zeros(4) for a in env.agents}
     actions["uav_1"] = np.zeros(shape)
@@ -62,15 +56,15 @@ def test_wrong_action_shape_names_the_agent(shape: tuple) -> None:
         env.step(actions)
 
 
-def test_missing_agent_is_named() -> None:
-    env = make()
+def test_missing_agent_is_named(short_env) -> None:
+    env = short_env()
     env.reset(seed=0)
     with pytest.raises(ValueError, match="uav_4"):
         env.step({a: np.zeros(4) for a in env.agents[:4]})
 
 
-def test_step_before_reset_and_after_end() -> None:
-    env = make(episode_seconds=0.2)
+def test_step_before_reset_and_after_end(short_env) -> None:
+    env = short_env(episode_seconds=0.2)
     with pytest.raises(RuntimeError, match="reset"):
         env.step({a: np.zeros(4) for a in env.possible_agents})
     env.reset(seed=0)
@@ -83,8 +77,8 @@ def test_step_before_reset_and_after_end() -> None:
         core.step(np.zeros((1, 5, 4)))
 
 
-def test_core_checks_actions() -> None:
-    core = ClimbCore(load_config(CONFIGS / "paper.yaml", **FAST), num_envs=2)
+def test_core_checks_actions(short_config) -> None:
+    core = ClimbCore(short_config(), num_envs=2)
     core.reset(np.arange(2), [0, 1])
     with pytest.raises(ValueError, match="shape"):
         core.step(np.zeros((2, 4, 4)))
@@ -108,21 +102,21 @@ def test_core_checks_actions() -> None:
 )
 def test_bad_config_fails_at_construction(overrides: dict, key: str) -> None:
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
-        climb_env.parallel_env(CONFIGS / "paper.yaml", **overrides)
+        climb_env.parallel_env("paper", **overrides)
 
 
 def test_bad_wall_file_is_named(tmp_path: Path) -> None:
     path = tmp_path / "face.csv"
     path.write_text("x,y\n0,0\n0.05,0\nzero,1\n")
     with pytest.raises(ValueError, match=r"face\.csv:4"):
-        climb_env.parallel_env(CONFIGS / "paper.yaml", wall_file=str(path))
+        climb_env.parallel_env("paper", wall_file=str(path))
 
 
 def test_wall_file_is_used(tmp_path: Path) -> None:
     path = tmp_path / "face.csv"
     xs = np.linspace(0, 100, 201)  # 0.5 m spacing: resampled to wall.e
     path.write_text("x,y\n" + "\n".join(f"{x},{0.1 * np.sin(x)}" for x in xs))
-    env = climb_env.parallel_env(CONFIGS / "paper.yaml", wall_file=str(path), episode_seconds=1.0)
+    env = climb_env.parallel_env("paper", wall_file=str(path), episode_seconds=1.0)
     env.reset(seed=0)
     wall = env.known_map().wall
     assert wall.points[0, 0] == 0 and wall.points[-1, 0] == 100
@@ -132,7 +126,7 @@ def test_wall_file_is_used(tmp_path: Path) -> None:
 @pytest.mark.parametrize("action_type", ACTION_TYPES)
 def test_random_steps_stay_finite(action_type: str) -> None:
     """25,600 random env-steps per action type (10^5 in all), B = 64, actions beyond [-1, 1]."""
-    cfg = load_config(CONFIGS / "paper.yaml", action_type=action_type, wall_pool_size=8, episode_seconds=4.0)
+    cfg = load_config("paper", action_type=action_type, wall_pool_size=8, episode_seconds=4.0)
     B = 64
     core = ClimbCore(cfg, num_envs=B)
     core.reset(np.arange(B), list(range(B)))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -30,6 +31,7 @@ def _shift(angles: np.ndarray, steps: np.ndarray, h: float) -> np.ndarray:
     return X[simd.R_TRIG2 * L:(simd.R_TRIG2 + 6) * L].reshape(6, L)
 
 
+@pytest.mark.reference
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([1e-4, 0.05, 0.099, 0.5, 3.0]))
 def test_shifted_sines_and_cosines_equal_direct_ones(seed: int, scale: float) -> None:

@@ -179,6 +179,7 @@ SLIVER = 0.1
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 
 
+@pytest.mark.reference
 @SETTINGS
 @given(data=st.data(), w=smooth_walls(), radius=st.floats(2.0, 15.0))
 def test_fast_equals_reference_on_random_walls(data, w, radius):
@@ -228,6 +229,7 @@ def test_independent_of_the_tangent_at_a_vertex(data, w, f):
 GENERATED = [generate_wall(seed) for seed in range(3)]
 
 
+@pytest.mark.reference
 @settings(max_examples=40, deadline=None)
 @given(k=st.integers(0, len(GENERATED) - 1), u=st.floats(0.0, 1.0), radius=st.floats(3.0, 20.0))
 def test_generated_walls_fast_reference_and_rays(k, u, radius):
@@ -238,6 +240,7 @@ def test_generated_walls_fast_reference_and_rays(k, u, radius):
     check_against_rays(w, c, radius)
 
 
+@pytest.mark.reference
 def test_a_lip_sliver_of_the_reference_is_closed() -> None:
     # A case the random-wall comparison found: the reference leaves 0.0021 rad between its
     # discrete lip point and the far side, under a tenth of what one 5 cm segment subtends at

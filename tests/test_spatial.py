@@ -57,6 +57,7 @@ def queries(rng, walls, n, margin=8.0):
     return slots, rng.uniform(lo, hi)
 
 
+@pytest.mark.reference
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), max_range=st.floats(0.5, 25.0))
 def test_ray_cast_matches_brute_force(seed, max_range):
@@ -75,6 +76,7 @@ def test_ray_cast_matches_brute_force(seed, max_range):
         np.testing.assert_allclose(got[sel], np.minimum(want, max_range), atol=1e-9)
 
 
+@pytest.mark.reference
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000))
 def test_segment_blocked_matches_brute_force(seed):
@@ -100,6 +102,7 @@ def test_segment_blocked_sight_lines_to_the_wall_itself():
     np.testing.assert_array_equal(segment_blocked(bank, np.zeros(3, int), p, q), [False, False, True])
 
 
+@pytest.mark.reference
 @pytest.mark.parametrize("k", range(len(GENERATED)))
 def test_signed_distance_matches_shapely(k):
     w = GENERATED[k]
@@ -181,6 +184,7 @@ def test_bad_queries_name_the_argument(call, name):
         call(bank)
 
 
+@pytest.mark.reference
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 10_000), radius=st.floats(0.0, 20.0))
 def test_wall_segments_near_and_locate_match_brute_force(seed, radius):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,13 +9,11 @@ import pytest
 from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
-from climb_env.config.schema import load_config
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.reference import reference_air_normals, reference_commands, reference_post_step
 from climb_env.sim.task import REWARD_TERMS
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-FAST = {"physics_rate": 100.0, "wall__length": 60.0}
+pytestmark = pytest.mark.reference
 
 
 def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -54,8 +51,8 @@ def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, need
     "overrides",
     [{}, {"n_agents": 1}, {"n_agents": 3, "observation__include_shs": True}, {"sensors__uav_rays": 0}],
 )
-def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, **overrides)
+def test_fused_post_step_matches_numpy_reference(overrides: dict, coarse_config) -> None:
+    cfg = coarse_config(**overrides)
     core = ClimbCore(cfg, num_envs=4)
     core.reset(np.arange(4), [3, 4, 5, 6])
     rng = np.random.default_rng(len(overrides))
@@ -99,9 +96,9 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
     assert all(seen.values()), seen
 
 
-def test_parallel_and_serial_kernels_agree() -> None:
+def test_parallel_and_serial_kernels_agree(coarse_config) -> None:
     """B large enough for the parallel kernel: the same results as the serial one, bit for bit."""
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=4)
+    cfg = coarse_config(wall_pool_size=4)
     B = 40
     core = ClimbCore(cfg, num_envs=B)
     core.reset(np.arange(B), list(range(B)))
@@ -124,8 +121,8 @@ def test_parallel_and_serial_kernels_agree() -> None:
 
 
 @pytest.mark.parametrize("action_type", ["waypoint", "velocity", "attitude", "rotor"])
-def test_pre_step_matches_numpy_command(action_type: str) -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, action_type=action_type)
+def test_pre_step_matches_numpy_command(action_type: str, coarse_config) -> None:
+    cfg = coarse_config(action_type=action_type)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [1, 2, 3])
     rng = np.random.default_rng(2)
@@ -158,10 +155,10 @@ def test_air_normals_match_numpy_reference() -> None:
     np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
 
 
-def test_spaced_clear_points_match_a_python_loop() -> None:
+def test_spaced_clear_points_match_a_python_loop(coarse_config) -> None:
     from climb_env.geometry.queries import signed_distance
 
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    cfg = coarse_config(wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=2)
     core.reset(np.arange(2), [1, 2])
     rng = np.random.default_rng(4)
@@ -179,11 +176,11 @@ def test_spaced_clear_points_match_a_python_loop() -> None:
         np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
 
 
-def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
+def test_pruned_nearest_segment_gives_the_reference_answer(coarse_config) -> None:
     """Same (segment, t, squared distance) as spatial.nearest_segment, bit for bit, near and far."""
     from climb_env.geometry.queries import nearest_segment
 
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    cfg = coarse_config(wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [0, 1, 2])
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = core.bank._arrays()

@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import climb_env
 from climb_env.vec_env import make_vec_env
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 #: 0.4 s at 25 Hz: a 10-step episode.
 SHORT = {"episode_seconds": 0.4, "wall_pool_size": 4, "action_type": "velocity"}
 
 
 def test_slots_and_spaces() -> None:
-    venv = make_vec_env(3, CONFIGS / "paper.yaml", **SHORT)
+    venv = make_vec_env(3, "paper", **SHORT)
     assert venv.num_envs == 3 * 5
     obs = venv.reset()
     assert obs.shape == (15, venv.observation_space.shape[0]) and obs.dtype == np.float32
@@ -24,7 +21,7 @@ def test_slots_and_spaces() -> None:
 
 
 def test_time_limit_auto_reset() -> None:
-    venv = make_vec_env(2, CONFIGS / "paper.yaml", **SHORT)
+    venv = make_vec_env(2, "paper", **SHORT)
     venv.seed(0)
     obs = venv.reset()
     hover = np.zeros((venv.num_envs, 4), np.float32)
@@ -47,7 +44,7 @@ def test_time_limit_auto_reset() -> None:
 
 
 def test_termination_is_not_a_time_limit() -> None:
-    venv = make_vec_env(2, CONFIGS / "paper.yaml", **{**SHORT, "episode_seconds": 20.0})
+    venv = make_vec_env(2, "paper", **{**SHORT, "episode_seconds": 20.0})
     venv.seed(1)
     venv.reset()
     core = venv.core
@@ -66,7 +63,7 @@ def test_termination_is_not_a_time_limit() -> None:
 
 
 def test_seed_then_reset_is_reproducible() -> None:
-    venv = make_vec_env(2, CONFIGS / "paper.yaml", **SHORT)
+    venv = make_vec_env(2, "paper", **SHORT)
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (25, 10, 4)).astype(np.float32)
 
@@ -83,7 +80,7 @@ def test_seed_then_reset_is_reproducible() -> None:
 
 
 def test_bad_actions_name_the_slot() -> None:
-    venv = make_vec_env(2, CONFIGS / "paper.yaml", **SHORT)
+    venv = make_vec_env(2, "paper", **SHORT)
     venv.reset()
     actions = np.zeros((10, 4), np.float32)
     actions[7, 2] = np.nan
@@ -97,7 +94,7 @@ def test_vec_check_nan_and_ppo_learn() -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecCheckNan
 
-    venv = VecCheckNan(make_vec_env(2, CONFIGS / "paper.yaml", **{**SHORT, "action_type": "waypoint"}), raise_exception=True)
+    venv = VecCheckNan(make_vec_env(2, "paper", **{**SHORT, "action_type": "waypoint"}), raise_exception=True)
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=80, n_epochs=1, seed=0, device="cpu")
     model.learn(total_timesteps=320)  # 10 slots x 32 steps: crosses several auto-resets
     assert model.num_timesteps >= 320
@@ -106,7 +103,7 @@ def test_vec_check_nan_and_ppo_learn() -> None:
 def test_supersuit_vec_env_on_the_parallel_env() -> None:
     import supersuit as ss
 
-    env = climb_env.parallel_env(CONFIGS / "paper.yaml", **SHORT)
+    env = climb_env.parallel_env("paper", **SHORT)
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     obs, _ = venv.reset(seed=0)
     assert obs.shape == (5, env.core.obs_dim)

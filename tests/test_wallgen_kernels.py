@@ -25,6 +25,8 @@ from climb_env.geometry.climber import ClimberParams, _along_wall, climber_traje
 from climb_env.geometry.wall import Wall, _resample_polyline, _segment_table, resample_polyline
 from climb_env.geometry.generator import WallParams, generate_wall
 
+pytestmark = pytest.mark.reference
+
 FEATURE_COUNTS = ("n_ridges", "n_dihedrals", "n_chimneys", "n_offwidths", "n_overhangs")
 
 
@@ -303,11 +305,10 @@ def test_generate_wall_equals_its_numpy_transcription(seed, counts, roughness, e
     assert_same_bits(generate_wall(seed, p).points, generate_wall_numpy(seed, p))
 
 
-@pytest.mark.parametrize("config", ["configs/paper.yaml", "configs/rugged.yaml"])
-def test_scenario_walls_equal_their_numpy_transcription(config):
+def test_scenario_walls_equal_their_numpy_transcription(scenario):
     from climb_env.config.schema import load_config
 
-    p = load_config(config).wall
+    p = load_config(scenario).wall
     for seed in range(15):
         assert_same_bits(generate_wall(seed, p).points, generate_wall_numpy(seed, p))
 

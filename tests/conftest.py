@@ -1,0 +1,50 @@
+"""Shared fixtures: the packaged scenarios by name, and fast env and config factories.
+
+Scenarios are named as the package ships them (`"paper"`, `"rugged"`, see
+`climb_env.config.packaged`), so no test depends on the working directory.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Callable
+
+import pytest
+
+import climb_env
+from climb_env.config.packaged import packaged_names
+
+if TYPE_CHECKING:  # the env and its kernels load on first use, not for every test module
+    from climb_env.config.schema import EnvConfig
+    from climb_env.env import ClimbParallelEnv
+
+#: Short episodes and a small cached wall pool: env API and robustness tests, fast to reset.
+SHORT_EPISODES = {"episode_seconds": 2.0, "wall_pool_size": 4}
+#: A coarse physics rate and a short wall: kernel-versus-reference comparisons, cheap per step.
+COARSE_PHYSICS = {"physics_rate": 100.0, "wall__length": 60.0}
+
+
+@pytest.fixture(params=packaged_names("scenarios"))
+def scenario(request: pytest.FixtureRequest) -> str:
+    """Each packaged scenario's name in turn."""
+    return request.param
+
+
+@pytest.fixture
+def short_env() -> Callable[..., ClimbParallelEnv]:
+    """`short_env(**overrides)`: the paper's scenario as a ParallelEnv with `SHORT_EPISODES`."""
+    def make(**overrides: Any) -> ClimbParallelEnv:
+        return climb_env.parallel_env("paper", **{**SHORT_EPISODES, **overrides})
+
+    return make
+
+
+@pytest.fixture
+def short_config() -> Callable[..., EnvConfig]:
+    """`short_config(**overrides)`: the paper's scenario with `SHORT_EPISODES`."""
+    return lambda **overrides: climb_env.load_config("paper", **{**SHORT_EPISODES, **overrides})
+
+
+@pytest.fixture
+def coarse_config() -> Callable[..., EnvConfig]:
+    """`coarse_config(**overrides)`: the paper's scenario with `COARSE_PHYSICS`."""
+    return lambda **overrides: climb_env.load_config("paper", **{**COARSE_PHYSICS, **overrides})
