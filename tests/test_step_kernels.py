@@ -3,7 +3,6 @@ reward terms, episode ends, observe."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,13 +11,11 @@ from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.geometry import bank_queries
-from climb_env.config.schema import load_config
 from climb_env.sim.core import ClimbCore
 from climb_env.sim import reference
 from climb_env.sim.task import ACTION_TYPES, END_CAUSES, REWARD_TERMS, ActionContext, decode_actions
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-FAST = {"physics_rate": 100.0, "wall__length": 60.0}
+pytestmark = pytest.mark.reference
 
 
 def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -56,8 +53,8 @@ def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, need
     "overrides",
     [{}, {"n_agents": 1}, {"n_agents": 3, "observation__include_shs": True}, {"sensors__uav_rays": 0}],
 )
-def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, **overrides)
+def test_fused_post_step_matches_numpy_reference(overrides: dict, coarse_config) -> None:
+    cfg = coarse_config(**overrides)
     core = ClimbCore(cfg, num_envs=4)
     core.reset(np.arange(4), [3, 4, 5, 6])
     rng = np.random.default_rng(len(overrides))
@@ -112,9 +109,9 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict) -> None:
     assert all(seen.values()), seen
 
 
-def test_parallel_and_serial_kernels_agree() -> None:
+def test_parallel_and_serial_kernels_agree(coarse_config) -> None:
     """B large enough for the parallel kernel: the same results as the serial one, bit for bit."""
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=4)
+    cfg = coarse_config(wall_pool_size=4)
     B = 40
     core = ClimbCore(cfg, num_envs=B)
     core.reset(np.arange(B), list(range(B)))
@@ -138,8 +135,8 @@ def test_parallel_and_serial_kernels_agree() -> None:
 
 
 @pytest.mark.parametrize("action_type", ["waypoint", "velocity", "attitude", "rotor"])
-def test_pre_step_matches_numpy_command(action_type: str) -> None:
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, action_type=action_type)
+def test_pre_step_matches_numpy_command(action_type: str, coarse_config) -> None:
+    cfg = coarse_config(action_type=action_type)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [1, 2, 3])
     rng = np.random.default_rng(2)
@@ -166,9 +163,9 @@ def _scales(core: ClimbCore):  # noqa: ANN202
 
 
 @pytest.mark.parametrize("action_type", list(ACTION_TYPES))
-def test_encode_inverts_decode(action_type: str) -> None:
+def test_encode_inverts_decode(action_type: str, coarse_config) -> None:
     """Each action type's encode (the baseline's way back from a command) undoes its decode."""
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, action_type=action_type)
+    cfg = coarse_config(action_type=action_type)
     core = ClimbCore(cfg, num_envs=1)
     rng = np.random.default_rng(7)
     K = 50
@@ -181,9 +178,9 @@ def test_encode_inverts_decode(action_type: str) -> None:
     np.testing.assert_allclose(kind.encode(cmd, ctx, _scales(core)), a, atol=1e-12)
 
 
-def test_reset_observation_is_the_step_kernels() -> None:
+def test_reset_observation_is_the_step_kernels(coarse_config) -> None:
     """The first observation after a reset (kernels.observe) equals the numpy spelling, and a step's."""
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, n_agents=3, observation__include_shs=True)
+    cfg = coarse_config(n_agents=3, observation__include_shs=True)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [11, 12, 13])
     np.testing.assert_allclose(core.observe(), reference.observe(core), rtol=1e-6, atol=1e-6)
@@ -192,10 +189,10 @@ def test_reset_observation_is_the_step_kernels() -> None:
     np.testing.assert_array_equal(result.observations, core.observe())
 
 
-def test_contact_causes_end_the_episode() -> None:
+def test_contact_causes_end_the_episode(coarse_config) -> None:
     """Two UAVs driven together end the episode with "uav_contact"; one flown onto the climber,
     with "climber_contact"; their mates with "mate_ended"."""
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, n_agents=3, action_type="velocity")
+    cfg = coarse_config(n_agents=3, action_type="velocity")
     core = ClimbCore(cfg, num_envs=2)
     core.reset(np.arange(2), [5, 6])
     eye = core.climber_eye()
@@ -227,10 +224,10 @@ def test_air_normals_match_numpy_reference() -> None:
     np.testing.assert_allclose(np.hypot(*got[on_wall].T), 1.0, atol=1e-12)
 
 
-def test_spaced_clear_points_match_a_python_loop() -> None:
+def test_spaced_clear_points_match_a_python_loop(coarse_config) -> None:
     from climb_env.geometry.queries import signed_distance
 
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    cfg = coarse_config(wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=2)
     core.reset(np.arange(2), [1, 2])
     rng = np.random.default_rng(4)
@@ -248,11 +245,11 @@ def test_spaced_clear_points_match_a_python_loop() -> None:
         np.testing.assert_array_equal(got, np.array(expected).reshape(-1, 2))
 
 
-def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
+def test_pruned_nearest_segment_gives_the_reference_answer(coarse_config) -> None:
     """Same (segment, t, squared distance) as spatial.nearest_segment, bit for bit, near and far."""
     from climb_env.geometry.segment_grid import nearest_segment
 
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, wall_pool_size=8)
+    cfg = coarse_config(wall_pool_size=8)
     core = ClimbCore(cfg, num_envs=3)
     core.reset(np.arange(3), [0, 1, 2])
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = core.bank.arrays()
@@ -268,9 +265,9 @@ def test_pruned_nearest_segment_gives_the_reference_answer() -> None:
             assert bank_queries.nearest_segment_pruned(*args) == nearest_segment(*args)
 
 
-def test_hovering_to_the_time_limit() -> None:
+def test_hovering_to_the_time_limit(coarse_config) -> None:
     """UAVs holding still (zero velocity commands) end by the time limit, every one "time_limit"."""
-    cfg = load_config(CONFIGS / "paper.yaml", **FAST, n_agents=3, action_type="velocity", episode_seconds=0.4)
+    cfg = coarse_config(n_agents=3, action_type="velocity", episode_seconds=0.4)
     core = ClimbCore(cfg, num_envs=2)
     core.reset(np.arange(2), [5, 6])
     for _ in range(core.max_steps):
