@@ -1,0 +1,349 @@
+"""A run folder that cannot be clobbered: the guard shared by `climb-eval` and `climb-train`.
+
+Torch-free and numpy-free (standard library only), so either CLI can import it first.
+
+API
+---
+``RunFolder(path, markers, *, overwrite=False, resume=False, resumable=True, products=())``
+    `markers` are the file names whose presence shows that the folder holds a run (e.g.
+    ``("metrics.json", "steps.csv")``); `products` are further files the run writes (plots).
+    Use it as a context manager (or call `open()` / `close()`):
+
+    >>> with RunFolder("runs/eval", ("metrics.json", "steps.csv")) as folder:   # doctest: +SKIP
+    ...     folder.write_text("metrics.json", text)
+    ...     with folder.transaction() as tx:           # several files, renamed together
+    ...         tx.write_text("steps.csv", csv)
+    ...         tx.write_text("metrics.json", text)
+    ...     with folder.staged("model.zip") as tmp:    # a library that writes to a path
+    ...         model.save(tmp)
+
+    `open()` creates the folder, takes an exclusive, non-blocking `fcntl.flock` on its lock file
+    ``.run.lock`` (a second process fails at once with `RunFolderBusy`, naming the folder and the
+    holder's pid), removes temporary files left by a killed run, then checks the markers: a
+    present marker raises `RunFolderOccupied` naming the folder and the file, suggesting
+    ``--resume`` (if `resumable`), ``--overwrite`` or a new folder. ``overwrite=True`` deletes the
+    markers and products instead (the first marker first: it is the run's commit record);
+    ``resume=True`` requires a run to be present. While open, SIGTERM raises `Terminated` (a
+    `KeyboardInterrupt`) in the main thread, so `finally` blocks and context managers unwind as
+    for Ctrl-C. `close()` removes this process's temporary files and releases the lock; the lock
+    file itself stays (removing it would race with a process opening it).
+
+Writes
+    Every file goes to a unique temporary name in the same folder (``.<name>.<random>.climb-tmp``),
+    is flushed and fsync'ed, then renamed over the target with `os.replace` (atomic on POSIX) and
+    the folder fsync'ed. A transaction renames all its files only after every one was written,
+    with SIGINT and SIGTERM blocked during the renames, so an interrupt never separates them; only
+    SIGKILL or power loss inside the few renames can (the renames run in the order written, so put
+    the commit record last). An exception anywhere removes the temporary files and leaves every
+    target as it was.
+
+Errors
+    All are `RunFolderError` (a `RuntimeError`) with a one-line message naming the folder or file;
+    OS errors while writing (a full disk, a read-only folder) become `RunFolderError` with the
+    OS's reason (``.errno`` keeps the code).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import signal
+import tempfile
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from types import FrameType
+from typing import BinaryIO
+
+LOCK_NAME = ".run.lock"
+TEMP_SUFFIX = ".climb-tmp"
+_DEFERRED_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+class RunFolderError(RuntimeError):
+    """A run folder cannot be used or written; the message is one line naming it."""
+
+    def __init__(self, message: str, errno: int | None = None) -> None:
+        super().__init__(message)
+        self.errno = errno
+
+
+class RunFolderBusy(RunFolderError):
+    """Another process holds the folder's lock."""
+
+
+class RunFolderOccupied(RunFolderError):
+    """The folder holds a run and neither overwrite nor resume was asked for."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so the program unwinds as for Ctrl-C."""
+
+    def __init__(self, signum: int = signal.SIGTERM) -> None:
+        super().__init__(f"terminated by signal {signum}")
+        self.signum = signum
+
+
+def _os_error(action: str, path: Path, exc: OSError) -> RunFolderError:
+    reason = exc.strerror or str(exc)
+    return RunFolderError(f"{action} {path}: {reason}", errno=exc.errno)
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated(signum)
+
+
+class Transaction:
+    """Files staged under temporary names, renamed over their targets together by `commit`."""
+
+    def __init__(self, folder: RunFolder) -> None:
+        self._folder = folder
+        self._staged: list[tuple[Path, Path]] = []  # (temporary, target), in the order written
+
+    def path(self, name: str) -> Path:
+        """A fresh temporary path for `name`; whatever is written there replaces `name` at commit."""
+        target = self._folder.target(name)
+        fd, tmp = self._folder._make_temp(name)
+        os.close(fd)
+        self._staged.append((Path(tmp), target))
+        return Path(tmp)
+
+    def write(self, name: str, fill: Callable[[BinaryIO], None]) -> None:
+        """Stage `name` with the bytes `fill(f)` writes to the open binary file `f`."""
+        tmp = self.path(name)
+        try:
+            with open(tmp, "wb") as f:
+                fill(f)
+        except OSError as exc:
+            raise _os_error("cannot write", self._folder.target(name), exc) from None
+
+    def write_bytes(self, name: str, data: bytes) -> None:
+        self.write(name, lambda f: f.write(data))
+
+    def write_text(self, name: str, text: str) -> None:
+        self.write_bytes(name, text.encode("utf-8"))
+
+    def commit(self) -> None:
+        """fsync every staged file, then rename them all with SIGINT/SIGTERM held back."""
+        for tmp, target in self._staged:
+            try:
+                fd = os.open(tmp, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            except OSError as exc:
+                raise _os_error("cannot write", target, exc) from None
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED_SIGNALS) if main else None
+        try:
+            for tmp, target in self._staged:
+                os.replace(tmp, target)
+                self._folder._temps.discard(tmp)
+            self._staged.clear()
+            _fsync_dir(self._folder.path)
+        except OSError as exc:
+            raise _os_error("cannot write", self._folder.path, exc) from None
+        finally:
+            if old is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def discard(self) -> None:
+        for tmp, _ in self._staged:
+            self._folder._remove_temp(tmp)
+        self._staged.clear()
+
+
+class RunFolder:
+    """An output folder held for one run: lock, clobber guard and atomic writes (module docstring)."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        markers: Sequence[str],
+        *,
+        overwrite: bool = False,
+        resume: bool = False,
+        resumable: bool = True,
+        products: Sequence[str] = (),
+    ) -> None:
+        if overwrite and resume:
+            raise ValueError("overwrite and resume exclude each other")
+        if not markers:
+            raise ValueError("a run folder needs at least one marker file name")
+        self.path = Path(path)
+        self.markers = tuple(markers)
+        self.products = tuple(products)
+        self.overwrite = overwrite
+        self.resume = resume
+        self.resumable = resumable
+        self._lock_fd: int | None = None
+        self._temps: set[Path] = set()
+        self._old_sigterm: object = None
+
+    # ------------------------------------------------------------ opening and closing
+    def __enter__(self) -> RunFolder:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> RunFolder:
+        """Create, lock, sweep stale temporaries, check for a run (see the module docstring)."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _os_error("cannot create output folder", self.path, exc) from None
+        if not self.path.is_dir():
+            raise RunFolderError(f"output folder {self.path}: not a directory")
+        self._lock()
+        try:
+            self._sweep_stale_temps()
+            self._check_run()
+            self._install_sigterm()
+        except BaseException:
+            self._unlock()
+            raise
+        return self
+
+    def close(self) -> None:
+        """Remove this process's temporary files, restore SIGTERM, release the lock."""
+        for tmp in list(self._temps):
+            self._remove_temp(tmp)
+        self._restore_sigterm()
+        self._unlock()
+
+    def existing_run(self) -> Path | None:
+        """The first marker file present in the folder, or None."""
+        for name in self.markers:
+            candidate = self.path / name
+            if candidate.exists():
+                return candidate
+        return None
+
+    def _lock(self) -> None:
+        lock_path = self.path / LOCK_NAME
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise _os_error("cannot lock output folder", self.path, exc) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            os.close(fd)
+            by = f" (pid {holder})" if holder.isdigit() else ""
+            raise RunFolderBusy(
+                f"output folder {self.path} is in use by another run{by}: wait for it to end or choose another folder"
+            ) from None
+        except OSError as exc:
+            os.close(fd)
+            raise _os_error("cannot lock output folder", self.path, exc) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        self._lock_fd = fd
+
+    def _unlock(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the descriptor releases the flock
+            self._lock_fd = None
+
+    def _sweep_stale_temps(self) -> None:
+        # Only temporaries of a dead run can exist here: we hold the lock.
+        for stale in self.path.glob(f".*{TEMP_SUFFIX}"):
+            with contextlib.suppress(FileNotFoundError):
+                stale.unlink()
+
+    def _check_run(self) -> None:
+        found = self.existing_run()
+        if self.resume:
+            if found is None:
+                raise RunFolderError(
+                    f"output folder {self.path}: no run to resume (none of {', '.join(self.markers)})"
+                )
+            return
+        if found is None:
+            return
+        if not self.overwrite:
+            options = ("--resume to continue it, " if self.resumable else "") + "--overwrite to replace it"
+            raise RunFolderOccupied(
+                f"output folder {self.path} holds a run ({found.name} exists): use {options}, or choose a new folder"
+            )
+        for name in self.markers + self.products:
+            try:
+                (self.path / name).unlink(missing_ok=True)
+            except OSError as exc:
+                raise _os_error("cannot remove the old run's", self.path / name, exc) from None
+
+    def _install_sigterm(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+            self._old_sigterm = signal.signal(signal.SIGTERM, _raise_terminated)
+
+    def _restore_sigterm(self) -> None:
+        if self._old_sigterm is not None:
+            signal.signal(signal.SIGTERM, self._old_sigterm)  # type: ignore[arg-type]
+            self._old_sigterm = None
+
+    # ------------------------------------------------------------ writing
+    def target(self, name: str) -> Path:
+        """The path of `name` in the folder; `name` must be a plain file name."""
+        if self._lock_fd is None:
+            raise RuntimeError(f"run folder {self.path} is not open")
+        if not name or Path(name).name != name or name in (".", "..", LOCK_NAME):
+            raise ValueError(f"not a plain file name for a run folder: {name!r}")
+        return self.path / name
+
+    def _make_temp(self, name: str) -> tuple[int, str]:
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=TEMP_SUFFIX, dir=self.path)
+        except OSError as exc:
+            raise _os_error("cannot write", self.path / name, exc) from None
+        self._temps.add(Path(tmp))
+        return fd, tmp
+
+    def _remove_temp(self, tmp: Path) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        self._temps.discard(tmp)
+
+    @contextlib.contextmanager
+    def transaction(self) -> Iterator[Transaction]:
+        """Stage several files; on a normal exit they are renamed together, on an exception dropped."""
+        tx = Transaction(self)
+        try:
+            yield tx
+            tx.commit()
+        finally:
+            tx.discard()
+
+    @contextlib.contextmanager
+    def staged(self, name: str) -> Iterator[Path]:
+        """A temporary path to write `name` through (for libraries that take a path)."""
+        with self.transaction() as tx:
+            yield tx.path(name)
+
+    def write_bytes(self, name: str, data: bytes) -> None:
+        """Replace `name` atomically with `data`."""
+        with self.transaction() as tx:
+            tx.write_bytes(name, data)
+
+    def write_text(self, name: str, text: str) -> None:
+        """Replace `name` atomically with `text` (UTF-8)."""
+        self.write_bytes(name, text.encode("utf-8"))
+
+    def write_with(self, name: str, fill: Callable[[BinaryIO], None]) -> None:
+        """Replace `name` atomically with the bytes `fill(f)` writes to a binary file."""
+        with self.transaction() as tx:
+            tx.write(name, fill)
