@@ -220,14 +220,3 @@ class FormationBaseline:
         )
         return np.clip(2.0 * w / self.quad.w_max - 1.0, -1.0, 1.0)
 
-
-def run_episode(env: ClimbParallelEnv, policy: FormationBaseline, seed: int) -> dict[str, float]:
-    """One episode of the baseline: steps run and the per-UAV return (a quick driver for scripts)."""
-    obs, _ = env.reset(seed=seed)
-    policy.reset()
-    steps, ret = 0, 0.0
-    while env.agents:
-        obs, rew, term, trunc, _ = env.step(policy.act(obs))
-        ret += float(np.mean(list(rew.values())))
-        steps += 1
-    return {"steps": steps, "return": ret}

@@ -5,6 +5,8 @@ Definitions (the keys of `climb-eval`'s metrics.json):
 
 - occlusion_rate: fraction of UAV-steps whose sight line to the climber meets the wall.
 - out_of_fov_rate: fraction of UAV-steps with the climber outside the camera's horizontal FOV.
+- crash_rate: fraction of episodes with any contact (the headline).
+- min_clearance: the smallest UAV-rock distance of the episode (signed, m; None if not recorded).
 - collision_rate: fraction of UAV-episodes with a wall contact.
 - separation_violation_rate: fraction of UAV-pair-steps closer than da (eq. 12).
 - target_violation_rate: fraction of UAV-steps closer than dc to the climber (eq. 11).
@@ -30,7 +32,7 @@ from scipy import stats
 MAX_CONDITION = 1e12
 
 METRIC_KEYS = (
-    "occlusion_rate", "out_of_fov_rate", "collision_rate", "separation_violation_rate",
+    "crash_rate", "min_clearance", "occlusion_rate", "out_of_fov_rate", "collision_rate", "separation_violation_rate",
     "target_violation_rate", "shs_containment", "mean_distance", "angular_coverage",
     "tracking_rmse", "attitude_rate_rms", "reconstruction_error", "unobserved_rate", "episode_return",
 )
@@ -40,6 +42,7 @@ METRIC_BOUNDS = {
     for key in METRIC_KEYS
 }
 METRIC_BOUNDS["episode_return"] = (-np.inf, np.inf)
+METRIC_BOUNDS["min_clearance"] = (-np.inf, np.inf)  # signed: negative inside the rock
 
 
 @dataclass
@@ -57,6 +60,9 @@ class EpisodeRecord:
     shs_alpha: np.ndarray  #: (T,) rad, 0 for an empty SHS
     shs_a0: np.ndarray  #: (T, 2) the sector's a0 edge point
     set_points: np.ndarray | None = None  #: (T, N, 3) m, for policies that have them
+    distance: np.ndarray | None = None  #: (T, N) m, UAV-climber distance (for steps.csv)
+    nearest_uav: np.ndarray | None = None  #: (T, N) m, distance to the closest other UAV
+    wall_clearance: np.ndarray | None = None  #: (T, N) m, signed distance to the rock (positive in the air)
 
 
 def _check(name: str, a: np.ndarray, ndim: int) -> np.ndarray:
@@ -192,6 +198,8 @@ def episode_metrics(
     sees = camera_sees(rec.occluded, rec.in_fov)
     recon, unobserved = reconstruction_quality(rec.positions, rec.climber, sees, focal_px, pixel_noise)
     return {
+        "crash_rate": float(np.any(rec.contact)),
+        "min_clearance": None if rec.wall_clearance is None else float(np.min(rec.wall_clearance)),
         "occlusion_rate": float(np.mean(rec.occluded)),
         "out_of_fov_rate": float(1.0 - np.mean(rec.in_fov)),
         "collision_rate": float(np.mean(rec.contact)),

@@ -61,6 +61,16 @@ TEMP_SUFFIX = ".climb-tmp"
 _DEFERRED_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Files get the usual mode (0666 less the umask), not mkstemp's private 0600.
+FILE_MODE = 0o666 & ~_current_umask()
+
+
 class RunFolderError(RuntimeError):
     """A run folder cannot be used or written; the message is one line naming it."""
 
@@ -308,6 +318,7 @@ class RunFolder:
     def _make_temp(self, name: str) -> tuple[int, str]:
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=TEMP_SUFFIX, dir=self.path)
+            os.fchmod(fd, FILE_MODE)
         except OSError as exc:
             raise _os_error("cannot write", self.path / name, exc) from None
         self._temps.add(Path(tmp))
@@ -347,3 +358,29 @@ class RunFolder:
         """Replace `name` atomically with the bytes `fill(f)` writes to a binary file."""
         with self.transaction() as tx:
             tx.write(name, fill)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Replace the file `path` atomically with `data`, outside a held `RunFolder` (a single file).
+
+    The same unique-temporary, fsync and `os.replace` as `RunFolder`; the temporary is removed on
+    any failure and the old file is left whole. OS errors become `RunFolderError` naming `path`.
+    """
+    target = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=TEMP_SUFFIX, dir=target.parent)
+        os.fchmod(fd, FILE_MODE)
+    except OSError as exc:
+        raise _os_error("cannot write", target, exc) from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+        _fsync_dir(target.parent)
+    except OSError as exc:
+        raise _os_error("cannot write", target, exc) from None
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)

@@ -77,18 +77,23 @@ def test_unwritable_output_and_bad_checkpoint(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "bad.pt" in err
 
 
-def test_interrupt_keeps_finished_episodes(tmp_path, monkeypatch):
-    real = evaluate.run_episode
-    calls = []
+def test_interrupt_keeps_finished_episodes(tmp_path, monkeypatch, capsys):
+    from evaluation import runner
 
-    def flaky(*a, **k):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(*a, **k)
+    real = runner.run_episodes
 
-    monkeypatch.setattr(evaluate, "run_episode", flaky)
+    def interrupted_after_one(*a, **k):
+        for n, done in enumerate(real(*a, **k)):
+            if n == 1:
+                raise KeyboardInterrupt
+            yield done
+
+    monkeypatch.setattr(runner, "run_episodes", interrupted_after_one)
     assert run(tmp_path) == 130
+    assert "interrupted; 1 finished episode(s)" in capsys.readouterr().err
     doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert doc["episodes_done"] == 1 and set(doc["metrics"]) == set(METRIC_KEYS)
-    assert not list((tmp_path / "out").glob(".*.tmp"))
+    with open(tmp_path / "out" / "steps.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == doc["steps_rows"] == doc["episodes"][0]["steps"] * 5
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".run.lock", "metrics.json", "steps.csv"]

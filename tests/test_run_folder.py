@@ -145,24 +145,33 @@ def test_stale_temporaries_of_a_killed_run_are_swept_at_open(tmp_path):
     assert not stale.exists() and (tmp_path / ".hidden-user-file").exists()
 
 
-def test_an_interrupt_during_the_renames_is_held_until_all_are_done(tmp_path, monkeypatch):
-    real_replace = os.replace
-    calls = []
+def test_an_interrupt_during_the_renames_is_held_until_all_are_done(tmp_path):
+    # In a fresh process, so that the code runs in the main thread (where Python handles signals).
+    script = textwrap.dedent(f"""
+        import os, signal
+        from pathlib import Path
+        from evaluation import run_folder
+        real_replace = os.replace
+        calls = []
 
-    def replace_and_interrupt(src, dst):
-        calls.append(Path(dst).name)
-        if len(calls) == 1:
-            os.kill(os.getpid(), signal.SIGINT)
-        real_replace(src, dst)
+        def replace_and_interrupt(src, dst):
+            calls.append(Path(dst).name)
+            if len(calls) == 1:
+                os.kill(os.getpid(), signal.SIGINT)
+            real_replace(src, dst)
 
-    with RunFolder(tmp_path, MARKERS) as folder:
-        monkeypatch.setattr(run_folder.os, "replace", replace_and_interrupt)
-        with pytest.raises(KeyboardInterrupt):
-            with folder.transaction() as tx:
-                tx.write_text("steps.csv", "s")
-                tx.write_text("metrics.json", "m")
-        monkeypatch.setattr(run_folder.os, "replace", real_replace)
-    assert calls == ["steps.csv", "metrics.json"]
+        with run_folder.RunFolder({str(tmp_path)!r}, ("metrics.json",)) as folder:
+            run_folder.os.replace = replace_and_interrupt
+            try:
+                with folder.transaction() as tx:
+                    tx.write_text("steps.csv", "s")
+                    tx.write_text("metrics.json", "m")
+            except KeyboardInterrupt:
+                print("interrupted after", ",".join(calls))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.stdout.strip() == "interrupted after steps.csv,metrics.json", proc.stderr
     assert (tmp_path / "steps.csv").read_text() == "s" and (tmp_path / "metrics.json").read_text() == "m"
     assert temps(tmp_path) == []
 

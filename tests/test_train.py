@@ -99,7 +99,7 @@ def test_policy_acts_on_parallel_env(run_dir: Path) -> None:
 def test_policy_rejects_other_observation_size(run_dir: Path) -> None:
     trained = load_policy(run_dir).env_config
     other = load_config(trained, sensors__uav_rays=8)
-    with pytest.raises(ValueError, match="observations of size"):
+    with pytest.raises(ValueError, match=r"uav_rays \(policy 16, scenario 8\)"):
         load_policy(run_dir, other)
 
 
@@ -122,7 +122,7 @@ def test_policy_rejects_corrupt_file(run_dir: Path, tmp_path: Path, damage: str)
 def test_policy_rejects_other_torch_file(tmp_path: Path) -> None:
     path = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(3)}, path)
-    with pytest.raises(ValueError, match="is not a climb-formation-policy"):
+    with pytest.raises(ValueError, match="is not a climb-formation-policy/2"):
         load_policy(path)
     with pytest.raises(ValueError, match="does not exist"):
         load_policy(tmp_path / "missing.pt")
@@ -173,27 +173,3 @@ def test_shipped_config_round_trips(tmp_path: Path) -> None:
     assert yaml.safe_load((tmp_path / "config.yaml").read_text())["algorithm"] == "ppo"
     assert TrainConfig().algorithm == "ppo"
 
-
-def test_training_eval_matches_climb_eval(run_dir: Path) -> None:
-    """train.evaluation (batched core) and climb-eval (ParallelEnv, one episode at a time) agree."""
-    from evaluation.cli import PolicyRunner, run_episode
-    from evaluation.metrics import episode_metrics
-    from train.evaluation import evaluate_policy_fn
-
-    policy = load_policy(run_dir)
-    cfg = load_config(policy.env_config, wall_seed_offset=1_000_000, episode_seconds=3.0)
-    batched = evaluate_policy_fn(policy.act, cfg, episodes=2, seed=5)
-    env = ClimbParallelEnv(cfg)
-    names = env.possible_agents
-
-    def act(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        out = policy.act(np.stack([obs[a] for a in names]))
-        return {a: out[i] for i, a in enumerate(names) if a in obs}
-
-    runner = PolicyRunner("learned", act, lambda seed: None, lambda: None)
-    g, cam = cfg.geometry, cfg.camera
-    single = [episode_metrics(run_episode(env, runner, seed)[0], g.dc, g.da, g.shs_radius, cam.focal_px,
-                              cam.pixel_noise) for seed in (5, 6)]
-    for key in ("occlusion_rate", "out_of_fov_rate", "collision_rate", "separation_violation_rate",
-                "target_violation_rate", "attitude_rate_rms", "episode_return"):
-        assert batched[key] == pytest.approx(np.mean([e[key] for e in single]), rel=1e-6, abs=1e-9), key

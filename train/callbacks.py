@@ -17,7 +17,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from climb_env.config.schema import EnvConfig
 from climb_env.vec_env import ClimbVecEnv
-from train.evaluation import evaluate_policy_fn
+from evaluation.adapters import ArrayPolicy
+from evaluation.runner import mean_metrics
 
 
 def climb_venv(env: VecEnv) -> ClimbVecEnv:
@@ -123,7 +124,8 @@ class EvalCallback(PeriodicCallback):
         self.metrics_path = metrics_path
 
     def _evaluate(self, timesteps: int) -> None:
-        metrics = evaluate_policy_fn(self.make_policy(), self.eval_config, self.episodes, seed=0)
+        policy = ArrayPolicy("current", self.make_policy())
+        metrics = mean_metrics(self.eval_config, policy, range(self.episodes))
         for name, value in metrics.items():
             self.logger.record(f"eval/{name}", value)
         self.logger.dump(timesteps)

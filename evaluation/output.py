@@ -1,0 +1,118 @@
+"""What `climb-eval` writes: the steps.csv rows, the metrics.json document, the table, the plots."""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import numpy as np
+
+from evaluation.metrics import METRIC_KEYS, EpisodeRecord, summarize
+from evaluation.run_folder import RunFolder
+
+CSV_COLUMNS = (
+    "episode", "step", "time", "uav", "x", "y", "z", "yaw", "set_x", "set_y", "set_z",
+    "distance", "nearest_uav", "wall_clearance", "occluded", "in_fov", "reward",
+)
+PLOT_FILES = ("episode_0.png", "metrics.png")
+
+
+def csv_header() -> bytes:
+    return (",".join(CSV_COLUMNS) + "\n").encode()
+
+
+def csv_rows(rec: EpisodeRecord, episode: int, control_dt: float) -> bytes:
+    """One episode's rows of steps.csv (one per UAV-step), encoded."""
+    T, N = rec.positions.shape[:2]
+    sets = rec.set_points if rec.set_points is not None else np.full((T, N, 3), np.nan)
+    steps = np.arange(1, T + 1)
+    rows = np.column_stack([
+        np.full(T * N, episode), np.repeat(steps, N), np.repeat(steps * control_dt, N), np.tile(np.arange(N), T),
+        rec.positions.reshape(-1, 3), rec.yaws.reshape(-1), sets.reshape(-1, 3), rec.distance.reshape(-1),
+        rec.nearest_uav.reshape(-1), rec.wall_clearance.reshape(-1), rec.occluded.reshape(-1),
+        rec.in_fov.reshape(-1), rec.rewards.reshape(-1),
+    ])
+    buffer = io.StringIO()
+    np.savetxt(buffer, rows, delimiter=",", fmt="%.6g")
+    return buffer.getvalue().encode()
+
+
+def results_document(run: dict[str, Any], episodes: list[dict], steps_rows: int) -> dict:
+    """metrics.json: the run's inputs (`run`), per-episode metrics (sorted by episode), their
+    means and intervals, and the number of steps.csv rows that go with them."""
+    episodes = sorted(episodes, key=lambda e: e["episode"])
+    summary = summarize([e["metrics"] for e in episodes])
+    return {
+        **run,
+        "episodes_done": len(episodes),
+        "steps_rows": steps_rows,
+        "metrics": {k: summary[k]["mean"] for k in METRIC_KEYS},
+        "intervals": summary,
+        "episodes": episodes,
+    }
+
+
+def print_table(doc: dict) -> None:
+    """The means and 95% intervals, crash_rate first."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{doc['policy']} on {doc['config']}: {doc['episodes_done']} episode(s), mean and 95% interval")
+    table.add_column("metric")
+    table.add_column("mean", justify="right")
+    table.add_column("95% interval", justify="right")
+    for key in METRIC_KEYS:
+        s = doc["intervals"][key]
+        mean = "-" if s["mean"] is None else f"{s['mean']:.4g}"
+        ci = "-" if s["low"] is None else f"[{s['low']:.4g}, {s['high']:.4g}]"
+        table.add_row(key, mean, ci)
+    Console().print(table)
+
+
+def write_plots(folder: RunFolder, rec: EpisodeRecord, episodes: list[dict], cfg: Any) -> None:
+    """episode_0.png (the first episode over time) and metrics.png (each metric per episode)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(1, len(rec.positions) + 1) * cfg.control_dt
+    dist = np.linalg.norm(rec.positions - rec.climber[:, None, :], axis=-1)
+    n = rec.positions.shape[1]
+    diff = rec.positions[:, :, None, :] - rec.positions[:, None, :, :]
+    pair = np.linalg.norm(diff, axis=-1) + np.where(np.eye(n, dtype=bool), np.inf, 0.0)
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    ax[0].plot(t, dist, lw=1)
+    ax[0].axhline(cfg.geometry.dc, color="k", ls="--", lw=1, label="dc")
+    ax[0].axhline(cfg.geometry.shs_radius, color="k", ls=":", lw=1, label="l")
+    ax[0].set_ylabel("distance to climber [m]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(t, pair.min(axis=(1, 2)), color="C3", lw=1)
+    ax[1].axhline(cfg.geometry.da, color="k", ls="--", lw=1, label="da")
+    ax[1].set_ylabel("closest UAV pair [m]")
+    ax[1].legend(loc="upper right", fontsize=8)
+    ax[2].plot(t, (~rec.occluded & rec.in_fov).sum(axis=1), color="C2", lw=1)
+    ax[2].set_ylabel("cameras seeing the climber")
+    ax[2].set_xlabel("t [s]")
+    fig.suptitle("episode 0")
+    fig.tight_layout()
+    with folder.staged("episode_0.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+    keys = [k for k in METRIC_KEYS if any(e["metrics"][k] is not None for e in episodes)]
+    cols = 4
+    rows = -(-len(keys) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.2 * rows))
+    for a, key in zip(axes.flat, keys):
+        vals = [e["metrics"][key] for e in episodes]
+        a.plot(range(len(vals)), [np.nan if v is None else v for v in vals], "o-", ms=3)
+        a.set_title(key, fontsize=8)
+        a.tick_params(labelsize=7)
+    for a in list(axes.flat)[len(keys):]:
+        a.axis("off")
+    fig.supxlabel("episode", fontsize=8)
+    fig.tight_layout()
+    with folder.staged("metrics.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
