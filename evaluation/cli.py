@@ -122,7 +122,11 @@ class Output:
         from evaluation.output import csv_header, csv_rows, results_document
 
         rows = csv_rows(record, index, self.control_dt)
-        episodes = [*self.episodes, {"episode": index, "seed": seed, "steps": len(record.positions), "metrics": metrics}]
+        from climb_env.sim.task import END_CAUSES
+
+        causes = [END_CAUSES[c] for c in record.end_cause.tolist()]
+        entry = {"episode": index, "seed": seed, "steps": len(record.positions), "end_causes": causes, "metrics": metrics}
+        episodes = [*self.episodes, entry]
         total = self.rows + record.positions.shape[0] * record.positions.shape[1]
         text = json.dumps(results_document(self.run, episodes, total), indent=2).encode()
         committed = self.folder.path / "steps.csv"

@@ -5,9 +5,10 @@ Definitions (the keys of `climb-eval`'s metrics.json):
 
 - occlusion_rate: fraction of UAV-steps whose sight line to the climber meets the wall.
 - out_of_fov_rate: fraction of UAV-steps with the climber outside the camera's horizontal FOV.
-- crash_rate: fraction of episodes with any contact (the headline).
+- crash_rate: fraction of episodes with any contact, rock, UAV-UAV or UAV-climber (the end
+  causes in `climb_env.sim.task.CRASH_CAUSES`; the headline).
 - min_clearance: the smallest UAV-rock distance of the episode (signed, m; None if not recorded).
-- collision_rate: fraction of UAV-episodes with a wall contact.
+- collision_rate: fraction of UAV-episodes with a rock contact.
 - separation_violation_rate: fraction of UAV-pair-steps closer than da (eq. 12).
 - target_violation_rate: fraction of UAV-steps closer than dc to the climber (eq. 11).
 - shs_containment: fraction of UAV-steps inside the SHS (eq. 1), steps with an empty SHS count as outside.
@@ -27,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
+
+from climb_env.sim.task import CRASH_CAUSES
 
 #: A Fisher information matrix this ill-conditioned (views along one line) leaves the point unobserved.
 MAX_CONDITION = 1e12
@@ -55,7 +58,7 @@ class EpisodeRecord:
     climber: np.ndarray  #: (T, 3) the climber's position (body centre), m
     occluded: np.ndarray  #: (T, N) bool
     in_fov: np.ndarray  #: (T, N) bool
-    contact: np.ndarray  #: (N,) bool: the UAV touched the rock during the episode
+    contact: np.ndarray  #: (N,) bool: the UAV touched (or crossed) the rock during the episode
     rewards: np.ndarray  #: (T, N)
     shs_alpha: np.ndarray  #: (T,) rad, 0 for an empty SHS
     shs_a0: np.ndarray  #: (T, 2) the sector's a0 edge point
@@ -63,6 +66,9 @@ class EpisodeRecord:
     distance: np.ndarray | None = None  #: (T, N) m, UAV-climber distance (for steps.csv)
     nearest_uav: np.ndarray | None = None  #: (T, N) m, distance to the closest other UAV
     wall_clearance: np.ndarray | None = None  #: (T, N) m, signed distance to the rock (positive in the air)
+    #: (N,) int8 index into `climb_env.sim.task.END_CAUSES`, as the core reported it; None: a record
+    #: without causes, whose crashes are its rock contacts (`contact`).
+    end_cause: np.ndarray | None = None
 
 
 def _check(name: str, a: np.ndarray, ndim: int) -> np.ndarray:
@@ -187,6 +193,13 @@ def reconstruction_quality(
     return mean, float(1.0 - observed.mean())
 
 
+def crashed(rec: EpisodeRecord) -> bool:
+    """Any contact in the episode: rock, UAV-UAV or UAV-climber (`CRASH_CAUSES`)."""
+    if rec.end_cause is None:
+        return bool(np.any(rec.contact))
+    return bool(np.isin(rec.end_cause, CRASH_CAUSES).any())
+
+
 def episode_metrics(
     rec: EpisodeRecord, dc: float, da: float, shs_radius: float, focal_px: float, pixel_noise: float
 ) -> dict[str, float | None]:
@@ -198,7 +211,7 @@ def episode_metrics(
     sees = camera_sees(rec.occluded, rec.in_fov)
     recon, unobserved = reconstruction_quality(rec.positions, rec.climber, sees, focal_px, pixel_noise)
     return {
-        "crash_rate": float(np.any(rec.contact)),
+        "crash_rate": float(crashed(rec)),
         "min_clearance": None if rec.wall_clearance is None else float(np.min(rec.wall_clearance)),
         "occlusion_rate": float(np.mean(rec.occluded)),
         "out_of_fov_rate": float(1.0 - np.mean(rec.in_fov)),

@@ -11,7 +11,8 @@ observations (B, N, obs_dim) at once and returns (B, N, 4) actions; a scripted p
 one planner per slot. Every step the runner records the state after the step, for the
 metrics (`evaluation.metrics.EpisodeRecord`): positions, yaws, body rates, the climber,
 sight lines, field of view, rewards, distances, the nearest UAV, the rock clearance, the SHS
-(alpha, a0) and the policy's set points, and it yields each episode as it finishes.
+(alpha, a0) and the policy's set points, and, from the core, each UAV's end cause
+(`climb_env.sim.task.END_CAUSES`); it yields each episode as it finishes.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ import numpy as np
 from climb_env.config.schema import EnvConfig
 from climb_env.flight import dynamics
 from climb_env.geometry.shs_batch import safe_hovering_spaces
-from climb_env.sim.core import MAX_TILT, ClimbCore
+from climb_env.sim.core import ClimbCore
+from climb_env.sim.task import E_ROCK_CONTACT
 from evaluation.metrics import METRIC_KEYS, EpisodeRecord, episode_metrics
 
 #: Environments stepped together by default (more only helps a policy that is cheap per slot).
@@ -72,12 +74,12 @@ class _Recorder:
             "nearest_uav": np.zeros((B, T, N)), "wall_clearance": np.zeros((B, T, N)),
         }
         self.steps = np.zeros(B, dtype=np.int64)
-        self.contact = np.zeros((B, N), dtype=bool)
+        self.end_cause = np.zeros((B, N), dtype=np.int8)  # the core's StepResult.end_cause at the last step
         self.has_set_points = np.ones(B, dtype=bool)
 
     def restart(self, slots: np.ndarray) -> None:
         self.steps[slots] = 0
-        self.contact[slots] = False
+        self.end_cause[slots] = 0
         self.has_set_points[slots] = True
         self.arrays["set_points"][slots] = np.nan
 
@@ -91,7 +93,8 @@ class _Recorder:
         n = int(self.steps[b])
         a = {name: arr[b, :n].copy() for name, arr in self.arrays.items()}
         set_points = a.pop("set_points")
-        return EpisodeRecord(contact=self.contact[b].copy(),
+        cause = self.end_cause[b].copy()
+        return EpisodeRecord(contact=cause == E_ROCK_CONTACT, end_cause=cause,
                              set_points=set_points if self.has_set_points[b] else None, **a)
 
 
@@ -115,15 +118,6 @@ def _measure(core: ClimbCore, result, slots: np.ndarray, set_points: np.ndarray 
     if set_points is not None:
         values["set_points"] = set_points[slots]
     return values
-
-
-def _contacts(core: ClimbCore, result, slots: np.ndarray) -> np.ndarray:
-    """(len(slots), N) bool: rock contact this step (touching, or a termination neither lost nor flipped)."""
-    B, N = core.num_envs, core.n_agents
-    q = result.quantities
-    euler = core.state.reshape(B, N, dynamics.STATE_DIM)[slots][..., dynamics.EULER]
-    flipped = (np.abs(euler[..., :2]) > MAX_TILT).any(axis=-1)
-    return q.contact[slots] | (result.terminated[slots] & ~q.lost[slots] & ~flipped)
 
 
 def run_episodes(
@@ -177,7 +171,7 @@ def run_episodes(
         live = np.flatnonzero(active)
         set_points = None if offsets is None else _world_set_points(core, offsets)
         recorder.add(live, _measure(core, result, live, set_points))
-        recorder.contact[live] |= _contacts(core, result, live)
+        recorder.end_cause[live] = result.end_cause[live]
         if offsets is None:
             recorder.has_set_points[live] = False
         if on_step is not None:

@@ -182,3 +182,33 @@ def test_episode_metrics_hand_built():
     assert m["angular_coverage"] == pytest.approx(0.0)  # both on the same bearing
     assert m["tracking_rmse"] is None and m["episode_return"] == pytest.approx(4.0)
     assert m["unobserved_rate"] == 1.0 and m["reconstruction_error"] is None  # never 2 clear views
+
+
+@pytest.mark.parametrize(
+    "causes, crash, collision",
+    [
+        (("rock_contact", "mate_ended"), 1.0, 0.5),
+        (("uav_contact", "uav_contact"), 1.0, 0.0),
+        (("mate_ended", "climber_contact"), 1.0, 0.0),
+        (("lost", "mate_ended"), 0.0, 0.0),
+        (("flipped", "mate_ended"), 0.0, 0.0),
+        (("time_limit", "time_limit"), 0.0, 0.0),
+    ],
+)
+def test_crash_rate_counts_every_contact_cause_and_collision_rate_the_rock_only(causes, crash, collision):
+    from climb_env.sim.task import END_CAUSES
+
+    T, N = 3, 2
+    clearance = np.array([[4.0, 2.5], [3.0, 0.4], [1.5, -0.1]])
+    index = np.array([END_CAUSES.index(c) for c in causes], dtype=np.int8)
+    rec = EpisodeRecord(
+        positions=np.tile([[0.0, 6.0, 20.0], [3.0, 6.0, 20.0]], (T, 1, 1)), yaws=np.zeros((T, N)),
+        body_rates=np.zeros((T, N, 3)), climber=np.tile([0.0, 0.0, 20.0], (T, 1)),
+        occluded=np.zeros((T, N), bool), in_fov=np.ones((T, N), bool), contact=index == END_CAUSES.index("rock_contact"),
+        rewards=np.zeros((T, N)), shs_alpha=np.full(T, np.pi), shs_a0=np.tile([-20.0, 0.0], (T, 1)),
+        wall_clearance=clearance, end_cause=index,
+    )
+    m = episode_metrics(rec, dc=5.0, da=3.0, shs_radius=20.0, focal_px=800.0, pixel_noise=1.0)
+    assert m["crash_rate"] == crash and m["collision_rate"] == collision
+    assert m["min_clearance"] == -0.1
+    assert METRIC_KEYS[0] == "crash_rate"

@@ -8,6 +8,7 @@ import pytest
 from climb_env.config.schema import load_config
 from climb_env.env import ClimbParallelEnv
 from climb_env.geometry.shs import compute_shs
+from climb_env.sim.task import END_CAUSES
 from evaluation.adapters import ArrayPolicy, RandomPolicy
 from evaluation.metrics import METRIC_KEYS
 from evaluation.registry import make_policy
@@ -15,7 +16,7 @@ from evaluation.runner import mean_metrics, run_episodes
 
 CONFIG = load_config("paper", episode_seconds=2.0)
 FIELDS = ("positions", "yaws", "body_rates", "climber", "occluded", "in_fov", "rewards", "shs_alpha", "shs_a0",
-          "distance", "nearest_uav", "wall_clearance", "contact")
+          "distance", "nearest_uav", "wall_clearance", "contact", "end_cause")
 
 
 def by_index(config, policy, seeds, **kw):
@@ -52,6 +53,7 @@ def test_runner_matches_the_parallel_env_loop():
         while env.agents:
             actions = {a: rng.uniform(-1.0, 1.0, 4).astype(np.float32) for a in env.possible_agents}
             obs, rew, _, _, info = env.step(actions)
+            causes = [info[a]["end_cause"] for a in env.possible_agents]
             positions.append(env.core.state[:, 0:3].copy())
             rewards.append([rew[a] for a in env.possible_agents])
             clearance.append([info[a]["wall_clearance"] for a in env.possible_agents])
@@ -61,6 +63,8 @@ def test_runner_matches_the_parallel_env_loop():
         np.testing.assert_array_equal(rec.rewards, np.array(rewards))
         np.testing.assert_array_equal(rec.wall_clearance, np.array(clearance))
         np.testing.assert_allclose(rec.shs_alpha, np.array(alphas), rtol=0, atol=1e-12)
+        assert [END_CAUSES[c] for c in rec.end_cause] == causes and "none" not in causes
+        np.testing.assert_array_equal(rec.contact, np.array(causes) == "rock_contact")
 
 
 def test_scripted_baseline_in_a_batch_equals_one_at_a_time():
