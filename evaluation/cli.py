@@ -3,15 +3,18 @@
     climb-eval --policy {baseline,baseline-nlp,random,<shipped name>,PATH} --config paper \\
         --episodes 10 --seed 0 --out runs/eval [--overwrite] [--envs 8] [--video] [--json FILE] \\
         [--set key=value ...] [--policy-option key=value ...]
+    climb-eval --verify runs/eval
 
 Episode k runs with seed `seed + k`; `--envs` episodes run together on the batched core
 (`evaluation.runner`; the results do not depend on it). The output folder is refused if it
 holds a run (unless `--overwrite`) and locked while running (`evaluation.run_folder`). After
 every finished episode, `metrics.json` (per-episode metrics, their means under "metrics" and
-95% Student-t intervals under "intervals", and `steps_rows`, the number of rows of steps.csv)
+95% Student-t intervals under "intervals", `steps_rows` and `steps_sha256`, the rows and the
+SHA-256 of the steps.csv written with it, and `sha256`, its own)
 and `steps.csv` (one row per UAV-step) are rewritten together, through temporary files renamed
 with interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
-`metrics.png` and with `--video` `episode_0.gif`. Ctrl-C (or SIGTERM) keeps the finished
+`metrics.png` and with `--video` `episode_0.gif`. `--verify DIR` checks both digests (a
+changed byte, a truncation, or files of two different runs). Ctrl-C (or SIGTERM) keeps the finished
 episodes, says how many, and exits 130. Every expected failure (bad input, a policy file that
 does not fit or is damaged, a busy or occupied folder, a full disk) is one `error:` line and
 exit status 2; bad input is found before any episode runs.
@@ -20,6 +23,7 @@ exit status 2; bad input is found before any episode runs.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import shutil
@@ -42,12 +46,14 @@ class UsageError(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="climb-eval", description=__doc__.split("\n\n")[0])
-    p.add_argument("--policy", required=True,
+    p.add_argument("--verify", type=Path, metavar="DIR", default=None,
+                   help="only check that DIR's metrics.json and steps.csv are whole and belong together")
+    p.add_argument("--policy",
                    help="baseline, baseline-nlp, random, a shipped policy's name, or a policy file / run folder")
     p.add_argument("--config", default="paper", help="a packaged scenario's name (paper, rugged) or a YAML path")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="episode k runs with seed + k")
-    p.add_argument("--out", type=Path, required=True, help="output folder (refused if it holds a run)")
+    p.add_argument("--out", type=Path, help="output folder (refused if it holds a run)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--envs", type=int, default=None, help="episodes run together (default: up to 8)")
     p.add_argument("--video", action="store_true", help="write the first episode's top view as a GIF")
@@ -104,9 +110,12 @@ class Output:
     """metrics.json and steps.csv in the run folder, rewritten together after each episode."""
 
     def __init__(self, folder: RunFolder, args: argparse.Namespace, control_dt: float) -> None:
+        from evaluation.output import csv_header
+
         self.folder, self.args, self.control_dt = folder, args, control_dt
         self.episodes: list[dict] = []
         self.rows = 0
+        self.steps_hash = hashlib.sha256(csv_header())  # of the committed steps.csv
         self.run = {
             "policy": args.policy, "policy_options": list(args.policy_option), "config": str(args.config),
             "overrides": list(args.set), "seed": args.seed, "episodes_requested": args.episodes,
@@ -115,20 +124,21 @@ class Output:
     def document(self) -> dict:
         from evaluation.output import results_document
 
-        return results_document(self.run, self.episodes, self.rows)
+        return results_document(self.run, self.episodes, self.rows, self.steps_hash.hexdigest())
 
     def add(self, index: int, seed: int, record: Any, metrics: dict) -> None:
         """Commit one more finished episode: steps.csv, then metrics.json, renamed together."""
+        from climb_env.sim.task import END_CAUSES
         from evaluation.output import csv_header, csv_rows, results_document
 
         rows = csv_rows(record, index, self.control_dt)
-        from climb_env.sim.task import END_CAUSES
-
         causes = [END_CAUSES[c] for c in record.end_cause.tolist()]
         entry = {"episode": index, "seed": seed, "steps": len(record.positions), "end_causes": causes, "metrics": metrics}
         episodes = [*self.episodes, entry]
         total = self.rows + record.positions.shape[0] * record.positions.shape[1]
-        text = json.dumps(results_document(self.run, episodes, total), indent=2).encode()
+        steps_hash = self.steps_hash.copy()
+        steps_hash.update(rows)
+        text = json.dumps(results_document(self.run, episodes, total, steps_hash.hexdigest()), indent=2).encode()
         committed = self.folder.path / "steps.csv"
 
         def fill_steps(f: Any) -> None:
@@ -139,10 +149,15 @@ class Output:
                 f.write(csv_header())
             f.write(rows)
 
-        with self.folder.transaction() as tx:
-            tx.write("steps.csv", fill_steps)
-            tx.write_bytes("metrics.json", text)  # the commit record: renamed last
-        self.episodes, self.rows = episodes, total
+        tx = None
+        try:
+            with self.folder.transaction() as tx:
+                tx.write("steps.csv", fill_steps)
+                tx.write_bytes("metrics.json", text)  # the commit record: renamed last
+        finally:
+            # Also when an interrupt held back during the renames is raised as they end.
+            if tx is not None and tx.committed:
+                self.episodes, self.rows, self.steps_hash = episodes, total, steps_hash
         if self.args.json is not None:
             atomic_write_bytes(self.args.json, text)
 
@@ -201,9 +216,27 @@ def evaluate(args: argparse.Namespace, env: Any, policy: Any, folder: RunFolder)
     return 0
 
 
+def verify(path: Path) -> int:
+    """`--verify DIR`: 0 and one line if the run is whole, else one error line and 2."""
+    from evaluation.output import RunDamaged, verify_run
+
+    try:
+        doc = verify_run(path)
+    except RunDamaged as exc:
+        print(f"climb-eval: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{path}: {doc['episodes_done']} episode(s), metrics.json and steps.csv whole and in agreement")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """The console entry point; returns the exit status (0 ok, 2 an expected failure, 130 interrupted)."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.verify is not None:
+        return verify(args.verify)
+    if args.policy is None or args.out is None:
+        parser.error("--policy and --out are required (or --verify DIR)")
     import numba
 
     from evaluation.output import PLOT_FILES

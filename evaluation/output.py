@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,19 +40,54 @@ def csv_rows(rec: EpisodeRecord, episode: int, control_dt: float) -> bytes:
     return buffer.getvalue().encode()
 
 
-def results_document(run: dict[str, Any], episodes: list[dict], steps_rows: int) -> dict:
+def document_digest(doc: dict) -> str:
+    """SHA-256 of metrics.json's content without its own digest (canonical JSON)."""
+    body = {k: v for k, v in doc.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def results_document(run: dict[str, Any], episodes: list[dict], steps_rows: int, steps_sha256: str) -> dict:
     """metrics.json: the run's inputs (`run`), per-episode metrics (sorted by episode), their
-    means and intervals, and the number of steps.csv rows that go with them."""
+    means and intervals, the number and SHA-256 of the steps.csv bytes that go with them, and
+    its own SHA-256 (`verify_run` checks both)."""
     episodes = sorted(episodes, key=lambda e: e["episode"])
     summary = summarize([e["metrics"] for e in episodes])
-    return {
+    doc = {
         **run,
         "episodes_done": len(episodes),
         "steps_rows": steps_rows,
+        "steps_sha256": steps_sha256,
         "metrics": {k: summary[k]["mean"] for k in METRIC_KEYS},
         "intervals": summary,
         "episodes": episodes,
     }
+    doc["sha256"] = document_digest(doc)
+    return doc
+
+
+class RunDamaged(ValueError):
+    """A run folder whose metrics.json or steps.csv is damaged or does not match the other."""
+
+
+def verify_run(path: Path) -> dict:
+    """metrics.json of the run in `path`, after checking its digest and that steps.csv is the
+    one it was written with (same bytes, so the same episodes); RunDamaged naming the file."""
+    metrics, steps = path / "metrics.json", path / "steps.csv"
+    try:
+        doc = json.loads(metrics.read_bytes())
+    except OSError as exc:
+        raise RunDamaged(f"{metrics}: cannot read it ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise RunDamaged(f"{metrics}: damaged (not JSON: {exc})") from None
+    if not isinstance(doc, dict) or doc.get("sha256") != document_digest(doc):
+        raise RunDamaged(f"{metrics}: damaged (SHA-256 mismatch)")
+    try:
+        data = steps.read_bytes()
+    except OSError as exc:
+        raise RunDamaged(f"{steps}: cannot read it ({exc.strerror or exc})") from None
+    if hashlib.sha256(data).hexdigest() != doc["steps_sha256"]:
+        raise RunDamaged(f"{steps}: does not match {metrics.name} (damaged, truncated or from another run)")
+    return doc
 
 
 def print_table(doc: dict) -> None:

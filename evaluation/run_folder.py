@@ -34,8 +34,10 @@ Writes
     the folder fsync'ed. A transaction renames all its files only after every one was written,
     with SIGINT and SIGTERM blocked during the renames, so an interrupt never separates them; only
     SIGKILL or power loss inside the few renames can (the renames run in the order written, so put
-    the commit record last). An exception anywhere removes the temporary files and leaves every
-    target as it was.
+    the commit record last). `Transaction.committed` tells whether the renames happened, also
+    when an interrupt held back during them is raised right after. An exception before the
+    renames removes the temporary files and leaves every target as it was.
+    ``atomic_write_bytes(path, data)`` does the same for one file outside a held folder.
 
 Errors
     All are `RunFolderError` (a `RuntimeError`) with a one-line message naming the folder or file;
@@ -118,6 +120,8 @@ class Transaction:
     def __init__(self, folder: RunFolder) -> None:
         self._folder = folder
         self._staged: list[tuple[Path, Path]] = []  # (temporary, target), in the order written
+        #: True once every staged file is renamed over its target (even if an interrupt follows).
+        self.committed = False
 
     def path(self, name: str) -> Path:
         """A fresh temporary path for `name`; whatever is written there replaces `name` at commit."""
@@ -160,6 +164,7 @@ class Transaction:
                 os.replace(tmp, target)
                 self._folder._temps.discard(tmp)
             self._staged.clear()
+            self.committed = True
             _fsync_dir(self._folder.path)
         except OSError as exc:
             raise _os_error("cannot write", self._folder.path, exc) from None

@@ -174,8 +174,6 @@ def test_the_wheel_holds_the_data_and_runs_the_paper_scenario_outside_the_checko
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="climb-eval --config checks Path.is_file() before load_config; "
-                                       "names resolve there once evaluation/cli.py (helper H2) does")
 def test_the_installed_climb_eval_runs_the_baseline_on_the_paper_scenario(installed: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     _run([str(installed / "bin" / "climb-eval"), "--policy", "baseline", "--config", "paper", "--episodes", "1",
