@@ -18,7 +18,7 @@ setup: $(STAMP)
 
 # The main job: the paper's baseline (SHS + formation + cascade) evaluated on the paper's scenario.
 demo: $(STAMP)
-	$(VENV)/bin/climb-eval --policy baseline --config configs/paper.yaml --episodes 3 --seed 0 --out demo_out
+	$(VENV)/bin/climb-eval --policy baseline --config configs/paper.yaml --episodes 3 --seed 0 --out demo_out --overwrite
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2

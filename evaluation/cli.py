@@ -7,17 +7,17 @@
 
 Episode k runs with seed `seed + k`; `--envs` episodes run together on the batched core
 (`evaluation.runner`; the results do not depend on it). The output folder is refused if it
-holds a run (unless `--overwrite`) and locked while running (`evaluation.run_folder`). After
-every finished episode, `metrics.json` (per-episode metrics, their means under "metrics" and
-95% Student-t intervals under "intervals", `steps_rows` and `steps_sha256`, the rows and the
-SHA-256 of the steps.csv written with it, and `sha256`, its own)
-and `steps.csv` (one row per UAV-step) are rewritten together, through temporary files renamed
-with interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
+holds a run (unless `--overwrite`) and locked while running (`evaluation.run_folder`).
+After every finished episode, `steps.csv` (one row per UAV-step) and `metrics.json`
+(per-episode metrics and end causes, their means under "metrics" and 95% Student-t
+intervals under "intervals", `steps_rows` and `steps_sha256` for the steps.csv written with
+it, and `sha256`, its own) are rewritten together, through temporary files renamed with
+interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
 `metrics.png` and with `--video` `episode_0.gif`. `--verify DIR` checks both digests (a
-changed byte, a truncation, or files of two different runs). Ctrl-C (or SIGTERM) keeps the finished
-episodes, says how many, and exits 130. Every expected failure (bad input, a policy file that
-does not fit or is damaged, a busy or occupied folder, a full disk) is one `error:` line and
-exit status 2; bad input is found before any episode runs.
+changed byte, a truncation, or the files of two runs). Ctrl-C (or SIGTERM) keeps the
+finished episodes, says how many, and exits 130. Every expected failure (bad input, a policy
+file that does not fit or is damaged, a busy or occupied folder, a full disk) is one
+`error:` line and exit status 2; bad input is found before any episode runs.
 """
 
 from __future__ import annotations
