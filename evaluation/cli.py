@@ -186,6 +186,7 @@ def evaluate(args: argparse.Namespace, env: Any, policy: Any, folder: RunFolder)
             frames.append(renderer[0].render(env.top_view_frame(set_points=sp)))
 
     bar = tqdm(total=args.episodes, desc=args.policy, unit="ep", disable=args.no_progress, file=sys.stderr)
+    printed = False
     try:
         batches = [(seeds[:1], dict(core=env.core, on_step=render)), (seeds[1:], dict(num_envs=args.envs))] \
             if args.video else [(seeds, dict(num_envs=args.envs))]
@@ -195,23 +196,24 @@ def evaluate(args: argparse.Namespace, env: Any, policy: Any, folder: RunFolder)
                 out.add(index, done.seed, done.record, metrics_of(cfg, done.record))
                 first = done.record if index == 0 else first
                 bar.update(1)
+        bar.close()
+        print_table(out.document())
+        printed = True
+        write_plots(folder, first, sorted(out.episodes, key=lambda e: e["episode"]), cfg)
+        if frames:
+            import imageio.v2 as imageio
+
+            with folder.staged(VIDEO_FILE) as tmp:
+                imageio.mimsave(tmp, frames, format="GIF", duration=1.0 / VIDEO_FPS, loop=0)
     except KeyboardInterrupt:
         bar.close()
         print(f"\nclimb-eval: interrupted; {len(out.episodes)} finished episode(s) are in {folder.path}",
               file=sys.stderr)
-        if out.episodes:
+        if out.episodes and not printed:
             print_table(out.document())
         return 130
     except RunFolderError as exc:
         raise UsageError(f"{exc} ({len(out.episodes)} finished episode(s) kept in {folder.path})") from None
-    bar.close()
-    print_table(out.document())
-    write_plots(folder, first, sorted(out.episodes, key=lambda e: e["episode"]), cfg)
-    if frames:
-        import imageio.v2 as imageio
-
-        with folder.staged(VIDEO_FILE) as tmp:
-            imageio.mimsave(tmp, frames, format="GIF", duration=1.0 / VIDEO_FPS, loop=0)
     print(f"results in {folder.path}/ (metrics.json, steps.csv, plots)")
     return 0
 
