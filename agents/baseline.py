@@ -218,14 +218,3 @@ class FormationBaseline:
         ctx = ActionContext(state[:, 0:2], np.broadcast_to(c_next, (self.n, 2)), np.broadcast_to(v_climber, (self.n, 2)))
         return ACTION_TYPES["rotor"].encode(w, ctx, self.scales)
 
-
-def run_episode(env: ClimbParallelEnv, policy: FormationBaseline, seed: int) -> dict[str, float]:
-    """One episode of the baseline: steps run and the per-UAV return (a quick driver for scripts)."""
-    obs, _ = env.reset(seed=seed)
-    policy.reset()
-    steps, ret = 0, 0.0
-    while env.agents:
-        obs, rew, term, trunc, _ = env.step(policy.act(obs))
-        ret += float(np.mean(list(rew.values())))
-        steps += 1
-    return {"steps": steps, "return": ret}
