@@ -48,7 +48,7 @@ UAV's relative position, velocity, attitude, and the climber's range readings.
 
 ### Rewards
 Per UAV, the weighted sum of named terms (weights under `reward:` in the
-config; each unweighted term is in `infos[agent]["terms"]`):
+config; each unweighted term is in `infos[agent]["term_<name>"]`):
 `line_of_sight` (1 when the segment camera-climber meets no wall),
 `field_of_view` (1 when the climber is within the camera's horizontal FOV),
 `separation` (minus the relative depth below da), `target_distance` (minus
@@ -66,6 +66,13 @@ contact margin, or crossing the wall between two steps), is lost (farther than
 it keeps its last finite state). The episode ends for every UAV when one
 is terminated (the others are truncated) or at the time limit (all
 truncated). `step` after the end raises.
+
+### Infos
+Flat and numeric, with the same keys from `reset` and `step` (so TorchRL's
+`PettingZooWrapper` builds its spec at reset and finds them in rollouts):
+`term_<name>` for each reward term (0 at reset: no step yet), and the
+measurements `occluded`, `in_fov` (bool), `distance_to_climber`,
+`nearest_uav`, `wall_clearance` (m).
 
 ### Arguments
 `climb_env.parallel_env(config=None, render_mode=None, **overrides)`:
@@ -85,11 +92,13 @@ from pettingzoo import ParallelEnv
 from climb_env.flight import dynamics
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.core import ACTION_DIM, ClimbCore
-from climb_env.sim.task import REWARD_TERMS
+from climb_env.sim.task import REWARD_TERMS, StepQuantities
 from climb_env.geometry.wall import Wall
 
 #: Half-width of the strip of wall drawn around the climber, m.
 RENDER_HALF_SPAN = 40.0
+#: The StepQuantities fields reported in every agent's infos, besides the reward terms.
+MEASUREMENT_KEYS = ("occluded", "in_fov", "distance_to_climber", "nearest_uav", "wall_clearance")
 
 
 @dataclass(frozen=True)
@@ -134,26 +143,38 @@ class ClimbParallelEnv(ParallelEnv):
         self.core = ClimbCore(self.config, num_envs=1)
         self.possible_agents = [f"uav_{i}" for i in range(self.config.n_agents)]
         self.agents: list[str] = []
-        self._observation_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
-        self._action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        # One space object per agent: seeding one agent's sampler must not reseed another's.
+        self.observation_spaces = {
+            a: spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {a: spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32) for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float32)
         self._renderer = None
 
     def observation_space(self, agent: str) -> spaces.Box:
-        return self._observation_space
+        return self.observation_spaces[self._known(agent)]
 
     def action_space(self, agent: str) -> spaces.Box:
-        return self._action_space
+        return self.action_spaces[self._known(agent)]
+
+    def _known(self, agent: str) -> str:
+        if agent not in self.observation_spaces:
+            raise KeyError(f"unknown agent {agent!r} (agents: {', '.join(self.possible_agents)})")
+        return agent
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         self.core.reset(np.array([0]), [seed])
         self.agents = list(self.possible_agents)
         obs = self.core.observe()[0]
-        return self._per_agent(obs), {a: {} for a in self.agents}
+        no_step = {name: np.zeros((1, len(self.agents))) for name in REWARD_TERMS}
+        return self._per_agent(obs), self._infos(no_step, self.core.measure())
 
     def step(self, actions: dict[str, np.ndarray]):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended: call reset() first")
+        unknown = [name for name in actions if name not in self.observation_spaces]
+        if unknown:
+            raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {', '.join(self.possible_agents)})")
         try:
             rows = [actions[name] for name in self.possible_agents]
         except KeyError:
@@ -177,22 +198,23 @@ class ClimbParallelEnv(ParallelEnv):
         rewards = dict(zip(names, result.rewards[0].tolist()))
         terminations = dict(zip(names, result.terminated[0].tolist()))
         truncations = dict(zip(names, result.truncated[0].tolist()))
-        q = result.quantities
-        terms = zip(*[result.terms[k][0].tolist() for k in REWARD_TERMS])
-        measured = [x[0].tolist() for x in (q.occluded, q.in_fov, q.distance_to_climber, q.nearest_uav,
-                                            q.wall_clearance)]
-        infos = {
-            a: {"terms": dict(zip(REWARD_TERMS, t)), "occluded": occ, "in_fov": fov, "distance_to_climber": d,
-                "nearest_uav": near, "wall_clearance": clear}
-            for a, t, occ, fov, d, near, clear in zip(names, terms, *measured)
-        }
+        infos = self._infos(result.terms, result.quantities)
         if self.core.needs_reset[0]:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
 
+    def _infos(self, terms: dict[str, np.ndarray], q: StepQuantities) -> dict[str, dict[str, Any]]:
+        """The flat per-agent infos (see "Infos" above) of env 0's terms and measurements."""
+        columns = {f"term_{k}": terms[k][0].tolist() for k in REWARD_TERMS}
+        for key in MEASUREMENT_KEYS:
+            columns[key] = getattr(q, key)[0].tolist()
+        return {a: {key: values[i] for key, values in columns.items()} for i, a in enumerate(self.possible_agents)}
+
     def state(self) -> np.ndarray:
+        if self.core.walls[0] is None:
+            raise RuntimeError("state() before reset(): there is no episode yet")
         return self.core.global_state()[0]
 
     def known_map(self) -> KnownMap:
@@ -209,16 +231,25 @@ class ClimbParallelEnv(ParallelEnv):
             time=float(core.step_count[0] * self.config.control_dt),
         )
 
-    def render(self) -> np.ndarray | None:
-        """A top view: rock, wall, climber, SHS, UAVs with their camera wedges and sight lines."""
-        if self.render_mode is None:
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """A top view: rock, wall, climber, SHS, UAVs with their camera wedges and sight lines.
+
+        `mode` (as RLlib's wrapper passes it) defaults to the env's `render_mode`;
+        None renders nothing.
+        """
+        mode = self.render_mode if mode is None else mode
+        if mode is None:
             return None
+        if mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render mode must be one of {self.metadata['render_modes']}, got {mode!r}")
         from climb_env.render import HumanViewer, TopViewRenderer
 
-        if self._renderer is None:
-            self._renderer = HumanViewer() if self.render_mode == "human" else TopViewRenderer()
+        wanted = HumanViewer if mode == "human" else TopViewRenderer
+        if not isinstance(self._renderer, wanted):
+            self.close()
+            self._renderer = wanted()
         frame = self.top_view_frame()
-        if self.render_mode == "human":
+        if mode == "human":
             self._renderer.show(frame)
             return None
         return self._renderer.render(frame)

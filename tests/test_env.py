@@ -244,7 +244,7 @@ def test_uav_driven_into_rock_is_terminated_and_mates_truncated() -> None:
             break
     assert term == {"uav_0": False, "uav_1": False, "uav_2": True, "uav_3": False, "uav_4": False}
     assert trunc == {"uav_0": True, "uav_1": True, "uav_2": False, "uav_3": True, "uav_4": True}
-    assert infos["uav_2"]["terms"]["wall_contact"] == -1.0
+    assert infos["uav_2"]["term_wall_contact"] == -1.0
     with pytest.raises(RuntimeError, match="reset"):
         env.step({a: np.zeros(4) for a in env.possible_agents})
 
