@@ -195,6 +195,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"climb-train: error: {exc}", file=sys.stderr)
         return 2
+    if config.backend == "rllib":  # Ray is imported only for this backend
+        from train import rllib_backend
+
+        return rllib_backend.main(config, run_dir, resume=bool(args.resume))
     stats = train(config, run_dir, resume=bool(args.resume))
     print(f"trained to {int(stats['timesteps'])} agent-steps in {stats['seconds']:.1f} s: "
           f"{stats['agent_steps_per_s']:.0f} agent-steps/s (collection + updates)")

@@ -60,11 +60,35 @@ class SacSettings:
 
 
 @dataclass(frozen=True)
+class RllibSettings:
+    """Only read when backend is rllib (`train.rllib_backend`)."""
+
+    ray_address: str | None = None  #: None: start a local Ray; "host:port" or "ray://host:port": join it
+    num_env_runners: int = 1  #: sampling actors (0: sample in the driver)
+    envs_per_env_runner: int = 1
+    train_batch_size: int = 4000  #: env steps per iteration (x n_agents agent-steps)
+    minibatch_size: int = 1000  #: a slice of train_batch_size (same units), one SGD step each
+    num_cpus: int | None = None  #: CPUs of a local Ray (None: all); ignored when joining a cluster
+
+    def __post_init__(self) -> None:
+        for name in ("num_env_runners", "envs_per_env_runner", "train_batch_size", "minibatch_size"):
+            low = 0 if name == "num_env_runners" else 1
+            if getattr(self, name) < low:
+                raise ValueError(f"rllib.{name} must be >= {low}, got {getattr(self, name)}")
+        if self.minibatch_size > self.train_batch_size:
+            raise ValueError(f"rllib.minibatch_size ({self.minibatch_size}) must be <= rllib.train_batch_size "
+                             f"({self.train_batch_size})")
+        if self.ray_address is not None and not self.ray_address.strip():
+            raise ValueError("rllib.ray_address must be a cluster address or null, got an empty string")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """One training run (PPO by default, SAC as an option), one policy shared by all UAVs."""
 
     env_config: str = "configs/paper.yaml"  #: the scenario YAML (relative to the working directory)
     env_overrides: dict = field(default_factory=dict)  #: dotted or nested env keys, e.g. {"reward.separation": 4}
+    backend: Literal["sb3", "rllib"] = "sb3"  #: rllib: `train.rllib_backend` (PPO only, `rllib:` settings)
     algorithm: Literal["ppo", "sac"] = "ppo"
     n_envs: int = 128  #: environments; the VecEnv has n_envs * n_agents slots
     total_timesteps: int = 20_000_000  #: agent-steps (SB3 counts one per slot per step)
@@ -91,6 +115,7 @@ class TrainConfig:
     progress_bar: bool = True
     eval: EvalSettings = field(default_factory=EvalSettings)
     sac: SacSettings = field(default_factory=SacSettings)
+    rllib: RllibSettings = field(default_factory=RllibSettings)
 
     def __post_init__(self) -> None:
         for name in ("n_envs", "total_timesteps", "n_steps", "batch_size", "n_epochs", "torch_threads"):
@@ -108,6 +133,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.net_arch or any(w < 1 for w in self.net_arch):
             raise ValueError(f"net_arch must be a non-empty list of positive widths, got {self.net_arch}")
+        if self.backend == "rllib" and self.algorithm != "ppo":
+            raise ValueError(f"backend rllib trains ppo only, got algorithm {self.algorithm!r}")
         if self.checkpoint_interval < 0:
             raise ValueError(f"checkpoint_interval must be >= 0, got {self.checkpoint_interval}")
 

@@ -1,0 +1,104 @@
+"""RLlib adapter: the climb-formation ParallelEnv as an RLlib `MultiAgentEnv`, registered by name.
+
+    import climb_env.rllib
+    climb_env.rllib.register()                     # once per driver; workers import this module
+    config = PPOConfig().environment(climb_env.rllib.ENV_NAME, env_config={"config": "configs/paper.yaml"})
+
+`env_config` takes the keywords of `climb_env.parallel_env`: `config` (a YAML
+path, a mapping or an EnvConfig) and overrides (e.g. `episode_seconds`).
+
+Why not `ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv`: it ends
+an episode only when every agent is terminated, or every agent truncated. Here
+a crash terminates one UAV and truncates its mates, so that wrapper steps an
+ended env. This adapter ends the episode (`__all__`) whenever the env does:
+under `terminateds` when a UAV was terminated, under `truncateds` at the time
+limit, keeping each UAV's own flags (a truncated mate is bootstrapped).
+
+Ray is imported here, not by `climb_env`: only RLlib users need it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from climb_env.env import ClimbParallelEnv, parallel_env
+
+#: The name the env is registered under (`PPOConfig().environment(ENV_NAME)`).
+ENV_NAME = "climb_formation"
+#: Ray releases this adapter supports: [low, high). Tested on 2.61.
+SUPPORTED_RAY = ((2, 40), (3, 0))
+
+
+def supported_range() -> str:
+    (lo_major, lo_minor), (hi_major, hi_minor) = SUPPORTED_RAY
+    return f">={lo_major}.{lo_minor}, <{hi_major}.{hi_minor}"
+
+
+def check_ray_version(version: str) -> None:
+    """Raise RuntimeError naming the supported range if Ray `version` is outside it."""
+    try:
+        major, minor = (int(part) for part in version.split(".")[:2])
+    except ValueError:
+        raise RuntimeError(f"unrecognised Ray version {version!r}: climb_env.rllib supports ray {supported_range()}")
+    low, high = SUPPORTED_RAY
+    if not low <= (major, minor) < high:
+        raise RuntimeError(f"Ray {version} is not supported by climb_env.rllib: install ray[rllib]{supported_range()}")
+
+
+def _ray() -> Any:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError(f"climb_env.rllib needs Ray: pip install 'ray[rllib]{supported_range()}' ({exc})") from None
+    check_ray_version(ray.__version__)
+    return ray
+
+
+_ray()
+from ray.rllib.env.multi_agent_env import MultiAgentEnv  # noqa: E402
+
+
+class ClimbRLlibEnv(MultiAgentEnv):
+    """The ParallelEnv behind RLlib's multi-agent API; the episode ends for RLlib when it ends here."""
+
+    def __init__(self, env_config: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        kwargs = dict(env_config or {})
+        self.par_env: ClimbParallelEnv = parallel_env(**kwargs)
+        self.possible_agents = list(self.par_env.possible_agents)
+        self.agents = list(self.possible_agents)
+        self.observation_spaces = dict(self.par_env.observation_spaces)
+        self.action_spaces = dict(self.par_env.action_spaces)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.par_env.reset(seed=seed, options=options)
+        self.agents = list(self.par_env.agents)
+        return obs, infos
+
+    def step(self, action_dict: dict[str, Any]):
+        obs, rewards, terminateds, truncateds, infos = self.par_env.step(action_dict)
+        self.agents = list(self.par_env.agents)
+        ended = not self.par_env.agents
+        crashed = any(terminateds.values())
+        terminateds["__all__"] = ended and crashed
+        truncateds["__all__"] = ended and not crashed
+        return obs, rewards, terminateds, truncateds, infos
+
+    def render(self) -> Any:
+        return self.par_env.render()
+
+    def close(self) -> None:
+        self.par_env.close()
+
+
+def make_env(env_config: dict[str, Any] | None = None) -> ClimbRLlibEnv:
+    """The env creator RLlib calls on each env runner (`env_config` as in the module docstring)."""
+    return ClimbRLlibEnv(env_config)
+
+
+def register(name: str = ENV_NAME) -> str:
+    """Register the env creator with Ray Tune's registry under `name`; returns the name."""
+    from ray.tune.registry import register_env
+
+    register_env(name, make_env)
+    return name
