@@ -63,16 +63,22 @@ A UAV is terminated when it touches the rock (closer than its radius plus the
 contact margin, or crossing the wall between two steps), is lost (farther than
 `lost_distance` from the climber or `altitude_band` off its height) or flips
 (roll or pitch beyond 75 degrees, or a state that diverged within the step:
-it keeps its last finite state). The episode ends for every UAV when one
-is terminated (the others are truncated) or at the time limit (all
-truncated). `step` after the end raises.
+it keeps its last finite state); it is terminated as well when it touches
+another UAV (centres closer than two airframe radii, `safety.uav_radius`)
+or the climber (closer than `safety.uav_radius + safety.climber_radius`).
+The episode ends for every UAV when one is terminated (the others are
+truncated) or at the time limit (all truncated). `infos[agent]["end_cause"]`
+says why, as an index into `climb_env.sim.task.END_CAUSES` (0 "none" while
+flying, "rock_contact", "uav_contact", "climber_contact", "flipped", "lost",
+"time_limit", "mate_ended"): a number, as TorchRL needs (`END_CAUSES[i]` is
+the name). `step` after the end raises.
 
 ### Infos
 Flat and numeric, with the same keys from `reset` and `step` (so TorchRL's
 `PettingZooWrapper` builds its spec at reset and finds them in rollouts):
-`term_<name>` for each reward term (0 at reset: no step yet), and the
+`term_<name>` for each reward term (0 at reset: no step yet), the
 measurements `occluded`, `in_fov` (bool), `distance_to_climber`,
-`nearest_uav`, `wall_clearance` (m).
+`nearest_uav`, `wall_clearance` (m), and `end_cause` (an int, above).
 
 ### Arguments
 `climb_env.parallel_env(config=None, render_mode=None, **overrides)`:
@@ -92,7 +98,8 @@ from pettingzoo import ParallelEnv
 from climb_env.flight import dynamics
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.core import ACTION_DIM, ClimbCore
-from climb_env.sim.task import REWARD_TERMS, StepQuantities
+from climb_env.geometry.queries import segment_blocked, signed_distance
+from climb_env.sim.task import E_NONE, REWARD_TERMS, bearing, pairwise_distances, wrap_angle
 from climb_env.geometry.wall import Wall
 
 #: Half-width of the strip of wall drawn around the climber, m.
@@ -166,8 +173,9 @@ class ClimbParallelEnv(ParallelEnv):
         self.core.reset(np.array([0]), [seed])
         self.agents = list(self.possible_agents)
         obs = self.core.observe()[0]
-        no_step = {name: np.zeros((1, len(self.agents))) for name in REWARD_TERMS}
-        return self._per_agent(obs), self._infos(no_step, self.core.measure())
+        n = len(self.agents)
+        no_step = {name: np.zeros((1, n)) for name in REWARD_TERMS}
+        return self._per_agent(obs), self._infos(no_step, self._measured_now(), np.full((1, n), E_NONE))
 
     def step(self, actions: dict[str, np.ndarray]):
         if not self.agents:
@@ -198,18 +206,41 @@ class ClimbParallelEnv(ParallelEnv):
         rewards = dict(zip(names, result.rewards[0].tolist()))
         terminations = dict(zip(names, result.terminated[0].tolist()))
         truncations = dict(zip(names, result.truncated[0].tolist()))
-        infos = self._infos(result.terms, result.quantities)
+        measured = {key: getattr(result.quantities, key) for key in MEASUREMENT_KEYS}
+        infos = self._infos(result.terms, measured, result.end_cause)
         if self.core.needs_reset[0]:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _infos(self, terms: dict[str, np.ndarray], q: StepQuantities) -> dict[str, dict[str, Any]]:
-        """The flat per-agent infos (see "Infos" above) of env 0's terms and measurements."""
+    def _measured_now(self) -> dict[str, np.ndarray]:
+        """The MEASUREMENT_KEYS of the current state, (1, N) each, as the step kernel measures them
+        (after reset, when no step has measured anything yet)."""
+        core, cfg = self.core, self.config
+        pos = core.state[:, dynamics.POS]
+        eye = core.climber_eye()
+        slots = np.zeros(len(pos), dtype=np.intp)
+        rel = pos - np.r_[eye[0], cfg.geometry.climber_height]
+        yaw = core.state[:, dynamics.EULER][:, 2]
+        look = np.abs(wrap_angle(bearing(pos[:, :2], eye) - yaw))
+        nearest = pairwise_distances(pos[None]).min(axis=2)[0] if len(pos) > 1 else np.full(len(pos), np.inf)
+        measured = {
+            "occluded": segment_blocked(core.bank, slots, np.repeat(eye, len(pos), axis=0), pos[:, :2]),
+            "in_fov": look <= 0.5 * np.deg2rad(cfg.camera.fov_deg),
+            "distance_to_climber": np.linalg.norm(rel, axis=1),
+            "nearest_uav": nearest,
+            "wall_clearance": signed_distance(core.bank, slots, pos[:, :2], cfg.sensors.ray_range),
+        }
+        return {key: value[None] for key, value in measured.items()}
+
+    def _infos(self, terms: dict[str, np.ndarray], measured: dict[str, np.ndarray], end_cause: np.ndarray
+               ) -> dict[str, dict[str, Any]]:
+        """The flat per-agent infos (see "Infos" above) of env 0's terms, measurements and end causes."""
         columns = {f"term_{k}": terms[k][0].tolist() for k in REWARD_TERMS}
         for key in MEASUREMENT_KEYS:
-            columns[key] = getattr(q, key)[0].tolist()
+            columns[key] = measured[key][0].tolist()
+        columns["end_cause"] = end_cause[0].tolist()
         return {a: {key: values[i] for key, values in columns.items()} for i, a in enumerate(self.possible_agents)}
 
     def state(self) -> np.ndarray:
@@ -273,14 +304,15 @@ class ClimbParallelEnv(ParallelEnv):
             rock = None
         shs = core.shs(0)
         xy = core.state[:, dynamics.POS][:, :2]
-        q = core.measure()
+        eye = np.repeat(core.climber_eye(), self.config.n_agents, axis=0)
+        occluded = segment_blocked(core.bank, np.zeros(len(xy), dtype=np.intp), eye, xy)
         t = core.step_count[0] * self.config.control_dt
         return TopViewFrame(
             wall=strip,
             climber=c,
             uav_positions=xy,
             uav_yaws=core.state[:, dynamics.EULER][:, 2],
-            occluded=q.occluded[0],
+            occluded=occluded,
             camera_half_fov=np.deg2rad(self.config.camera.fov_deg) / 2,
             sector_radius=0.0 if shs.empty else shs.radius,
             sector_a0=shs.a0 - shs.climber,

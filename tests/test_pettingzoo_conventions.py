@@ -10,7 +10,8 @@ import pytest
 
 import climb_env
 from climb_env.env import MEASUREMENT_KEYS
-from climb_env.sim.task import REWARD_TERMS
+from climb_env.sim import reference
+from climb_env.sim.task import END_CAUSES, REWARD_TERMS
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 FAST = {"episode_seconds": 2.0, "wall_pool_size": 4}
@@ -70,7 +71,7 @@ def test_action_for_unknown_agent_names_it_and_leaves_the_episode_running() -> N
 def test_infos_are_flat_numeric_with_the_same_keys_at_reset_and_step() -> None:
     env = make()
     _, reset_infos = env.reset(seed=3)
-    expected = {f"term_{k}" for k in REWARD_TERMS} | set(MEASUREMENT_KEYS)
+    expected = {f"term_{k}" for k in REWARD_TERMS} | set(MEASUREMENT_KEYS) | {"end_cause"}
     actions = {a: np.zeros(4, np.float32) for a in env.agents}
     _, rewards, *_, step_infos = env.step(actions)
     for infos in (reset_infos, step_infos):
@@ -87,16 +88,24 @@ def test_infos_are_flat_numeric_with_the_same_keys_at_reset_and_step() -> None:
         assert total == pytest.approx(rewards[a], rel=1e-9, abs=1e-9)
 
 
-def test_reset_measurements_agree_with_the_first_steps_frame_of_reference() -> None:
-    # Reset's distance_to_climber is the distance from each UAV to the climber's eye, as at step.
+def test_reset_measurements_match_the_numpy_oracle() -> None:
+    # Reset reports what the step kernel would measure in that state: sim.reference.measure spells it out.
     env = make()
-    _, infos = env.reset(seed=5)
-    core = env.core
-    eye = core.climber_eye()[0]
-    pos = core.state[:, :3]
-    expected = np.linalg.norm(pos - np.r_[eye, env.config.geometry.climber_height], axis=1)
-    got = np.array([infos[a]["distance_to_climber"] for a in env.possible_agents])
-    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    for seed in (5, 6):
+        _, infos = env.reset(seed=seed)
+        oracle = reference.measure(env.core)
+        for key in MEASUREMENT_KEYS:
+            got = np.array([infos[a][key] for a in env.possible_agents])
+            np.testing.assert_allclose(got, getattr(oracle, key)[0], rtol=1e-12, err_msg=key)
+        assert all(infos[a]["end_cause"] == END_CAUSES.index("none") for a in env.possible_agents)
+
+
+def test_end_cause_is_a_number_naming_the_cause() -> None:
+    env = make(episode_seconds=0.2)
+    env.reset(seed=0)
+    while env.agents:
+        *_, infos = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    assert {END_CAUSES[infos[a]["end_cause"]] for a in env.possible_agents} == {"time_limit"}
 
 
 def test_render_takes_the_mode_rllib_passes() -> None:
