@@ -9,6 +9,11 @@ from __future__ import annotations
 
 from typing import Any
 
+from climb_env import threads as _threads
+
+# Before numba or torch load their OpenMP runtimes (see climb_env.threads; CLIMB_ENV_THREADS=keep opts out).
+_threads.arrange()
+
 __all__ = ["parallel_env", "make_vec_env", "EnvConfig", "load_config"]
 
 # Lazy, so that `import climb_env.geometry.wall` does not pull in torch and the whole env.
