@@ -7,15 +7,20 @@
    actions, ended environments reset in place) and of VMAS's `navigation`
    with 5 agents at the same B on CPU. Target: >= VMAS at B = 1,024.
 
-mpe2 and vmas are benchmark-only extras (`pip install mpe2 vmas`).
+mpe2 (>= 1.2: `simple_spread_v4`) and vmas are the `bench` extra (`pip install -e .[bench]`).
 Run: `.venv/bin/python benchmarks/env.py [--repeats 5] [--quick] [--physics-rate HZ] [--breakdown]`.
-Each repeat runs ours then theirs (interleaved); ratios are medians of per-repeat ratios.
+Every measurement runs in a fresh process of its own (one library's threads, caches and
+allocator never touch another's), and the peers are interleaved: each repeat measures ours and
+theirs in turn, alternating who goes first. Ratios are medians of per-repeat ratios.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -58,16 +63,17 @@ def climb_parallel(steps: int, **overrides: float) -> Callable[[], int]:
 
 
 def mpe_parallel(steps: int) -> Callable[[], int]:
-    from mpe2 import simple_spread_v3
+    from mpe2 import simple_spread_v4
 
-    return parallel_loop(simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=25), steps)
+    return parallel_loop(simple_spread_v4.parallel_env(N=5, continuous_actions=True, max_cycles=25), steps)
 
 
-def climb_batched(B: int, steps: int, **overrides: float) -> Callable[[], int]:
+def climb_batched(B: int, steps: int, pool: int = 256, **overrides: float) -> Callable[[], int]:
+    """`pool` walls drawn from seeds 0..pool-1; 0: a fresh wall every episode."""
     from climb_env.config.schema import load_config
     from climb_env.sim.core import ClimbCore
 
-    core = ClimbCore(load_config(CONFIG, wall_pool_size=64, **overrides), num_envs=B)
+    core = ClimbCore(load_config(CONFIG, wall_pool_size=pool, **overrides), num_envs=B)
     core.reset(np.arange(B), list(range(B)))
     rng = np.random.default_rng(0)
     shape = (B, core.n_agents, 4)
@@ -148,46 +154,89 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
           f"each (walls from a pool of 64)")
 
 
+PEERS = ("climb_parallel", "mpe_parallel", "climb_batched", "vmas_batched")
+
+
+def measure_here(peer: str, B: int, steps: int, pool: int, overrides: dict[str, float]) -> float:
+    """One rate of one peer, in this process (the child side of `measure`)."""
+    if peer == "climb_parallel":
+        run = climb_parallel(steps, **overrides)
+    elif peer == "mpe_parallel":
+        run = mpe_parallel(steps)
+    elif peer == "climb_batched":
+        run = climb_batched(B, steps, pool, **overrides)
+    else:
+        import torch
+
+        torch.set_grad_enabled(False)
+        run = vmas_batched(B, steps)
+    return median_rate(run, 1)
+
+
+def measure(peer: str, B: int, steps: int, pool: int, overrides: dict[str, float]) -> float:
+    """One rate of `peer`, measured in a fresh Python process."""
+    cmd = [sys.executable, __file__, "--child", peer, "--B", str(B), "--steps", str(steps), "--pool", str(pool)]
+    if "physics_rate" in overrides:
+        cmd += ["--physics-rate", str(overrides["physics_rate"])]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return float(json.loads(out.strip().splitlines()[-1])["rate"])
+
+
+def interleaved(ours: tuple, theirs: tuple, repeats: int) -> list[tuple[float, float]]:
+    """(ours, theirs) rates per repeat, each in its own process; odd repeats measure theirs first."""
+    pairs = []
+    for r in range(repeats):
+        if r % 2:
+            b = measure(*theirs)
+            a = measure(*ours)
+        else:
+            a = measure(*ours)
+            b = measure(*theirs)
+        pairs.append((a, b))
+    return pairs
+
+
+def report(label_ours: str, label_theirs: str, pairs: list[tuple[float, float]], target: str) -> None:
+    ratios = [a / b for a, b in pairs]
+    print(f"  {label_ours:28s} {statistics.median(p[0] for p in pairs):10.0f}")
+    print(f"  {label_theirs:28s} {statistics.median(p[1] for p in pairs):10.0f}")
+    print(f"  {'ratio':28s} {statistics.median(ratios):10.2f}   (per repeat {min(ratios):.2f}-{max(ratios):.2f}; {target})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="fewer steps per repeat")
     parser.add_argument("--physics-rate", type=float, default=None, help="override the config's physics_rate (Hz)")
     parser.add_argument("--breakdown", action="store_true", help="only print where a batched step's time goes")
+    parser.add_argument("--child", choices=PEERS, help=argparse.SUPPRESS)
+    parser.add_argument("--B", type=int, default=1, help=argparse.SUPPRESS)
+    parser.add_argument("--steps", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--pool", type=int, default=256, help=argparse.SUPPRESS)
     args = parser.parse_args()
     k = 4 if args.quick else 1
     overrides = {} if args.physics_rate is None else {"physics_rate": args.physics_rate}
+    if args.child:
+        print(json.dumps({"rate": measure_here(args.child, args.B, args.steps, args.pool, overrides)}))
+        return
     if args.breakdown:
         breakdown(1024, 40 // k, **overrides)
         return
-    import torch
-
-    print(f"threads: torch {torch.get_num_threads()}, numba {__import__('numba').get_num_threads()}"
+    print("each figure from its own process, peers interleaved"
           + (f"; physics_rate {args.physics_rate:g} Hz" if overrides else ""))
     print("\n== single environment, ParallelEnv API, random actions (env-steps/s, median) ==")
-    # Interleaved repeats, so that a loaded machine slows both alike; the ratio is the median of ratios.
-    ours_run, mpe_run = climb_parallel(1000 // k, **overrides), mpe_parallel(1000 // k)
-    pairs = [(median_rate(ours_run, 1), median_rate(mpe_run, 1)) for _ in range(args.repeats)]
-    ours = statistics.median(p[0] for p in pairs)
-    mpe = statistics.median(p[1] for p in pairs)
-    print(f"climb-formation paper  {ours:10.0f}")
-    print(f"MPE simple_spread N=5  {mpe:10.0f}")
-    ratios = [a / b for a, b in pairs]
-    print(f"ratio                  {statistics.median(ratios):10.2f}   (target >= 3; "
-          f"per repeat {min(ratios):.2f}-{max(ratios):.2f})")
-
+    steps = 1000 // k
+    pairs = interleaved(("climb_parallel", 1, steps, 256, overrides), ("mpe_parallel", 1, steps, 0, {}), args.repeats)
+    report("climb-formation paper", "MPE simple_spread_v4 N=5", pairs, "target >= 3")
     print("\n== batched, CPU, random actions (agent-steps/s, median) ==")
-    print(f"{'B':>6} {'ClimbCore':>12} {'VMAS nav':>12} {'ratio':>7}   (median of the interleaved repeats' ratios)")
-    with torch.no_grad():
-        for B in (256, 1024):
-            steps = max(40 // k, 5)
-            core_run, vmas_run = climb_batched(B, steps, **overrides), vmas_batched(B, steps)
-            pairs = [(median_rate(core_run, 1), median_rate(vmas_run, 1)) for _ in range(args.repeats)]
-            core = statistics.median(p[0] for p in pairs)
-            vm = statistics.median(p[1] for p in pairs)
-            ratios = [a / b for a, b in pairs]
-            print(f"{B:>6} {core:12.0f} {vm:12.0f} {statistics.median(ratios):7.2f}   per repeat "
-                  f"{min(ratios):.2f}-{max(ratios):.2f}" + ("   (target >= 1)" if B == 1024 else ""))
+    steps = max(40 // k, 5)
+    for B in (256, 1024):
+        theirs = ("vmas_batched", B, steps, 0, {})
+        for pool, label in ((256, "256-wall pool"), (0, "fresh walls")):
+            print(f"B = {B}, ClimbCore with a {label}")
+            pairs = interleaved(("climb_batched", B, steps, pool, overrides), theirs, args.repeats)
+            report(f"ClimbCore ({label})", "VMAS navigation, 5 agents", pairs,
+                   "target >= 1" if B == 1024 else "no target")
 
 
 if __name__ == "__main__":

@@ -91,9 +91,69 @@ def bench_spatial(n_walls: int = 1024, n_uav: int = 5, n_rays: int = 16, max_ran
           f"each; a loop of compute_shs {t_loop / t_shs:.1f}x slower)")
 
 
+def chipmunk_space(points: np.ndarray):
+    """The wall polyline as zero-radius static Chipmunk2D segments (pymunk)."""
+    import pymunk
+
+    space = pymunk.Space()
+    body = space.static_body
+    space.add(*[pymunk.Segment(body, tuple(a), tuple(b), 0.0) for a, b in zip(points[:-1], points[1:])])
+    return space
+
+
+def bench_chipmunk(n_queries: int = 2000, max_range: float = 20.0, touch: float = 0.35) -> None:
+    """Per query, same wall, same points: our batched queries and single calls against Chipmunk2D's."""
+    try:
+        import pymunk
+    except ImportError:
+        print("\nChipmunk2D peer skipped: pymunk is not installed (pip install -e .[bench])")
+        return
+    wall = generate_wall(0, length=60.0, e=0.1)
+    bank = WallBank(1, len(wall))
+    bank.set_wall(0, wall)
+    space = chipmunk_space(wall.points)
+    rng = np.random.default_rng(3)
+    pts = wall.point_at(rng.uniform(10, 50, n_queries)) + np.c_[rng.uniform(-3, 3, n_queries),
+                                                               rng.uniform(0.2, 12, n_queries)]
+    ang = rng.uniform(0, 2 * np.pi, n_queries)
+    dirs = np.c_[np.cos(ang), np.sin(ang)]
+    slots = np.zeros(n_queries, np.int64)
+    ends = [tuple(p + max_range * d) for p, d in zip(pts, dirs)]
+    tuples = [tuple(p) for p in pts]
+    any_shape = pymunk.ShapeFilter()
+    discs = []
+    for p in tuples:
+        disc = pymunk.Circle(pymunk.Body(body_type=pymunk.Body.KINEMATIC), touch, offset=p)
+        disc.cache_bb()
+        discs.append(disc)
+    ours = {
+        "ray cast": lambda i: ray_cast(bank, slots[i], pts[i], dirs[i], max_range),
+        "nearest rock": lambda i: signed_distance(bank, slots[i], pts[i], max_range),
+        "contact": lambda i: signed_distance(bank, slots[i], pts[i], max_range) < touch,
+    }
+    theirs = {
+        "ray cast": lambda k: space.segment_query_first(tuples[k], ends[k], 0.0, any_shape),
+        "nearest rock": lambda k: space.point_query_nearest(tuples[k], max_range, any_shape),
+        "contact": lambda k: space.shape_query(discs[k]),
+    }
+    everything = slice(None)
+    print(f"\nChipmunk2D (pymunk {pymunk.version}) on the same wall ({wall}), {n_queries} points in the air, "
+          f"per query (median of 20 repeats)")
+    print(f"  {'query':14s} {'ours batched':>13s} {'ours 1 call':>12s} {'Chipmunk':>10s} {'batched/Chipmunk':>17s} "
+          f"{'1 call/Chipmunk':>16s}")
+    for name in ours:
+        ours[name](slice(0, 1))  # compile
+        batched = median_us(lambda: ours[name](everything), [()] * 20) / n_queries
+        single = median_us(ours[name], [(slice(k, k + 1),) for k in range(n_queries)])
+        chip = median_us(lambda: [theirs[name](k) for k in range(n_queries)], [()] * 20) / n_queries
+        print(f"  {name:14s} {batched * 1e3:10.0f} ns {single * 1e3:9.0f} ns {chip * 1e3:7.0f} ns "
+              f"{chip / batched:15.1f}x {chip / single:15.2f}x   (Chipmunk's time over ours)")
+
+
 def main() -> None:
     bench_shs()
     bench_spatial()
+    bench_chipmunk()
     if (Path(__file__).parent / "formation.py").exists():
         spec = importlib.util.spec_from_file_location("bench_formation", Path(__file__).parent / "formation.py")
         formation = importlib.util.module_from_spec(spec)

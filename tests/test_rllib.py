@@ -18,8 +18,9 @@ psutil = pytest.importorskip("psutil")
 
 import climb_env.rllib as adapter  # noqa: E402
 from evaluation import cli as eval_cli  # noqa: E402
+from climb_env.sim.core import ClimbCore  # noqa: E402
 from train import rllib_backend  # noqa: E402
-from train.checkpoint import CHECKPOINT_DIR, POLICY_FILE, load_policy, observation_size  # noqa: E402
+from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, load_policy, policy_from_payload  # noqa: E402
 from train.config import load_train_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,7 +116,8 @@ def test_rllib_backend_trains_exports_and_climb_eval_runs_it(tmp_path: Path) -> 
     assert len(rows) >= 2  # header and at least one iteration
     policy_file = tmp_path / "run" / CHECKPOINT_DIR / POLICY_FILE
     policy = load_policy(policy_file)
-    assert policy.obs_dim == observation_size(config.env()) and policy.action_type == config.env().action_type
+    trained_on = config.env()
+    assert policy.obs_dim == ClimbCore(trained_on, 1).obs_dim and policy.action_type == trained_on.action_type
     out = tmp_path / "eval"
     status = eval_cli.main(["--policy", str(policy_file), "--config", str(ROOT / "configs" / "paper.yaml"),
                             "--episodes", "1", "--seed", "0", "--out", str(out),
@@ -138,8 +140,6 @@ def test_exported_actor_matches_the_rl_module(vf_share_layers: bool) -> None:
                                      model_config=DefaultModelConfig(fcnet_hiddens=[8, 8], fcnet_activation="tanh",
                                                                      vf_share_layers=vf_share_layers))
     payload = rllib_backend.policy_payload_from_module(module, env.par_env.config, "tanh")
-    from train.checkpoint import policy_from_payload
-
     policy = policy_from_payload(payload, env.par_env.config)
     obs = np.random.default_rng(0).normal(size=(7, space_obs.shape[0])).astype(np.float32)
     with torch.no_grad():

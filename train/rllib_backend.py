@@ -12,7 +12,6 @@ standalone format `climb-eval --policy` reads (`train.checkpoint`).
 from __future__ import annotations
 
 import csv
-import json
 import os
 import socket
 import sys
@@ -28,7 +27,8 @@ from climb_env.config.loading import ConfigError, to_plain_dict
 from climb_env.config.schema import EnvConfig
 from climb_env.sim.core import ACTION_DIM
 from climb_env.threads import IDLE_THREADS_SLEEP
-from train.checkpoint import CHECKPOINT_DIR, POLICY_FILE, POLICY_FORMAT, save_policy, write_state
+from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, build_payload, save_policy
+from train.checkpoint import write_state
 from train.config import RllibSettings, TrainConfig, save_train_config
 
 #: The id of the one policy (RLModule) every UAV maps to.
@@ -139,11 +139,12 @@ def _linear_layers(module: torch.nn.Module) -> list[torch.nn.Linear]:
 
 
 def policy_payload_from_module(module: Any, env_config: EnvConfig, activation: str) -> dict[str, Any]:
-    """The standalone policy file's content from RLlib's default PPO RLModule.
+    """The standalone policy file's content (`evaluation.policy_file`) from RLlib's default PPO RLModule.
 
     The actor is the (actor) encoder's MLP then the pi head; the head's first
     ACTION_DIM outputs are the Gaussian's mean (the rest its log-std), the
-    deterministic action, clipped to [-1, 1] as RLlib does for this Box.
+    deterministic action, clipped to [-1, 1] as RLlib does for this Box. No
+    observation filter: identity statistics.
     """
     # A separate actor encoder (vf_share_layers false, as build_algorithm sets) or one shared with the critic.
     encoder = module.encoder
@@ -151,24 +152,10 @@ def policy_payload_from_module(module: Any, env_config: EnvConfig, activation: s
     head = _linear_layers(module.pi)
     if len(head) != 1 or head[0].out_features != 2 * ACTION_DIM:
         raise ValueError(f"unexpected RLlib pi head {module.pi}: expected one Linear to {2 * ACTION_DIM} outputs")
-    mean_w, mean_b = head[0].weight[:ACTION_DIM], head[0].bias[:ACTION_DIM]
-    layers = [(m.weight.detach().clone(), m.bias.detach().clone()) for m in hidden]
-    layers.append((mean_w.detach().clone(), mean_b.detach().clone()))
+    layers = [(m.weight, m.bias) for m in hidden] + [(head[0].weight[:ACTION_DIM], head[0].bias[:ACTION_DIM])]
     obs_dim = layers[0][0].shape[1]
-    return {
-        "format": POLICY_FORMAT,
-        "obs_dim": int(obs_dim),
-        "action_dim": ACTION_DIM,
-        "action_type": env_config.action_type,
-        "env_config": json.dumps(to_plain_dict(env_config)),
-        "activation": activation,
-        "squash": False,
-        "layers": layers,
-        "obs_mean": torch.zeros(obs_dim, dtype=torch.float64),
-        "obs_var": torch.ones(obs_dim, dtype=torch.float64),
-        "clip_obs": float("inf"),
-        "epsilon": 0.0,
-    }
+    return build_payload(layers, activation, squash=False, obs_mean=np.zeros(obs_dim), obs_var=np.ones(obs_dim),
+                         clip_obs=float("inf"), epsilon=0.0, env_config=env_config)
 
 
 def _steps(result: dict[str, Any]) -> tuple[int, int]:
