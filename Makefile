@@ -12,6 +12,8 @@ $(STAMP): pyproject.toml
 	# torch's CPU build first: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e ".[dev]"
+	# numba compiles the kernels on first use (about a minute): do it here, once, with a message.
+	$(PY) -m climb_env.warmup
 	touch $(STAMP)
 
 setup: $(STAMP)
