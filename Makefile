@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e ".[dev]"
 	# numba compiles the kernels on first use (about a minute): do it here, once, with a message.
-	$(PY) -m climb_env.warmup
+	$(PY) -m evaluation.warmup
 	touch $(STAMP)
 
 setup: $(STAMP)

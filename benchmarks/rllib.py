@@ -38,10 +38,10 @@ def measure_here(runners: int, iterations: int) -> float:
     rllib_backend.connect(config.rllib)
     algo = rllib_backend.build_algorithm(config)
     algo.train()  # warm-up: kernels, actors
-    start = rllib_backend._steps(algo.train())[0]
+    start = rllib_backend.sampled_steps(algo.train())[0]
     t = time.perf_counter()
     for _ in range(iterations - 1):
-        end = rllib_backend._steps(algo.train())[0]
+        end = rllib_backend.sampled_steps(algo.train())[0]
     rate = (end - start) / (time.perf_counter() - t)
     algo.stop()
     return rate

@@ -45,7 +45,7 @@ def check_ray_version(version: str) -> None:
         raise RuntimeError(f"Ray {version} is not supported by climb_env.rllib: install ray[rllib]{supported_range()}")
 
 
-def _ray() -> Any:
+def import_ray() -> Any:
     try:
         import ray
     except ImportError as exc:
@@ -54,7 +54,7 @@ def _ray() -> Any:
     return ray
 
 
-_ray()
+import_ray()
 from ray.rllib.env.multi_agent_env import MultiAgentEnv  # noqa: E402
 
 

@@ -1,4 +1,4 @@
-"""`python -m climb_env.warmup`: compile the numba kernels now and cache them on disk.
+"""`python -m evaluation.warmup`: compile the numba kernels now and cache them on disk.
 
 A fresh install compiles every kernel the first time it runs (about a minute on
 two idle cores), so the first episode of `make demo` or the first step of a

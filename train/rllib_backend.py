@@ -85,9 +85,9 @@ def connect(settings: RllibSettings) -> bool:
     if settings.ray_address is None:
         _single_machine_ray()
     try:
-        from climb_env.rllib import _ray
+        from climb_env.rllib import import_ray
 
-        ray = _ray()  # refuses an unsupported Ray version, naming the supported range
+        ray = import_ray()  # refuses an unsupported Ray version, naming the supported range
     except (ImportError, RuntimeError) as exc:
         raise RayUnavailable(str(exc)) from None
     if ray.is_initialized():
@@ -158,7 +158,7 @@ def policy_payload_from_module(module: Any, env_config: EnvConfig, activation: s
                          clip_obs=float("inf"), epsilon=0.0, env_config=env_config)
 
 
-def _steps(result: dict[str, Any]) -> tuple[int, int]:
+def sampled_steps(result: dict[str, Any]) -> tuple[int, int]:
     """(env steps, agent steps) sampled so far, from an RLlib result dict."""
     runners = result.get("env_runners", {})
     env_steps = int(result.get("num_env_steps_sampled_lifetime", runners.get("num_env_steps_sampled_lifetime", 0)))
@@ -186,7 +186,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
             while agent_steps < config.total_timesteps:
                 result = algo.train()
                 iteration += 1
-                env_steps, agent_steps = _steps(result)
+                env_steps, agent_steps = sampled_steps(result)
                 ret = result.get("env_runners", {}).get("episode_return_mean", np.nan)
                 writer.writerow((iteration, agent_steps, env_steps, ret, time.perf_counter() - t0))
                 f.flush()
