@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from climb_env.geometry.segment_grid import point_segment
+from climb_env.geometry.segment_grid import nearest_segment
 from climb_env.geometry.wall_bank import WallBank
 
 #: Below this many queries the kernels run serially: waking numba's thread pool costs more
