@@ -70,14 +70,19 @@ def main() -> None:
         return
     cases = [(r, False) for r in args.runners] + [(0, True)]
     rates: dict[tuple[int, bool], list[float]] = {c: [] for c in cases}
+    print(f"RLlib PPO, paper scenario, {BATCH} env steps per iteration (env-steps/s incl. updates)", flush=True)
     for k in range(args.repeats):
         for case in cases if k % 2 == 0 else cases[::-1]:
             rates[case].append(measure(case[0], args.iterations, case[1]))
-    print(f"RLlib PPO, paper scenario, {BATCH} env steps per iteration (env-steps/s incl. updates, median)")
-    for (runners, keep), values in rates.items():
-        label = f"{runners} env runner{'s' if runners != 1 else ''}" + (" (in-process)" if runners == 0 else "")
-        label += ", threads kept (CLIMB_ENV_THREADS=keep)" if keep else ""
-        print(f"  {label:58s} {statistics.median(values):8.0f}   ({', '.join(f'{v:.0f}' for v in values)})")
+            print(f"  repeat {k}: {label(*case):58s} {rates[case][-1]:8.0f}", flush=True)
+    print("medians")
+    for case, values in rates.items():
+        print(f"  {label(*case):58s} {statistics.median(values):8.0f}")
+
+
+def label(runners: int, keep: bool) -> str:
+    text = f"{runners} env runner{'s' if runners != 1 else ''}" + (" (in-process)" if runners == 0 else "")
+    return text + (", threads kept (CLIMB_ENV_THREADS=keep)" if keep else "")
 
 
 if __name__ == "__main__":
