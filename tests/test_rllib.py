@@ -146,3 +146,18 @@ def test_exported_actor_matches_the_rl_module(vf_share_layers: bool) -> None:
         out = module.forward_inference({Columns.OBS: torch.as_tensor(obs)})[Columns.ACTION_DIST_INPUTS].numpy()
     expected = np.clip(out[:, :4], -1.0, 1.0)
     np.testing.assert_allclose(policy.act(obs), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_climb_train_refuses_an_unreachable_cluster_before_writing(tmp_path: Path, capsys) -> None:
+    from train import cli
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "run"
+    status = cli.main(["--config", str(ROOT / "configs" / "train" / "rllib_ppo.yaml"), "--out", str(out),
+                       "--set", f"env_config={ROOT / 'configs' / 'paper.yaml'}",
+                       "--set", f"rllib.ray_address=127.0.0.1:{port}"])
+    assert status == 2
+    assert f"127.0.0.1:{port}" in capsys.readouterr().err
+    assert not out.exists()  # nothing written for a run that could not start
