@@ -232,8 +232,8 @@ def main() -> None:
     steps = max(40 // k, 5)
     for B in (256, 1024):
         theirs = ("vmas_batched", B, steps, 0, {})
-        for pool, label in ((256, "256-wall pool"), (0, "fresh walls")):
-            print(f"B = {B}, ClimbCore with a {label}")
+        for pool, label in ((256, "a 256-wall pool"), (0, "fresh walls")):
+            print(f"B = {B}, ClimbCore with {label}")
             pairs = interleaved(("climb_batched", B, steps, pool, overrides), theirs, args.repeats)
             report(f"ClimbCore ({label})", "VMAS navigation, 5 agents", pairs,
                    "target >= 1" if B == 1024 else "no target")
