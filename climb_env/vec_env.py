@@ -27,6 +27,9 @@ class ClimbVecEnv(VecEnv):
     metadata = {"render_modes": ["rgb_array"]}
 
     def __init__(self, config: EnvConfig, num_envs: int) -> None:
+        if not isinstance(config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig (see load_config), got {type(config).__name__}")
+        check_num_envs(num_envs)
         self.core = ClimbCore(config, num_envs)
         self.config = config
         self.n_agents = config.n_agents
@@ -106,6 +109,19 @@ class ClimbVecEnv(VecEnv):
         return [None for _ in range(self.num_envs)]
 
 
+def check_num_envs(num_envs: Any) -> None:
+    """Raise TypeError / ValueError naming `num_envs` unless it is an integer >= 1."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
+        raise TypeError(f"num_envs must be an integer >= 1, got {num_envs!r} ({type(num_envs).__name__})")
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs}")
+
+
 def make_vec_env(num_envs: int, config: Any = None, **overrides: Any) -> ClimbVecEnv:
-    """The SB3 VecEnv of `num_envs` environments (`num_envs * n_agents` slots, flat Box spaces)."""
+    """The SB3 VecEnv of `num_envs` environments (`num_envs * n_agents` slots, flat Box spaces).
+
+    `config` is a scenario YAML path, a mapping or an EnvConfig (None: defaults); a
+    wrong-typed argument raises TypeError naming it, a bad value ConfigError naming the key.
+    """
+    check_num_envs(num_envs)
     return ClimbVecEnv(load_config(config, **overrides), num_envs)

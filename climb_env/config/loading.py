@@ -10,6 +10,8 @@ Python keyword arguments.
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -25,6 +27,32 @@ class ConfigError(ValueError):
     """A bad configuration value; the message names the key and its source."""
 
 
+class NumberLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2's float syntax.
+
+    YAML 1.1 (PyYAML) reads `1e12`, `1.0e9` (no exponent sign), `nan` and `inf`
+    as strings; a config means them as numbers, so they resolve to floats here.
+    Only scalars that look like numbers are affected; `true`, `null` and quoted
+    strings keep their meaning.
+    """
+
+
+_FLOAT = re.compile(
+    r"""^(?:[-+]?[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
+    |[-+]?\.?(?:inf|Inf|INF)
+    |\.?(?:nan|NaN|NAN))$""",
+    re.X,
+)
+NumberLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789.iInN"))
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse YAML text with `NumberLoader` (numbers like `1e9` and `nan` are floats)."""
+    return yaml.load(text, Loader=NumberLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML mapping; errors name the file (and the line, for syntax errors)."""
     path = Path(path)
@@ -33,7 +61,7 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
@@ -87,6 +115,9 @@ def _coerce(value: Any, annotation: Any, key: str, source: str) -> Any:
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
+        if not math.isfinite(value):
+            # No setting of a scenario or a run means infinity or NaN.
+            raise ConfigError(f"{source}: '{key}' must be a finite number, got {value!r}")
         return float(value)
     if annotation is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -149,7 +180,7 @@ def parse_set_option(text: str) -> tuple[str, Any]:
     if not key:
         raise ConfigError(f"--set expects key=value, got {text!r}")
     try:
-        return key, yaml.safe_load(raw)
+        return key, parse_yaml(raw)
     except yaml.YAMLError as exc:
         raise ConfigError(f"--set {key}: cannot parse value {raw!r}") from exc
 

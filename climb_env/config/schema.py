@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Literal, Mapping
 
 from climb_env.geometry.climber import ClimberParams
+from climb_env.config.limits import check_scenario_limits
 from climb_env.config.loading import ConfigError, load_dataclass, merge_overrides, read_yaml
 from climb_env.flight.cascade import CascadeGains
 from climb_env.flight.dynamics import substeps_per_control
@@ -24,6 +25,10 @@ ACTION_TYPES = ("waypoint", "velocity", "attitude", "rotor")
 def _positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _non_negative(name: str, value: float) -> None:
@@ -77,7 +82,7 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         for name in ("uav_rays", "climber_rays"):
-            if getattr(self, name) < 0:
+            if not _is_int(getattr(self, name)) or getattr(self, name) < 0:
                 raise ValueError(f"sensors.{name} must be >= 0, got {getattr(self, name)}")
         _positive("sensors.ray_range", self.ray_range)
 
@@ -164,7 +169,7 @@ class EnvConfig:
     reward: RewardWeights = field(default_factory=RewardWeights)
 
     def __post_init__(self) -> None:
-        if self.n_agents < 1:
+        if not _is_int(self.n_agents) or self.n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {self.n_agents}")
         if self.action_type not in ACTION_TYPES:
             raise ValueError(f"action_type must be one of {list(ACTION_TYPES)}, got {self.action_type!r}")
@@ -179,6 +184,7 @@ class EnvConfig:
             ) from None
         if self.wall_pool_size < 0:
             raise ValueError(f"wall_pool_size must be >= 0, got {self.wall_pool_size}")
+        check_scenario_limits(self)
 
     @property
     def control_dt(self) -> float:

@@ -33,7 +33,7 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import yaml
+from climb_env.config.loading import parse_yaml
 
 POS = slice(0, 3)
 VEL = slice(3, 6)
@@ -139,7 +139,7 @@ def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> Quadroto
     if not path.is_file():
         known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
         raise ValueError(f"name_or_path: no quadrotor preset {str(name_or_path)!r} (known: {known})")
-    data = yaml.safe_load(path.read_text()) or {}
+    data = parse_yaml(path.read_text()) or {}
     allowed = {f.name for f in fields(QuadrotorParams)}
     unknown = set(data) - allowed
     if unknown:

@@ -1,0 +1,96 @@
+"""Bounds a scenario must respect to be built at all, checked when the config is loaded.
+
+Two kinds of check, both raising ValueError naming the keys:
+
+- Size bounds: `n_agents <= MAX_AGENTS`, `sensors.*_rays <= MAX_RAYS`. The core holds
+  (B, N, N) pair arrays and (B * N, R) ray arrays; beyond these bounds a scenario is a
+  typo, not an experiment (10^10 UAVs asked numpy for 1.16 TiB).
+- Room for the UAVs: a necessary condition for n points, pairwise >= gap apart, to fit
+  in the free half-annulus radius_in..radius_out around a climber on a straight wall
+  (the free half-plane; a wall's convex features can free more, its concave ones less).
+  Both the start positions (`ClimbCore._start_positions`: radii dc + 0.5 ..
+  max(dc + 1, l), spacing da + 0.5) and the formation (eqs. 8-12: radii dc .. l,
+  spacing da) must pass it. Sound (never refuses a placement that exists), not
+  sufficient: the random start sampler needs some slack above it.
+
+The bound on the count, `max_points_in_half_annulus`, is the smaller of
+  - Oler's inequality (N. Oler, Canad. Math. Bull. 4, 1961): in a compact convex set K,
+    points pairwise >= 1 apart number at most 2 A(K) / sqrt(3) + P(K) / 2 + 1. Scaled by
+    the gap, on the half-disc of radius radius_out (A = pi R^2 / 2, P = (pi + 2) R) that
+    contains the half-annulus;
+  - the angular bound: two points of the half-annulus at bearings phi apart are at most
+    D(phi) = max(2 R^2 (1 - cos phi), R^2 + r^2 - 2 R r cos phi) apart (the distance is
+    convex in each radius, so its maximum is at the corners), so consecutive bearings
+    differ by at least phi_min with D(phi_min) = gap^2, and N <= floor(pi / phi_min) + 1.
+    This is the binding one for thin annuli (dc near l) or wide spacings (da near l).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from climb_env.config.schema import EnvConfig
+
+#: Largest n_agents accepted.
+MAX_AGENTS = 1024
+#: Largest sensors.uav_rays / sensors.climber_rays accepted.
+MAX_RAYS = 4096
+#: The start sampler's slack (ClimbCore._start_positions): radii from dc + START_SLACK,
+#: spacing da + START_SLACK, outer radius at least dc + 2 * START_SLACK.
+START_SLACK = 0.5
+
+
+def max_points_in_half_annulus(radius_in: float, radius_out: float, gap: float) -> int:
+    """An upper bound on how many points, pairwise >= gap apart, fit in a half-annulus."""
+    if radius_out < radius_in:
+        return 0
+    area = 0.5 * math.pi * radius_out**2
+    perimeter = (math.pi + 2.0) * radius_out
+    oler = math.floor(2.0 * area / (math.sqrt(3.0) * gap**2) + perimeter / (2.0 * gap) + 1.0)
+    return min(oler, _angular_bound(radius_in, radius_out, gap))
+
+
+def _angular_bound(r: float, R: float, gap: float) -> int | float:
+    if R - r >= gap:
+        return math.inf  # two points on one bearing can already be gap apart
+    # Each corner term of D(phi) reaches gap^2 at the bearing whose cosine is below;
+    # a cosine < -1 means that term never does within a half-plane.
+    cosines = [1.0 - gap**2 / (2.0 * R**2)]
+    if r > 0:
+        cosines.append((R**2 + r**2 - gap**2) / (2.0 * R * r))
+    reachable = [c for c in cosines if c >= -1.0]
+    if not reachable:
+        return 1
+    phi_min = math.acos(min(1.0, max(reachable)))
+    return math.floor(math.pi / phi_min) + 1 if phi_min > 0 else math.inf
+
+
+def check_scenario_limits(config: "EnvConfig") -> None:
+    """Raise ValueError (naming the keys) if the scenario exceeds a bound above."""
+    n, g, s = config.n_agents, config.geometry, config.sensors
+    if n > MAX_AGENTS:
+        raise ValueError(f"n_agents must be <= {MAX_AGENTS}, got {n}")
+    for name in ("uav_rays", "climber_rays"):
+        if getattr(s, name) > MAX_RAYS:
+            raise ValueError(f"sensors.{name} must be <= {MAX_RAYS}, got {getattr(s, name)}")
+    start_out = max(g.dc + 2 * START_SLACK, g.shs_radius)
+    lost = config.safety.lost_distance
+    if start_out >= lost:
+        raise ValueError(
+            f"geometry.shs_radius ({g.shs_radius}) and the start region (UAVs start up to "
+            f"{start_out:g} m from the climber) must be within safety.lost_distance ({lost})"
+        )
+    placements = {
+        "UAV start positions": (g.dc + START_SLACK, start_out, g.da + START_SLACK),
+        "formation": (g.dc, g.shs_radius, g.da),
+    }
+    for what, (r_in, r_out, gap) in placements.items():
+        room = max_points_in_half_annulus(r_in, r_out, gap)
+        if n > room:
+            raise ValueError(
+                f"n_agents ({n}) cannot fit: at most {room} {what} pairwise >= {gap:g} m apart fit "
+                f"{r_in:g}..{r_out:g} m from a climber on a straight wall "
+                f"(geometry.dc={g.dc}, geometry.da={g.da}, geometry.shs_radius={g.shs_radius})"
+            )
