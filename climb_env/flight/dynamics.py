@@ -33,8 +33,8 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-from climb_env.config.loading import parse_yaml
 
+from climb_env.config.loading import parse_yaml
 from climb_env.config.packaged import packaged_file, packaged_names
 
 POS = slice(0, 3)
