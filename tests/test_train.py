@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +16,8 @@ from climb_env.config.loading import ConfigError
 from climb_env.env import ClimbParallelEnv
 from train.checkpoint import CHECKPOINT_DIR, MODEL_FILE, POLICY_FILE, VECNORM_FILE, atomic_write_bytes, load_policy
 from train.cli import main
-from train.config import TrainConfig, load_train_config
+from train.config import TrainConfig, load_train_config, train_config_yaml
+from train.run_store import read_manifest
 from climb_env.vec_env import ClimbVecEnv
 
 TINY = [
@@ -34,7 +34,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One tiny run (640 agent-steps = 2 rollouts of 2 envs x 5 UAVs x 32 steps), then resumed to 1280."""
     out = tmp_path_factory.mktemp("run")
     assert main(["--config", "configs/train/ppo.yaml", "--out", str(out), *sum((["--set", s] for s in TINY), [])]) == 0
-    first = json.loads((out / "state.json").read_text())["timesteps"]
+    first = read_manifest(out).timesteps
     (out / "first_timesteps").write_text(str(first))
     assert main(["--resume", str(out), "--set", "total_timesteps=1280", "--set", "learning_rate=0.0001",
                  "--set", "n_epochs=2"]) == 0
@@ -58,7 +58,7 @@ def test_run_writes_checkpoint_config_logs(run_dir: Path) -> None:
 def test_resume_continues_timesteps(run_dir: Path) -> None:
     first = int(float((run_dir / "first_timesteps").read_text()))
     assert first == 640
-    assert json.loads((run_dir / "state.json").read_text())["timesteps"] == 1280
+    assert read_manifest(run_dir).timesteps == 1280
     model = PPO.load(str(run_dir / CHECKPOINT_DIR / MODEL_FILE), device="cpu")
     assert model.num_timesteps == 1280
     # --set on resume reaches the model (not the hyperparameters frozen in model.zip).
@@ -166,9 +166,7 @@ def test_shipped_config_round_trips(tmp_path: Path) -> None:
     config = load_train_config("configs/train/ppo.yaml")
     assert config.env().action_type == "waypoint"
     assert config.eval_env().wall_seed_offset != config.env().wall_seed_offset
-    from train.config import save_train_config
-
-    save_train_config(config, tmp_path / "config.yaml")
+    (tmp_path / "config.yaml").write_text(train_config_yaml(config))
     assert load_train_config(tmp_path / "config.yaml") == config
     assert yaml.safe_load((tmp_path / "config.yaml").read_text())["algorithm"] == "ppo"
     assert TrainConfig().algorithm == "ppo"

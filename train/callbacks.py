@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -18,6 +18,9 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from climb_env.config.schema import EnvConfig
 from climb_env.vec_env import ClimbVecEnv
 from train.evaluation import evaluate_policy_fn
+
+if TYPE_CHECKING:
+    from train.run_store import CurveLog
 
 
 def climb_venv(env: VecEnv) -> ClimbVecEnv:
@@ -30,12 +33,12 @@ def climb_venv(env: VecEnv) -> ClimbVecEnv:
 class RewardTermsCallback(BaseCallback):
     """Logs each reward term's mean per rollout and the per-UAV episode return (raw reward).
 
-    Episode returns also go to `curve.csv` (timesteps, mean return) for the training-curve plot.
+    Episode returns also go to `curve` (curve.csv: timesteps, mean return) for the training-curve plot.
     """
 
-    def __init__(self, curve_path: Path, window: int = 200) -> None:
+    def __init__(self, curve: "CurveLog", window: int = 200) -> None:
         super().__init__()
-        self.curve_path = curve_path
+        self.curve = curve
         self.window = window
         self._sums: dict[str, float] = {}
         self._count = 0
@@ -76,14 +79,10 @@ class RewardTermsCallback(BaseCallback):
         self._sums, self._count = {}, 0
         if self._done_returns:
             mean_return = float(np.mean(self._done_returns))
+            mean_length = float(np.mean(self._done_lengths))
             self.logger.record("rollout/ep_return_mean", mean_return)
-            self.logger.record("rollout/ep_len_mean", float(np.mean(self._done_lengths)))
-            new = not self.curve_path.exists()
-            with open(self.curve_path, "a", newline="") as f:
-                writer = csv.writer(f)
-                if new:
-                    writer.writerow(["timesteps", "ep_return_mean", "ep_len_mean"])
-                writer.writerow([self.num_timesteps, mean_return, float(np.mean(self._done_lengths))])
+            self.logger.record("rollout/ep_len_mean", mean_length)
+            self.curve.append(self.num_timesteps, mean_return, mean_length)
 
 
 class PeriodicCallback(BaseCallback):

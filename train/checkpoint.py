@@ -1,7 +1,7 @@
 """Checkpoints of a run and the standalone policy file `load_policy` reads.
 
-A run directory holds `config.yaml` (the full TrainConfig), `state.json`
-(timesteps done), `checkpoint/model.zip` (SB3 model + optimiser, for
+A run directory (see `train.run_store`) holds `config.yaml` (the full TrainConfig),
+`checkpoint/model.zip` (SB3 model + optimiser, for
 `--resume`), `checkpoint/vecnormalize.pkl` (observation statistics) and
 `checkpoint/policy.pt`: the deterministic actor alone, small and independent
 of SB3, with its observation size, action type and the scenario it was
@@ -31,7 +31,6 @@ CHECKPOINT_DIR = "checkpoint"
 POLICY_FILE = "policy.pt"
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
-STATE_FILE = "state.json"
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
@@ -186,7 +185,3 @@ def policy_from_payload(payload: dict[str, Any], env_config: EnvConfig | str | P
         env_config=trained_on,
     )
 
-
-def write_state(run_dir: Path, timesteps: int) -> None:
-    """Record the timesteps of the last complete checkpoint."""
-    atomic_write_bytes(run_dir / STATE_FILE, json.dumps({"timesteps": int(timesteps)}).encode())

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
+import yaml
+
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.config.loading import (
     ConfigError,
@@ -136,10 +138,17 @@ def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...]
 
     Keys under `env_overrides.` are checked against the scenario (`EnvConfig`),
     so an unknown or bad key, train or env, raises `ConfigError` naming it
-    before anything is built.
+    before anything is built. A relative `env_config` that names a file beside
+    the YAML (a run folder's `env.yaml`) is read from there, from any working
+    directory; otherwise it is a scenario name or a path from the working directory.
     """
     data = read_yaml(path) if path is not None else {}
     source = str(path) if path is not None else "<defaults>"
+    env_config = data.get("env_config")
+    if path is not None and isinstance(env_config, str) and not Path(env_config).is_absolute():
+        beside = Path(path).resolve().parent / env_config
+        if beside.is_file():
+            data["env_config"] = str(beside)
     overrides: dict[str, Any] = {}
     env_sets: dict[str, Any] = {}
     for text in sets:
@@ -164,13 +173,7 @@ def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...]
     return config
 
 
-def save_train_config(config: TrainConfig, path: str | Path) -> None:
-    """Write the run's full config (every key, resolved) as YAML, atomically."""
-    import os
 
-    import yaml
-
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(to_plain_dict(config), sort_keys=False))
-    os.replace(tmp, path)
+def train_config_yaml(config: TrainConfig) -> str:
+    """The run's full config (every key, resolved) as YAML text."""
+    return yaml.safe_dump(to_plain_dict(config), sort_keys=False)

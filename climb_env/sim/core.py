@@ -45,6 +45,10 @@ NORMAL_SMOOTHING = 1.0
 MAX_TILT = np.deg2rad(75.0)
 #: Climber starts drawn before a reset gives up placing the UAVs.
 START_DRAWS = 20
+
+
+class StartPlacementError(RuntimeError):
+    """No room to place the UAVs at the start of an episode (a scenario too crowded for its wall)."""
 #: Walls kept in memory, by seed, so that repeated seeds do not regenerate them.
 WALL_CACHE_SIZE = 256
 
@@ -70,8 +74,8 @@ class ClimbCore:
     """
 
     def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = config
         self.num_envs = num_envs
         self.n_agents = config.n_agents
@@ -162,7 +166,7 @@ class ClimbCore:
             if start_xy is not None:
                 break
         else:
-            raise RuntimeError(
+            raise StartPlacementError(
                 f"could not place {self.n_agents} UAVs in the air around the climber of wall seed "
                 f"{wall_seed} (too little free space for da={cfg.geometry.da})"
             )
