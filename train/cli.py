@@ -21,54 +21,17 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
-import io  # noqa: E402
-import pickle  # noqa: E402
-import shutil  # noqa: E402
-import signal  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
-from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any, Sequence  # noqa: E402
 
-import torch  # noqa: E402
-import yaml  # noqa: E402
-from stable_baselines3 import PPO, SAC  # noqa: E402
-from stable_baselines3.common.callbacks import CallbackList  # noqa: E402
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize  # noqa: E402
-
-from climb_env.config.loading import ConfigError, to_plain_dict  # noqa: E402
-from climb_env.config.schema import EnvConfig, load_config  # noqa: E402
-from climb_env.sim.core import StartPlacementError  # noqa: E402
-from climb_env.vec_env import ClimbVecEnv  # noqa: E402
-from evaluation.run_folder import RunFolder, RunFolderError, Terminated  # noqa: E402
-from train.callbacks import EvalCallback, PeriodicCallback, RewardTermsCallback, vecnormalize_of  # noqa: E402
-from train.checkpoint import policy_from_payload, policy_payload  # noqa: E402
-from train.config import TrainConfig, load_train_config, train_config_yaml  # noqa: E402
-from train.run_store import (  # noqa: E402
-    CHECKPOINT_DIR,
-    CONFIG_FILE,
-    ENV_FILE,
-    EVAL_FILE,
-    MANIFEST_FILE,
-    MODEL_FILE,
-    POLICY_FILE,
-    RUN_MARKERS,
-    RUN_PRODUCTS,
-    VECNORM_FILE,
-    WALL_FILE,
-    CheckpointError,
-    CurveLog,
-    Manifest,
-    restore_logs,
-    verify_checkpoint,
-    write_checkpoint,
-)
+from climb_env.config.limits import StartPlacementError  # noqa: E402
+from climb_env.config.loading import ConfigError  # noqa: E402
+from evaluation.run_folder import RunFolderError  # noqa: E402
+from train.errors import CheckpointError, TrainInterrupted, interrupt_exit_code  # noqa: E402
 
 #: Failures of the input or the machine, reported as one error line (exit 2); anything else is a bug.
 EXPECTED_ERRORS = (ConfigError, RunFolderError, CheckpointError, StartPlacementError, OSError)
-
-_ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,210 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class TrainInterrupted(Exception):
-    """Ctrl-C or SIGTERM during a run; the message says what was saved."""
+def _read_config(args: argparse.Namespace) -> tuple[Any, Path]:
+    """The TrainConfig (validated) and the run folder the arguments name."""
+    from train.config import load_train_config
 
-    def __init__(self, message: str, exit_code: int) -> None:
-        super().__init__(message)
-        self.exit_code = exit_code
-
-
-def _make_env(config: TrainConfig, vecnorm_bytes: bytes | None) -> VecEnv:
-    venv: VecEnv = ClimbVecEnv(config.env(), config.n_envs)
-    venv.seed(config.seed)
-    # A first reset places the UAVs: a scenario with no room for them fails here, named.
-    # Seeded again after it, so training starts from the same episodes as without it.
-    venv.reset()
-    venv.seed(config.seed)
-    if vecnorm_bytes is not None:
-        try:
-            vecnorm = pickle.loads(vecnorm_bytes)
-            vecnorm.set_venv(venv)
-        except Exception as exc:  # unpickling and SB3's shape checks raise many types
-            raise CheckpointError(f"cannot use {CHECKPOINT_DIR}/{VECNORM_FILE}: {type(exc).__name__}: {exc}") from None
-        return vecnorm
-    if config.normalize_obs or config.normalize_reward:
-        return VecNormalize(venv, norm_obs=config.normalize_obs, norm_reward=config.normalize_reward,
-                            gamma=config.gamma)
-    return venv
-
-
-def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> Any:
-    lr = _learning_rate(config)
-    kwargs = dict(activation_fn=_ACTIVATIONS[config.activation])
-    if config.algorithm == "ppo":
-        kwargs.update(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
-                      log_std_init=config.log_std_init)
-        return PPO(
-            "MlpPolicy", env, learning_rate=lr, n_steps=config.n_steps, batch_size=config.batch_size,
-            n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
-            clip_range=config.clip_range, ent_coef=config.ent_coef, vf_coef=config.vf_coef,
-            max_grad_norm=config.max_grad_norm, policy_kwargs=kwargs, tensorboard_log=str(tb_dir),
-            seed=config.seed, device=config.device, verbose=0,
-        )
-    s = config.sac
-    kwargs.update(net_arch=list(config.net_arch))
-    return SAC(
-        "MlpPolicy", env, learning_rate=lr, buffer_size=s.buffer_size, learning_starts=s.learning_starts,
-        batch_size=s.batch_size, tau=s.tau, gamma=config.gamma, train_freq=s.train_freq,
-        gradient_steps=s.gradient_steps, policy_kwargs=kwargs, tensorboard_log=str(tb_dir),
-        seed=config.seed, device=config.device, verbose=0,
-    )
-
-
-def _learning_rate(config: TrainConfig) -> Any:
-    if config.lr_schedule == "linear":
-        return lambda progress, base=config.learning_rate: base * progress  # noqa: E731
-    return config.learning_rate
-
-
-def _resumable(config: TrainConfig) -> dict[str, Any]:
-    """Hyperparameters a resumed model takes from the (possibly --set) config, not from model.zip."""
-    common = {"learning_rate": _learning_rate(config), "gamma": config.gamma}
-    if config.algorithm == "sac":
-        return common
-    return {**common, "n_epochs": config.n_epochs, "batch_size": config.batch_size,
-            "gae_lambda": config.gae_lambda, "clip_range": config.clip_range, "ent_coef": config.ent_coef,
-            "vf_coef": config.vf_coef, "max_grad_norm": config.max_grad_norm}
-
-
-class Checkpointer:
-    """Writes model.zip, vecnormalize.pkl, policy.pt and the manifest as one transaction."""
-
-    def __init__(self, run: RunFolder, checkpoint: RunFolder, config: TrainConfig, model: Any) -> None:
-        self.run = run
-        self.checkpoint = checkpoint
-        self.config = config
-        self.env_config = config.env()
-        self.model = model
-        self.saved_at: int | None = None  #: agent-steps of the last checkpoint written
-
-    def __call__(self, timesteps: int) -> None:
-        buffer = io.BytesIO()
-        self.model.save(buffer, exclude=["tensorboard_log"])
-        files = {MODEL_FILE: buffer.getvalue()}
-        vecnorm = vecnormalize_of(self.model.get_env())
-        if vecnorm is not None:
-            files[VECNORM_FILE] = pickle.dumps(vecnorm)
-        policy = io.BytesIO()
-        torch.save(policy_payload(self.model, vecnorm, self.env_config, self.config.activation), policy)
-        files[POLICY_FILE] = policy.getvalue()
-        write_checkpoint(self.run, self.checkpoint, files, timesteps)
-        self.saved_at = int(timesteps)
-
-
-def _current_policy(checkpointer: Checkpointer):
-    """A deterministic act() of the model as it is now (via the standalone policy format)."""
-    def make() -> Any:
-        model = checkpointer.model
-        vecnorm = vecnormalize_of(model.get_env())
-        payload = policy_payload(model, vecnorm, checkpointer.env_config, checkpointer.config.activation)
-        return policy_from_payload(payload, checkpointer.env_config).act
-    return make
-
-
-def _env_yaml(run: RunFolder, env_config: EnvConfig) -> str:
-    """The scenario as YAML for env.yaml; a wall_file is copied into the folder beside it."""
-    data = to_plain_dict(env_config)
-    if env_config.wall_file is not None:
-        run.write_bytes(WALL_FILE, Path(env_config.wall_file).read_bytes())
-        data["wall_file"] = WALL_FILE
-    return yaml.safe_dump(data, sort_keys=False)
-
-
-def _save_config(run: RunFolder, config: TrainConfig) -> None:
-    """env.yaml (the scenario, before env_overrides) and config.yaml pointing at it."""
-    run.write_text(ENV_FILE, _env_yaml(run, load_config(config.env_config)))
-    run.write_text(CONFIG_FILE, train_config_yaml(replace(config, env_config=ENV_FILE)))
-
-
-def _load_model(config: TrainConfig, env: VecEnv, model_bytes: bytes, manifest: Manifest) -> Any:
-    algo = PPO if config.algorithm == "ppo" else SAC
-    try:
-        model = algo.load(io.BytesIO(model_bytes), env=env, device=config.device, custom_objects=_resumable(config))
-    except Exception as exc:  # SB3 and torch raise many types for a file they cannot use
-        raise CheckpointError(f"cannot use {CHECKPOINT_DIR}/{MODEL_FILE}: {type(exc).__name__}: {exc}") from None
-    if int(model.num_timesteps) != manifest.timesteps:
-        raise CheckpointError(
-            f"{CHECKPOINT_DIR}/{MODEL_FILE} holds {model.num_timesteps} agent-steps, its manifest "
-            f"{manifest.timesteps}: they are not one checkpoint"
-        )
-    return model
-
-
-def _required_files(config: TrainConfig) -> tuple[str, ...]:
-    needs_stats = config.normalize_obs or config.normalize_reward
-    return (MODEL_FILE, POLICY_FILE, *((VECNORM_FILE,) if needs_stats else ()))
-
-
-def train(config: TrainConfig, run: RunFolder, checkpoint: RunFolder,
-          resume: tuple[Manifest, dict[str, bytes]] | None = None) -> dict[str, float]:
-    """Run (or continue, from a verified checkpoint) training; returns {'timesteps', 'seconds',
-    'agent_steps_per_s'}. Raises TrainInterrupted after saving a checkpoint on Ctrl-C / SIGTERM."""
-    torch.set_num_threads(config.torch_threads)
-    tb_dir = run.path / "tb"
-    if resume is not None:
-        manifest, contents = resume
-        env = _make_env(config, contents.get(VECNORM_FILE))
-        model = _load_model(config, env, contents[MODEL_FILE], manifest)
-        model.tensorboard_log = str(tb_dir)
-        dropped = restore_logs(run, manifest)
-        print(f"resuming from {manifest.timesteps} agent-steps"
-              + (f" ({dropped} log row(s) written after that checkpoint dropped)" if dropped else ""))
-    else:
-        model = _new_model(config, _make_env(config, None), tb_dir)
-    _save_config(run, config)
-    start = int(model.num_timesteps)
-    checkpointer = Checkpointer(run, checkpoint, config, model)
-    callbacks = [RewardTermsCallback(CurveLog(run))]
-    # Evaluation before the checkpoint: an eval row at a checkpoint's timestep belongs to it.
-    if config.eval.interval > 0:
-        callbacks.append(EvalCallback(config.eval.interval, config.eval_env(), config.eval.episodes,
-                                      _current_policy(checkpointer), run.path / EVAL_FILE, start))
-    if config.checkpoint_interval > 0:
-        callbacks.append(PeriodicCallback(config.checkpoint_interval, checkpointer, start))
-    remaining = config.total_timesteps - start
-    t0 = time.perf_counter()
-    try:
-        if remaining > 0:
-            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=resume is None,
-                        tb_log_name="run", progress_bar=config.progress_bar)
-        seconds = time.perf_counter() - t0
-        checkpointer(int(model.num_timesteps))
-    except KeyboardInterrupt as exc:
-        raise _save_on_interrupt(checkpointer, run.path, exc) from None
-    done = int(model.num_timesteps) - start
-    return {"timesteps": float(model.num_timesteps), "seconds": seconds,
-            "agent_steps_per_s": done / seconds if seconds > 0 else float("nan")}
-
-
-def _exit_code(exc: KeyboardInterrupt) -> int:
-    """128 + the signal: 130 for Ctrl-C, 143 for SIGTERM."""
-    return 128 + (exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
-
-
-def _save_on_interrupt(checkpointer: Checkpointer, run_dir: Path, exc: KeyboardInterrupt) -> TrainInterrupted:
-    code = _exit_code(exc)
-    timesteps = int(checkpointer.model.num_timesteps)
-    try:
-        checkpointer(timesteps)
-    except KeyboardInterrupt:
-        kept = (f"the checkpoint of {checkpointer.saved_at} agent-steps is kept" if checkpointer.saved_at is not None
-                else "no checkpoint was saved")
-        return TrainInterrupted(f"interrupted again while saving at {timesteps} agent-steps: {kept}", code)
-    return TrainInterrupted(
-        f"interrupted: checkpoint of {timesteps} agent-steps saved in {run_dir / CHECKPOINT_DIR}; "
-        f"continue with --resume {run_dir}", code)
-
-
-def _read_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
     if args.resume:
         if args.out or args.overwrite or args.config:
             raise ConfigError("--resume DIR takes the run's own config: drop --out, --overwrite and --config")
         run_dir = Path(args.resume)
-        saved = run_dir / CONFIG_FILE
+        saved = run_dir / "config.yaml"
         if not saved.is_file():
-            raise ConfigError(f"--resume {run_dir}: no {CONFIG_FILE} there (not a climb-train run folder)")
+            raise ConfigError(f"--resume {run_dir}: no config.yaml there (not a climb-train run folder)")
         return load_train_config(saved, args.sets), run_dir
     if not args.out:
         raise ConfigError("--out DIR is required for a new run (or --resume DIR)")
@@ -293,14 +63,12 @@ def _read_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 
 
 def _run(args: argparse.Namespace) -> dict[str, float]:
+    # The training stack (torch, SB3, numba) loads here, inside main's handlers: a Ctrl-C
+    # while it loads is one line too.
+    from train.session import run_training
+
     config, run_dir = _read_config(args)
-    resume = bool(args.resume)
-    with RunFolder(run_dir, RUN_MARKERS, overwrite=args.overwrite, resume=resume, products=RUN_PRODUCTS) as run:
-        if args.overwrite:
-            shutil.rmtree(run_dir / "tb", ignore_errors=True)
-        verified = verify_checkpoint(run_dir, _required_files(config)) if resume else None
-        with RunFolder(run_dir / CHECKPOINT_DIR, (MANIFEST_FILE,), resume=resume) as checkpoint:
-            return train(config, run, checkpoint, verified)
+    return run_training(config, run_dir, resume=bool(args.resume), overwrite=args.overwrite)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -312,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.exit_code
     except KeyboardInterrupt as exc:
         print("climb-train: interrupted before training started: nothing new saved", file=sys.stderr)
-        return _exit_code(exc)
+        return interrupt_exit_code(exc)
     except EXPECTED_ERRORS as exc:
         print(f"climb-train: error: {_one_line(exc)}", file=sys.stderr)
         return 2

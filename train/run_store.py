@@ -27,6 +27,7 @@ from pathlib import Path
 
 from evaluation.run_folder import RunFolder
 from train.checkpoint import CHECKPOINT_DIR, MODEL_FILE, POLICY_FILE, VECNORM_FILE
+from train.errors import CheckpointError
 
 MANIFEST_FILE = "manifest.json"
 MANIFEST_FORMAT = "climb-train-checkpoint/1"
@@ -45,10 +46,6 @@ RUN_PRODUCTS = (
     f"{CHECKPOINT_DIR}/{MODEL_FILE}", f"{CHECKPOINT_DIR}/{VECNORM_FILE}", f"{CHECKPOINT_DIR}/{POLICY_FILE}",
     ENV_FILE, WALL_FILE, "state.json",
 )
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint cannot be resumed; the message names the file and what is wrong."""
 
 
 def sha256_hex(data: bytes) -> str:

@@ -42,6 +42,11 @@ MAX_RAYS = 4096
 START_SLACK = 0.5
 
 
+class StartPlacementError(RuntimeError):
+    """No room to place the UAVs at the start of an episode: the scenario passed the necessary
+    condition above, but the start sampler found no placement on this wall."""
+
+
 def max_points_in_half_annulus(radius_in: float, radius_out: float, gap: float) -> int:
     """An upper bound on how many points, pairwise >= gap apart, fit in a half-annulus."""
     if radius_out < radius_in:

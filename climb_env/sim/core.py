@@ -18,6 +18,7 @@ from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.geometry.climber import climber_trajectory
+from climb_env.config.limits import StartPlacementError
 from climb_env.config.schema import EnvConfig
 from climb_env.sim.task import (
     ACTION_DIM,
@@ -45,10 +46,6 @@ NORMAL_SMOOTHING = 1.0
 MAX_TILT = np.deg2rad(75.0)
 #: Climber starts drawn before a reset gives up placing the UAVs.
 START_DRAWS = 20
-
-
-class StartPlacementError(RuntimeError):
-    """No room to place the UAVs at the start of an episode (a scenario too crowded for its wall)."""
 #: Walls kept in memory, by seed, so that repeated seeds do not regenerate them.
 WALL_CACHE_SIZE = 256
 
