@@ -52,11 +52,11 @@ def _read_config(args: argparse.Namespace) -> tuple[Any, Path]:
     if args.resume:
         if args.out or args.overwrite or args.config:
             raise ConfigError("--resume DIR takes the run's own config: drop --out, --overwrite and --config")
+        from train.run_store import read_manifest, resume_config_file
+
         run_dir = Path(args.resume)
-        saved = run_dir / "config.yaml"
-        if not saved.is_file():
-            raise ConfigError(f"--resume {run_dir}: no config.yaml there (not a climb-train run folder)")
-        return load_train_config(saved, args.sets), run_dir
+        read_manifest(run_dir)  # a clear error if there is no complete checkpoint
+        return load_train_config(resume_config_file(run_dir), args.sets), run_dir
     if not args.out:
         raise ConfigError("--out DIR is required for a new run (or --resume DIR)")
     return load_train_config(args.config, args.sets), Path(args.out)

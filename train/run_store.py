@@ -5,8 +5,10 @@ Layout (all writes go through `evaluation.run_folder`: temporary name, fsync, re
 
     config.yaml          the full TrainConfig; its env_config is `env.yaml` beside it
     env.yaml             the scenario itself (resolved EnvConfig), so the folder resumes anywhere
+    wall.csv             a copy of the scenario's wall_file, if it has one
     curve.csv            episode returns per rollout (rewritten whole at each rollout end)
     eval.csv             held-out evaluations (train.callbacks.EvalCallback)
+    checkpoint/config.yaml, env.yaml, [wall.csv]   the same, as of the checkpoint (a resume reads these)
     checkpoint/model.zip, vecnormalize.pkl, policy.pt
     checkpoint/manifest.json   written last, in the same transaction as the files above
 
@@ -43,6 +45,7 @@ CURVE_HEADER = "timesteps,ep_return_mean,ep_len_mean"
 RUN_MARKERS = (f"{CHECKPOINT_DIR}/{MANIFEST_FILE}", CONFIG_FILE, CURVE_FILE, EVAL_FILE)
 #: Further files of a run, removed with it by --overwrite.
 RUN_PRODUCTS = (
+    f"{CHECKPOINT_DIR}/{CONFIG_FILE}", f"{CHECKPOINT_DIR}/{ENV_FILE}", f"{CHECKPOINT_DIR}/{WALL_FILE}",
     f"{CHECKPOINT_DIR}/{MODEL_FILE}", f"{CHECKPOINT_DIR}/{VECNORM_FILE}", f"{CHECKPOINT_DIR}/{POLICY_FILE}",
     ENV_FILE, WALL_FILE, "state.json",
 )
@@ -112,6 +115,12 @@ def read_manifest(run_dir: Path) -> Manifest:
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise CheckpointError(f"{path} is damaged ({type(exc).__name__}: {exc}): not a {MANIFEST_FORMAT} manifest") from None
     return Manifest(timesteps, files, logs)
+
+
+def resume_config_file(run_dir: Path) -> Path:
+    """The config a resume reads: the checkpoint's own copy (verified with the rest, see
+    `verify_checkpoint`); the run folder's config.yaml is the same text, for reading."""
+    return run_dir / CHECKPOINT_DIR / CONFIG_FILE
 
 
 def verify_checkpoint(run_dir: Path, required: tuple[str, ...]) -> tuple[Manifest, dict[str, bytes]]:

@@ -111,7 +111,7 @@ def _resumable(config: TrainConfig) -> dict[str, Any]:
 
 
 class Checkpointer:
-    """Writes model.zip, vecnormalize.pkl, policy.pt and the manifest as one transaction."""
+    """Writes the run's config, model.zip, vecnormalize.pkl, policy.pt and the manifest as one transaction."""
 
     def __init__(self, run: RunFolder, checkpoint: RunFolder, config: TrainConfig, model: Any) -> None:
         self.run = run
@@ -119,12 +119,13 @@ class Checkpointer:
         self.config = config
         self.env_config = config.env()
         self.model = model
+        self.config_files = config_files(config)
         self.saved_at: int | None = None  #: agent-steps of the last checkpoint written
 
     def __call__(self, timesteps: int) -> None:
         buffer = io.BytesIO()
         self.model.save(buffer, exclude=["tensorboard_log"])
-        files = {MODEL_FILE: buffer.getvalue()}
+        files = {**self.config_files, MODEL_FILE: buffer.getvalue()}
         vecnorm = vecnormalize_of(self.model.get_env())
         if vecnorm is not None:
             files[VECNORM_FILE] = pickle.dumps(vecnorm)
@@ -145,19 +146,18 @@ def _current_policy(checkpointer: Checkpointer):
     return make
 
 
-def _env_yaml(run: RunFolder, env_config: EnvConfig) -> str:
-    """The scenario as YAML for env.yaml; a wall_file is copied into the folder beside it."""
-    data = to_plain_dict(env_config)
+def config_files(config: TrainConfig) -> dict[str, bytes]:
+    """config.yaml, env.yaml (the scenario before env_overrides) and a copy of its wall_file:
+    what a run folder needs to resume from any directory."""
+    env_config = load_config(config.env_config)
+    env = to_plain_dict(env_config)
+    files = {}
     if env_config.wall_file is not None:
-        run.write_bytes(WALL_FILE, Path(env_config.wall_file).read_bytes())
-        data["wall_file"] = WALL_FILE
-    return yaml.safe_dump(data, sort_keys=False)
-
-
-def _save_config(run: RunFolder, config: TrainConfig) -> None:
-    """env.yaml (the scenario, before env_overrides) and config.yaml pointing at it."""
-    run.write_text(ENV_FILE, _env_yaml(run, load_config(config.env_config)))
-    run.write_text(CONFIG_FILE, train_config_yaml(replace(config, env_config=ENV_FILE)))
+        files[WALL_FILE] = Path(env_config.wall_file).read_bytes()
+        env["wall_file"] = WALL_FILE
+    files[ENV_FILE] = yaml.safe_dump(env, sort_keys=False).encode()
+    files[CONFIG_FILE] = train_config_yaml(replace(config, env_config=ENV_FILE)).encode()
+    return files
 
 
 def _load_model(config: TrainConfig, env: VecEnv, model_bytes: bytes, manifest: Manifest) -> Any:
@@ -176,7 +176,7 @@ def _load_model(config: TrainConfig, env: VecEnv, model_bytes: bytes, manifest: 
 
 def _required_files(config: TrainConfig) -> tuple[str, ...]:
     needs_stats = config.normalize_obs or config.normalize_reward
-    return (MODEL_FILE, POLICY_FILE, *((VECNORM_FILE,) if needs_stats else ()))
+    return (CONFIG_FILE, ENV_FILE, MODEL_FILE, POLICY_FILE, *((VECNORM_FILE,) if needs_stats else ()))
 
 
 def train(config: TrainConfig, run: RunFolder, checkpoint: RunFolder,
@@ -195,7 +195,8 @@ def train(config: TrainConfig, run: RunFolder, checkpoint: RunFolder,
               + (f" ({dropped} log row(s) written after that checkpoint dropped)" if dropped else ""))
     else:
         model = _new_model(config, _make_env(config, None), tb_dir)
-    _save_config(run, config)
+    for name, data in config_files(config).items():
+        run.write_bytes(name, data)
     start = int(model.num_timesteps)
     checkpointer = Checkpointer(run, checkpoint, config, model)
     callbacks = [RewardTermsCallback(CurveLog(run))]

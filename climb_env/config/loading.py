@@ -87,7 +87,7 @@ def _coerce(value: Any, annotation: Any, key: str, source: str) -> Any:
             try:
                 return _coerce(value, option, key, source)
             except ConfigError as exc:
-                errors.append(str(exc))
+                errors.append(exc)
         raise errors[0] if len(errors) == 1 else ConfigError(f"{source}: bad value for '{key}': {value!r}")
     if origin is typing.Literal:
         allowed = typing.get_args(annotation)
