@@ -52,10 +52,11 @@ def _read_config(args: argparse.Namespace) -> tuple[Any, Path]:
     if args.resume:
         if args.out or args.overwrite or args.config:
             raise ConfigError("--resume DIR takes the run's own config: drop --out, --overwrite and --config")
-        from train.run_store import read_manifest, resume_config_file
+        from train.run_store import CONFIG_FILE, ENV_FILE, resume_config_file, verify_checkpoint
 
         run_dir = Path(args.resume)
-        read_manifest(run_dir)  # a clear error if there is no complete checkpoint
+        # The checkpoint's config is read only once it is known whole (verified again under the lock).
+        verify_checkpoint(run_dir, (CONFIG_FILE, ENV_FILE))
         return load_train_config(resume_config_file(run_dir), args.sets), run_dir
     if not args.out:
         raise ConfigError("--out DIR is required for a new run (or --resume DIR)")

@@ -175,7 +175,8 @@ def restore_logs(run: RunFolder, manifest: Manifest) -> int:
         keep = prefix.size if prefix is not None else 0
         if len(data) == keep:
             continue
-        dropped += max(data[keep:].count(b"\n") - (1 if prefix is None else 0), 0)
+        # Rows, torn ones included; a log unknown to the manifest also loses its header.
+        dropped += max(len(data[keep:].splitlines()) - (1 if prefix is None else 0), 0)
         if prefix is None:
             path.unlink()
         else:

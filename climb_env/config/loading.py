@@ -57,9 +57,11 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML mapping; errors name the file (and the line, for syntax errors)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): not a YAML config") from None
     try:
         data = parse_yaml(text)
     except yaml.YAMLError as exc:
