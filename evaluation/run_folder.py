@@ -34,8 +34,10 @@ Writes
     the folder fsync'ed. A transaction renames all its files only after every one was written,
     with SIGINT and SIGTERM blocked during the renames, so an interrupt never separates them; only
     SIGKILL or power loss inside the few renames can (the renames run in the order written, so put
-    the commit record last). An exception anywhere removes the temporary files and leaves every
-    target as it was.
+    the commit record last). `Transaction.committed` tells whether the renames happened, also
+    when an interrupt held back during them is raised right after. An exception before the
+    renames removes the temporary files and leaves every target as it was.
+    ``atomic_write_bytes(path, data)`` does the same for one file outside a held folder.
 
 Errors
     All are `RunFolderError` (a `RuntimeError`) with a one-line message naming the folder or file;
@@ -59,6 +61,16 @@ from typing import BinaryIO
 LOCK_NAME = ".run.lock"
 TEMP_SUFFIX = ".climb-tmp"
 _DEFERRED_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Files get the usual mode (0666 less the umask), not mkstemp's private 0600.
+FILE_MODE = 0o666 & ~_current_umask()
 
 
 class RunFolderError(RuntimeError):
@@ -108,6 +120,8 @@ class Transaction:
     def __init__(self, folder: RunFolder) -> None:
         self._folder = folder
         self._staged: list[tuple[Path, Path]] = []  # (temporary, target), in the order written
+        #: True once every staged file is renamed over its target (even if an interrupt follows).
+        self.committed = False
 
     def path(self, name: str) -> Path:
         """A fresh temporary path for `name`; whatever is written there replaces `name` at commit."""
@@ -150,6 +164,7 @@ class Transaction:
                 os.replace(tmp, target)
                 self._folder._temps.discard(tmp)
             self._staged.clear()
+            self.committed = True
             _fsync_dir(self._folder.path)
         except OSError as exc:
             raise _os_error("cannot write", self._folder.path, exc) from None
@@ -308,6 +323,7 @@ class RunFolder:
     def _make_temp(self, name: str) -> tuple[int, str]:
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=TEMP_SUFFIX, dir=self.path)
+            os.fchmod(fd, FILE_MODE)
         except OSError as exc:
             raise _os_error("cannot write", self.path / name, exc) from None
         self._temps.add(Path(tmp))
@@ -347,3 +363,29 @@ class RunFolder:
         """Replace `name` atomically with the bytes `fill(f)` writes to a binary file."""
         with self.transaction() as tx:
             tx.write(name, fill)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Replace the file `path` atomically with `data`, outside a held `RunFolder` (a single file).
+
+    The same unique-temporary, fsync and `os.replace` as `RunFolder`; the temporary is removed on
+    any failure and the old file is left whole. OS errors become `RunFolderError` naming `path`.
+    """
+    target = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=TEMP_SUFFIX, dir=target.parent)
+        os.fchmod(fd, FILE_MODE)
+    except OSError as exc:
+        raise _os_error("cannot write", target, exc) from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+        _fsync_dir(target.parent)
+    except OSError as exc:
+        raise _os_error("cannot write", target, exc) from None
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)

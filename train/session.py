@@ -22,10 +22,11 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from climb_env.config.loading import to_plain_dict
-from climb_env.config.schema import EnvConfig, load_config
+from climb_env.config.schema import load_config
 from climb_env.vec_env import ClimbVecEnv
 from evaluation.run_folder import RunFolder
 from train.callbacks import EvalCallback, PeriodicCallback, RewardTermsCallback, vecnormalize_of
+from evaluation.policy_file import policy_bytes
 from train.checkpoint import policy_from_payload, policy_payload
 from train.config import TrainConfig, train_config_yaml
 from train.errors import CheckpointError, TrainInterrupted, interrupt_exit_code
@@ -129,9 +130,8 @@ class Checkpointer:
         vecnorm = vecnormalize_of(self.model.get_env())
         if vecnorm is not None:
             files[VECNORM_FILE] = pickle.dumps(vecnorm)
-        policy = io.BytesIO()
-        torch.save(policy_payload(self.model, vecnorm, self.env_config, self.config.activation), policy)
-        files[POLICY_FILE] = policy.getvalue()
+        files[POLICY_FILE] = policy_bytes(policy_payload(self.model, vecnorm, self.env_config,
+                                                         self.config.activation))
         write_checkpoint(self.run, self.checkpoint, files, timesteps)
         self.saved_at = int(timesteps)
 

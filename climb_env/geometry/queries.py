@@ -1,5 +1,6 @@
-"""Batched wall queries on the segment grid (`segment_grid.py`; SPEC §1-3 geometry): the
-nearest segment, segments within a radius, ray casts, sight lines, signed distance.
+"""Batched wall queries on the walls of a `WallBank` (SPEC §1-3 geometry): ray casts, sight
+lines, signed distance (the single-wall grid searches, nearest segment and segments within a
+radius, are `segment_grid`'s).
 
 `WallBank` (wall_bank.py) holds the walls of B environments (one grid per
 stored wall); `ray_cast`, `segment_blocked` and `signed_distance` answer Q
@@ -10,13 +11,11 @@ Side convention (SPEC §1): air to the left of increasing index.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numba as nb
 import numpy as np
 
-if TYPE_CHECKING:
-    from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.segment_grid import point_segment
+from climb_env.geometry.wall_bank import WallBank
 
 #: Below this many queries the kernels run serially: waking numba's thread pool costs more
 #: than it saves (and on a loaded machine, milliseconds per call).
@@ -24,98 +23,6 @@ PARALLEL_MIN_QUERIES = 512
 
 
 # ------------------------------------------------------------------ kernels
-@nb.njit(cache=True, inline="always")
-def _point_segment(px, py, ax, ay, bx, by):
-    """(squared distance, t) from p to segment [a, b]."""
-    vx = bx - ax
-    vy = by - ay
-    vv = vx * vx + vy * vy
-    t = ((px - ax) * vx + (py - ay) * vy) / vv
-    t = min(max(t, 0.0), 1.0)
-    dx = px - (ax + t * vx)
-    dy = py - (ay + t * vy)
-    return dx * dx + dy * dy, t
-
-
-@nb.njit(cache=True)
-def nearest_segment(pts, origin, cell, nx, ny, start, items, px, py, pb=0, sb=0, ib=0, skip=None, kb=0):
-    """Nearest segment to p by growing rings of cells: (segment, t, squared distance).
-
-    `pb`, `sb`, `ib` offset a slot's rows in a `WallBank`'s flat arrays; with
-    its chessboard distance field `skip` (offset `kb`) the rings known to be
-    empty are not scanned.
-    """
-    ci = min(max(int((px - origin[0]) / cell), 0), nx - 1)
-    cj = min(max(int((py - origin[1]) / cell), 0), ny - 1)
-    best = np.inf
-    best_j = -1
-    best_t = 0.0
-    r = 0
-    if skip is not None:
-        r = max(skip[kb + ci * ny + cj], 0)
-    while True:
-        i0, i1, j0, j1 = ci - r, ci + r, cj - r, cj + r
-        for ix in range(max(i0, 0), min(i1, nx - 1) + 1):
-            edge_x = ix == i0 or ix == i1
-            for iy in range(max(j0, 0), min(j1, ny - 1) + 1):
-                if not edge_x and iy != j0 and iy != j1:
-                    continue  # inner cells were scanned by earlier rings
-                c = sb + ix * ny + iy
-                for k in range(start[c], start[c + 1]):
-                    j = items[ib + k]
-                    d2, t = _point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
-                    if d2 < best or (d2 == best and j < best_j):
-                        best, best_j, best_t = d2, j, t
-        # Unscanned segments lie in unscanned cells: at least `gap` away from p.
-        gap = np.inf
-        if i0 > 0:
-            gap = min(gap, px - (origin[0] + i0 * cell))
-        if i1 < nx - 1:
-            gap = min(gap, origin[0] + (i1 + 1) * cell - px)
-        if j0 > 0:
-            gap = min(gap, py - (origin[1] + j0 * cell))
-        if j1 < ny - 1:
-            gap = min(gap, origin[1] + (j1 + 1) * cell - py)
-        if gap == np.inf or (best_j >= 0 and gap > 0 and gap * gap >= best):
-            return best_j, best_t, best
-        r += 1
-
-
-@nb.njit(cache=True)
-def segments_within(pts, origin, cell, nx, ny, start, items, cx, cy, radius, stamp, out, lo=0, hi=-1):
-    """Ids of segments within `radius` of c into `out` (unsorted, unique); returns the count.
-
-    Ids in [lo, hi] are left out (the caller has them already).
-
-    `stamp` (one int per segment, zero on entry) marks ids already taken and is
-    reset before returning, so the call allocates nothing.
-    """
-    r2 = radius * radius
-    i0 = min(max(int((cx - radius - origin[0]) / cell), 0), nx - 1)
-    i1 = min(max(int((cx + radius - origin[0]) / cell), 0), nx - 1)
-    j0 = min(max(int((cy - radius - origin[1]) / cell), 0), ny - 1)
-    j1 = min(max(int((cy + radius - origin[1]) / cell), 0), ny - 1)
-    n = 0
-    for ix in range(i0, i1 + 1):
-        for iy in range(j0, j1 + 1):
-            c = ix * ny + iy
-            for k in range(start[c], start[c + 1]):
-                j = items[k]
-                if stamp[j] or lo <= j <= hi:
-                    continue
-                stamp[j] = 1
-                d2, _ = _point_segment(cx, cy, pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1])
-                if d2 <= r2:
-                    out[n] = j
-                    n += 1
-    for ix in range(i0, i1 + 1):
-        for iy in range(j0, j1 + 1):
-            c = ix * ny + iy
-            for k in range(start[c], start[c + 1]):
-                stamp[items[k]] = 0
-    return n
-
-
 @nb.njit(cache=True, inline="always")
 def _ray_hit(ox, oy, dx, dy, ax, ay, bx, by, t_lo, t_hi):
     """Ray parameter t in [t_lo, t_hi) where o + t d meets segment [a, b], inf if none.
@@ -152,17 +59,17 @@ def _slab(o, d, inv_d, lo, hi, t0, t1):
 
 
 @nb.njit(cache=True, inline="always")
-def _cast(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
+def cast_ray(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none
-    (`_cast_inv` with the direction's reciprocals)."""
+    (`cast_ray_inv` with the direction's reciprocals)."""
     inv_dx = 1.0 / dx if dx != 0.0 else np.inf
     inv_dy = 1.0 / dy if dy != 0.0 else np.inf
-    return _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy,
+    return cast_ray_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy,
                      tmax, t_open)
 
 
 @nb.njit(cache=True)
-def _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy, tmax,
+def cast_ray_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy, tmax,
               t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none;
     inv_dx, inv_dy are 1 / dx, 1 / dy (inf for a zero component).
@@ -235,7 +142,7 @@ def _cast_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox,
 
 
 @nb.njit(cache=True, inline="always")
-def _side_sign(pts, pb, nseg, j, t, px, py):
+def side_sign(pts, pb, nseg, j, t, px, py):
     """+1 if p is in the air (left) seen from its nearest wall point (segment j, param t), else -1."""
     ax, ay = pts[pb + j, 0], pts[pb + j, 1]
     vx, vy = pts[pb + j + 1, 0] - ax, pts[pb + j + 1, 1] - ay
@@ -278,7 +185,7 @@ def _first_bad(slots, n_slots, slot_row, a, b, b_nonzero):
     return 0, -1
 
 
-def _check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = False,
+def check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = False,
                    **arrays: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     """Validate Q queries in one numba pass; ValueError names the argument and the query."""
     s = np.ascontiguousarray(slots, dtype=np.int64)
@@ -304,7 +211,7 @@ def _check_queries(bank: WallBank, slots: np.ndarray, nonzero_second: bool = Fal
     return s, out
 
 
-def _check_range(max_range: float) -> float:
+def check_range(max_range: float) -> float:
     if not (np.isfinite(max_range) and max_range > 0):
         raise ValueError(f"max_range must be finite and > 0, got {max_range}")
     return float(max_range)
@@ -316,7 +223,7 @@ def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip,
     for q in nb.prange(slots.shape[0]):
         s = slot_row[slots[q]]
         n = np.hypot(d[q, 0], d[q, 1])
-        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
+        t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
         out[q] = min(t, max_range)
 
@@ -331,10 +238,10 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
     Range sensing for the UAVs (the map of SPEC §8 replaced by sensors).
     Directions need not be unit; a zero direction is an error.
     """
-    s, (o, d) = _check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
+    s, (o, d) = check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
     out = np.empty(s.size)
     kernel = _ray_cast_kernel if s.size >= PARALLEL_MIN_QUERIES else _ray_cast_kernel_serial
-    kernel(*bank._arrays(), s, o, d, _check_range(max_range), out)
+    kernel(*bank.arrays(), s, o, d, check_range(max_range), out)
     return out
 
 
@@ -349,7 +256,7 @@ def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, 
         if length == 0.0:
             out[k] = False
             continue
-        t = _cast(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
+        t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
                   p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
         out[k] = t < length * (1.0 - 1e-12)
 
@@ -363,10 +270,10 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
 
     The viewshed test of eq. 1-3 (SPEC §3.1), batched; contacts at p or q do not count.
     """
-    s, (pp, qq) = _check_queries(bank, slots, p=p, q=q)
+    s, (pp, qq) = check_queries(bank, slots, p=p, q=q)
     out = np.empty(s.size, np.bool_)
     kernel = _blocked_kernel if s.size >= PARALLEL_MIN_QUERIES else _blocked_kernel_serial
-    kernel(*bank._arrays(), s, pp, qq, out)
+    kernel(*bank.arrays(), s, pp, qq, out)
     return out
 
 
@@ -377,7 +284,7 @@ def _sdf_kernel(points, n_points, origin, cells, shape, start, items, skip, np_,
         s = slot_row[slots[q]]
         j, t, d2 = nearest_segment(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
                                    x[q, 0], x[q, 1], s * np_, s * nc_, s * ni_, skip, s * nk_)
-        sign = _side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
+        sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x[q, 0], x[q, 1])
         out[q] = sign * min(np.sqrt(d2), max_range)
 
 
@@ -391,8 +298,8 @@ def signed_distance(bank: WallBank, slots: np.ndarray, points: np.ndarray, max_r
     Beyond the wall's ends the side is that of the end segment's line. Used for
     the clearance constraints (eqs. 11-14) and collisions.
     """
-    s, (x,) = _check_queries(bank, slots, points=points)
+    s, (x,) = check_queries(bank, slots, points=points)
     out = np.empty(s.size)
     kernel = _sdf_kernel if s.size >= PARALLEL_MIN_QUERIES else _sdf_kernel_serial
-    kernel(*bank._arrays(), s, x, _check_range(max_range), out)
+    kernel(*bank.arrays(), s, x, check_range(max_range), out)
     return out
