@@ -28,10 +28,7 @@ The bound on the count, `max_points_in_half_annulus`, is the smaller of
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from climb_env.config.schema import EnvConfig
+from typing import Any
 
 #: Largest n_agents accepted.
 MAX_AGENTS = 1024
@@ -72,8 +69,9 @@ def _angular_bound(r: float, R: float, gap: float) -> int | float:
     return math.floor(math.pi / phi_min) + 1 if phi_min > 0 else math.inf
 
 
-def check_scenario_limits(config: "EnvConfig") -> None:
-    """Raise ValueError (naming the keys) if the scenario exceeds a bound above."""
+def check_scenario_limits(config: Any) -> None:
+    """Raise ValueError (naming the keys) if the scenario (an EnvConfig, checked from its
+    __post_init__; not imported here, schema imports this module) exceeds a bound above."""
     n, g, s = config.n_agents, config.geometry, config.sensors
     if n > MAX_AGENTS:
         raise ValueError(f"n_agents must be <= {MAX_AGENTS}, got {n}")
