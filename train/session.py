@@ -199,6 +199,7 @@ def train(config: TrainConfig, run: RunFolder, checkpoint: RunFolder,
         run.write_bytes(name, data)
     start = int(model.num_timesteps)
     checkpointer = Checkpointer(run, checkpoint, config, model)
+    checkpointer.saved_at = start if resume is not None else None
     callbacks = [RewardTermsCallback(CurveLog(run))]
     # Evaluation before the checkpoint: an eval row at a checkpoint's timestep belongs to it.
     if config.eval.interval > 0:
