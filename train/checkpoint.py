@@ -1,19 +1,14 @@
 """Checkpoints of a run (the SB3 parts); the standalone policy file is `evaluation.policy_file`.
 
-A run directory holds `config.yaml` (the full TrainConfig), `state.json`
-(timesteps done), `checkpoint/model.zip` (SB3 model + optimiser, for
-`--resume`), `checkpoint/vecnormalize.pkl` (observation statistics) and
-`checkpoint/policy.pt`: the deterministic actor alone, small and independent
-of SB3 (`evaluation.policy_file`: its format, digest and loader). Every file
-is written to a temporary name then `os.replace`d, so a kill mid-write leaves
-the previous checkpoint whole.
+A run folder (layout, manifest and resume checks: `train.run_store`) holds
+`checkpoint/model.zip` (SB3 model + optimiser, for `--resume`),
+`checkpoint/vecnormalize.pkl` (observation statistics) and `checkpoint/policy.pt`:
+the deterministic actor alone, small and independent of SB3 (`evaluation.policy_file`:
+its format, digest and loader).
 """
 
 from __future__ import annotations
 
-import json
-import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,17 +27,6 @@ from evaluation.policy_file import (  # noqa: F401  (re-exported: the policy fil
 
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
-STATE_FILE = "state.json"
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file and `os.replace` (atomic on POSIX)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _actor_layers(model: Any) -> tuple[list[nn.Linear], nn.Linear, bool]:
@@ -68,7 +52,3 @@ def policy_payload(model: Any, vecnorm: Any, env_config: EnvConfig, activation: 
     return build_payload([(m.weight, m.bias) for m in [*hidden, head]], activation, squash, mean, var, clip_obs,
                          eps, env_config)
 
-
-def write_state(run_dir: Path, timesteps: int) -> None:
-    """Record the timesteps of the last complete checkpoint."""
-    atomic_write_bytes(run_dir / STATE_FILE, json.dumps({"timesteps": int(timesteps)}).encode())

@@ -202,15 +202,3 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
             ray.shutdown()
     return {"timesteps": float(agent_steps), "seconds": seconds,
             "agent_steps_per_s": agent_steps / seconds if seconds > 0 else float("nan")}
-
-
-def main(config: TrainConfig, run_dir: Path, resume: bool = False) -> int:
-    """`climb-train`'s rllib branch: train, print the throughput; bad input is one line, status 2."""
-    try:
-        stats = train(config, run_dir, resume)
-    except ConfigError as exc:
-        print(f"climb-train: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"trained to {int(stats['timesteps'])} agent-steps in {stats['seconds']:.1f} s: "
-          f"{stats['agent_steps_per_s']:.0f} agent-steps/s (rllib: collection + updates)")
-    return 0

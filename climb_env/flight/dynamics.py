@@ -33,8 +33,8 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from climb_env.config.loading import parse_yaml
 from climb_env.config.packaged import packaged_file, packaged_names
 
 POS = slice(0, 3)
@@ -140,7 +140,7 @@ def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> Quadroto
     if path is None or not path.is_file():
         known = packaged_names("quadrotors")
         raise ValueError(f"name_or_path: no quadrotor preset {str(name_or_path)!r} (known: {known})")
-    data = yaml.safe_load(path.read_text()) or {}
+    data = parse_yaml(path.read_text()) or {}
     allowed = {f.name for f in fields(QuadrotorParams)}
     unknown = set(data) - allowed
     if unknown:

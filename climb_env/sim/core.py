@@ -18,6 +18,7 @@ from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.geometry.climber import climber_trajectory
+from climb_env.config.limits import StartPlacementError
 from climb_env.config.schema import EnvConfig
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.sim.task import (
@@ -72,8 +73,8 @@ class ClimbCore:
     """
 
     def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = config
         self.num_envs = num_envs
         self.n_agents = config.n_agents
@@ -154,7 +155,7 @@ class ClimbCore:
             if start_xy is not None:
                 break
         else:
-            raise RuntimeError(
+            raise StartPlacementError(
                 f"could not place {self.n_agents} UAVs in the air around the climber of wall seed "
                 f"{wall_seed} (too little free space for da={cfg.geometry.da})"
             )
