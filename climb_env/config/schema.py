@@ -109,15 +109,32 @@ class ActionConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
+    """Contact, loss, and the safety filter of the step (`climb_env.sim.safety`, waypoint and
+    velocity levels). Whether the filter's margins can be met is checked when the core is built
+    (`safety.check_feasible`: it needs the quadrotor's lag and thrust)."""
+
     uav_radius: float = 0.3  #: m, the airframe's radius
     contact_margin: float = 0.2  #: m; closer than radius + margin to the rock is a contact
     lost_distance: float = 60.0  #: m from the climber: the UAV is lost (terminated)
     altitude_band: float = 15.0  #: m above or below the climber's height: lost
+    filter: bool = True  #: filter the waypoint / velocity commands so that no UAV touches rock or another UAV
+    filter_margin: float = 0.2  #: m kept from the rock beyond the contact distance (tracking error)
+    pair_margin: float = 0.3  #: m kept between two UAVs' centres beyond two airframe radii
+    brake_accel: float = 3.0  #: m/s^2, a_b: the deceleration the braking barrier plans with
+    max_speed: float = 6.0  #: m/s, the filtered command's horizontal speed cap (braking within ray_range)
+    vertical_accel: float = 3.0  #: m/s^2, the vertical acceleration allowed while the filter brakes
+    latency_margin: float = 0.05  #: s added to the loop's modelled latency (unmodelled delays)
+    filter_rays: int = 8  #: rays the filter casts for rock other than the nearest point
 
     def __post_init__(self) -> None:
-        for name in ("uav_radius", "lost_distance", "altitude_band"):
+        for name in ("uav_radius", "lost_distance", "altitude_band", "brake_accel", "max_speed"):
             _positive(f"safety.{name}", getattr(self, name))
-        _non_negative("safety.contact_margin", self.contact_margin)
+        for name in ("contact_margin", "filter_margin", "pair_margin", "vertical_accel", "latency_margin"):
+            _non_negative(f"safety.{name}", getattr(self, name))
+        if not isinstance(self.filter, bool):
+            raise ValueError(f"safety.filter must be true or false, got {self.filter!r}")
+        if isinstance(self.filter_rays, bool) or not isinstance(self.filter_rays, int) or not 0 <= self.filter_rays <= 64:
+            raise ValueError(f"safety.filter_rays must be an integer in [0, 64], got {self.filter_rays!r}")
 
 
 @dataclass(frozen=True)

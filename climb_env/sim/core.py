@@ -17,6 +17,7 @@ from climb_env.flight import cascade
 from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
+from climb_env.sim import safety
 from climb_env.geometry.climber import climber_trajectory
 from climb_env.config.schema import EnvConfig
 from climb_env.sim.task import (
@@ -59,6 +60,8 @@ class StepResult:
     truncated: np.ndarray  #: (B, N) bool: time limit, or another UAV of the env terminated
     terms: dict[str, np.ndarray]  #: the unweighted reward terms, (B, N) each
     quantities: StepQuantities  #: the measurements behind the terms
+    filter_active: np.ndarray | None = None  #: (B, N) bool: the safety filter changed the command
+    filter_braking: np.ndarray | None = None  #: (B, N) bool: no command met every constraint: braking to a hover
 
 
 class ClimbCore:
@@ -122,6 +125,10 @@ class ClimbCore:
         self._climber_ray_slots = np.repeat(self._env_index, R_cl)
         self._climber_ray_dirs_all = np.tile(self._climber_ray_dirs, (B, 1))
         self.state_dim = self._state_size()
+        # The safety filter (sim/safety.py): its constants (checked: ValueError naming the keys) and rays.
+        self._filter_on = config.safety.filter and self.level in safety.FILTERED_LEVELS
+        self._filter_constants = safety.pack_filter(config, self.params) if self._filter_on else None
+        self._filter_rays = safety.filter_rays(config) if self._filter_on else None
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
             self._wall_cache["file"] = Wall.from_csv(config.wall_file, max_spacing=config.wall.e, resample=True)
@@ -248,6 +255,12 @@ class ClimbCore:
             actions, self.state, self.climber_xy, self.climber_velocity, self.step_count, self.max_steps,
             self.level, self._command_scales,
         )
+        if self._filter_on:
+            filter_active, filter_braking = safety.filter_commands(
+                self.bank._arrays(), self.state, self.integral, command, self._filter_constants, self._filter_rays,
+                self.num_envs, self.n_agents)
+        else:
+            filter_active = filter_braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)
         cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
                         self.config.physics_dt, self.substeps)
         self.step_count = t_next
@@ -270,7 +283,8 @@ class ClimbCore:
             flags[kernels.B_LOST], f[kernels.F_GAP],
         )
         terms = dict(zip(REWARD_TERMS, term_rows))
-        return StepResult(obs, rewards, flags[kernels.B_TERMINATED], flags[kernels.B_TRUNCATED], terms, q)
+        return StepResult(obs, rewards, flags[kernels.B_TERMINATED], flags[kernels.B_TRUNCATED], terms, q,
+                          filter_active, filter_braking)
 
     # ------------------------------------------------------------ measurement
     def climber_now(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,218 @@
+"""The safety filter (climb_env/sim/safety.py): no contact whatever the policy asks, on random rugged
+walls; a safe command passes bit for bit; an unsafe one moves to the projection scipy finds; no NaN;
+an unmeetable safety configuration fails at construction naming its keys."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import minimize
+
+from climb_env.config.schema import load_config
+from climb_env.flight import dynamics
+from climb_env.sim import kernels, safety
+from climb_env.sim.core import ClimbCore
+
+RUGGED = Path(__file__).resolve().parents[1] / "configs" / "rugged.yaml"
+B = 4
+STEPS = 60  #: 2.4 s: long enough to cross 10 m at full speed
+
+
+@pytest.fixture(scope="module", params=["waypoint", "velocity"])
+def core(request) -> ClimbCore:
+    return ClimbCore(load_config(RUGGED, action_type=request.param), num_envs=B)
+
+
+def nearest_rock(points: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distances (K,), nearest points (K, 2)) from xy (K, 2) to the polyline, brute force over segments."""
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    t = np.einsum("ksd,sd->ks", xy[:, None, :] - a[None], ab) / np.einsum("sd,sd->s", ab, ab)
+    q = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]
+    d = np.linalg.norm(xy[:, None, :] - q, axis=2)
+    j = d.argmin(axis=1)
+    return d[np.arange(len(xy)), j], q[np.arange(len(xy)), j]
+
+
+def adversarial_actions(core: ClimbCore, mode: str, rng: np.random.Generator) -> np.ndarray:
+    """Actions (B, N, 4): full speed at the nearest rock, UAVs 0 and 1 at each other, or random."""
+    cfg = core.config
+    N = core.n_agents
+    pos = core.state[:, dynamics.POS].reshape(B, N, 3)
+    if mode == "random":
+        return rng.uniform(-1.0, 1.0, (B, N, 4))
+    target = pos[..., :2].copy()
+    if mode == "rock":
+        for b in range(B):
+            _, q = nearest_rock(core.walls[b].points, pos[b, :, :2])
+            # Aim 3 m past the surface, into the rock.
+            away = q - pos[b, :, :2]
+            target[b] = q + 3.0 * away / np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
+    else:  # "pair": UAVs 0 and 1 aim 3 m past each other
+        gap = pos[:, 1, :2] - pos[:, 0, :2]
+        unit = gap / np.linalg.norm(gap, axis=1, keepdims=True)
+        target[:, 0] = pos[:, 1, :2] + 3.0 * unit
+        target[:, 1] = pos[:, 0, :2] - 3.0 * unit
+    actions = np.zeros((B, N, 4))
+    if cfg.action_type == "velocity":
+        heading = target - pos[..., :2]
+        actions[..., :2] = heading / np.maximum(np.abs(heading).max(axis=2, keepdims=True), 1e-9)
+    else:
+        c, _ = core.climber_now()
+        actions[..., :2] = np.clip((target - c[:, None, :]) / cfg.action.waypoint_range, -1.0, 1.0)
+    return actions
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), mode=st.sampled_from(["rock", "pair", "random"]))
+def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: str) -> None:
+    """On random rugged walls from random starts, adversarial actions make no contact: the clearance
+    (brute force over the wall's segments) stays above radius + margin, no UAV crosses the wall, no
+    two centres come within two radii, the state stays finite."""
+    cfg = core.config
+    N = core.n_agents
+    touch = cfg.safety.uav_radius + cfg.safety.contact_margin
+    core.reset(np.arange(B), [seed + b for b in range(B)])
+    rng = np.random.default_rng(seed)
+    for _ in range(STEPS):
+        res = core.step(adversarial_actions(core, mode, rng))
+        assert np.isfinite(core.state).all()
+        pos = core.state[:, dynamics.POS].reshape(B, N, 3)
+        for b in range(B):
+            d, _ = nearest_rock(core.walls[b].points, pos[b, :, :2])
+            assert (d >= touch).all(), f"rock contact, env {b}: clearance {d.min():.3f} m ({mode}, seed {seed})"
+        assert not res.quantities.contact.any(), f"contact (or the wall crossed), {mode}, seed {seed}"
+        pair = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=3) + np.eye(N) * 1e9
+        assert (pair >= 2 * cfg.safety.uav_radius).all(), f"UAV contact {pair.min():.3f} m ({mode}, seed {seed})"
+        if core.needs_reset.any():  # lost or flipped (not a contact, asserted above): start again
+            ended = np.flatnonzero(core.needs_reset)
+            core.reset(ended, [seed + 1000 + int(b) for b in ended])
+
+
+def commands_at(core: ClimbCore, actions: np.ndarray) -> np.ndarray:
+    return kernels.pre_step(actions, core.state, core.climber_xy, core.climber_velocity, core.step_count,
+                            core.max_steps, core.level, core._command_scales)[3]
+
+
+def desired_velocity(core: ClimbCore, command: np.ndarray) -> np.ndarray:
+    """(B*N, 2) the horizontal u of the commands (A = k (u - v)), as the filter reads them."""
+    if core.config.action_type == "velocity":
+        return command[:, :2]
+    g = core.config.control
+    return command[:, 3:5] + g.xy_k1 / g.xy_k2 * (command[:, :2] - core.state[:, :2])
+
+
+def test_zero_command_at_the_start_passes_bit_for_bit(core: ClimbCore) -> None:
+    """At the starts (at rest, clear of the rock), hovering in place is safe: unchanged, not flagged."""
+    core.reset(np.arange(B), [7 + b for b in range(B)])
+    N = core.n_agents
+    actions = np.zeros((B, N, 4))
+    if core.config.action_type == "waypoint":
+        c, _ = core.climber_now()
+        pos = core.state[:, :2].reshape(B, N, 2)
+        actions[..., :2] = (pos - c[:, None, :]) / core.config.action.waypoint_range
+        actions[..., 2] = 0.0
+    command = commands_at(core, actions)
+    before = command.copy()
+    active, braking = safety.filter_commands(core.bank._arrays(), core.state, core.integral, command,
+                                             core._filter_constants, core._filter_rays, B, N)
+    assert not active.any() and not braking.any()
+    assert np.array_equal(command.view(np.uint64), before.view(np.uint64))
+
+
+def near_rock_state(core: ClimbCore, seed: int) -> None:
+    """Drive the UAVs at the rock for a while: states where the filter binds."""
+    core.reset(np.arange(B), [seed + b for b in range(B)])
+    rng = np.random.default_rng(seed)
+    for _ in range(25):
+        core.step(adversarial_actions(core, "rock", rng))
+        if core.needs_reset.any():
+            ended = np.flatnonzero(core.needs_reset)
+            core.reset(ended, [seed + 500 + int(b) for b in ended])
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed: int) -> None:
+    """For random commands near the rock: a command meeting every row of the filter passes bit for
+    bit; one that does not moves to the nearest point of {G u <= h}, which scipy's SLSQP finds too."""
+    near_rock_state(core, seed)
+    N = core.n_agents
+    rng = np.random.default_rng(seed + 1)
+    command = commands_at(core, rng.uniform(-1.0, 1.0, (B, N, 4)))
+    before = command.copy()
+    u0_all = desired_velocity(core, before)
+    active, braking = safety.filter_commands(core.bank._arrays(), core.state, core.integral, command,
+                                             core._filter_constants, core._filter_rays, B, N)
+    u_all = desired_velocity(core, command)
+    moved = 0
+    for b in range(B):
+        for i in range(N):
+            k = b * N + i
+            G, h, u0, inside = safety.constraint_rows(core.bank._arrays(), b, i, N, core.state, core.integral,
+                                                      before, core._filter_constants, core._filter_rays)
+            np.testing.assert_allclose(u0, u0_all[k], rtol=0, atol=1e-12)
+            meets = bool((G @ u0 <= h).all())
+            if not active[b, i]:
+                assert meets and not inside
+                assert np.array_equal(command[k].view(np.uint64), before[k].view(np.uint64))
+                continue
+            if braking[b, i]:
+                continue
+            if meets:  # only the vertical acceleration budget applied
+                np.testing.assert_allclose(u_all[k], u0, atol=1e-9)
+                continue
+            moved += 1
+            res = minimize(lambda u: np.sum((u - u0) ** 2), u0, jac=lambda u: 2 * (u - u0), method="SLSQP",
+                           constraints=[{"type": "ineq", "fun": lambda u: h - G @ u, "jac": lambda u: -G}],
+                           options={"ftol": 1e-14, "maxiter": 500})
+            assert res.success
+            u = u_all[k]
+            assert (G @ u <= h + 1e-7).all()
+            np.testing.assert_allclose(u, res.x, atol=1e-5)
+            assert np.sum((u - u0) ** 2) <= np.sum((res.x - u0) ** 2) + 1e-9
+    assert moved > 0  # the state is near the rock: some random commands must have been unsafe
+
+
+def test_degenerate_states_give_finite_commands(core: ClimbCore) -> None:
+    """A UAV on the rock's surface, one inside it, two UAVs at the same point, extreme speeds:
+    finite commands, and the ones with no safe command brake."""
+    core.reset(np.arange(B), [3 + b for b in range(B)])
+    N = core.n_agents
+    state = core.state.copy()
+    wall = core.walls[0]
+    state[0, :2] = wall.points[len(wall.points) // 2]  # on a vertex
+    normal = np.array([[0.0, 1.0], [-1.0, 0.0]]) @ (wall.points[len(wall.points) // 2 + 1] - state[0, :2])
+    state[1, :2] = state[0, :2] + 0.5 * normal / np.linalg.norm(normal)  # 0.5 m into the rock (right of the wall)
+    state[3, :3] = state[2, :3]  # two UAVs at one point
+    state[4, 3:5] = [300.0, -300.0]
+    command = commands_at(core, np.random.default_rng(0).uniform(-1.0, 1.0, (B, N, 4)))
+    active, braking = safety.filter_commands(core.bank._arrays(), state, core.integral, command,
+                                             core._filter_constants, core._filter_rays, B, N)
+    assert np.isfinite(command).all()
+    assert braking[0, 1] and active[0, 1]  # inside the rock: no safe command
+
+
+@pytest.mark.parametrize("override, culprit", [
+    ({"brake_accel": 6.0}, "safety.brake_accel"),
+    ({"max_speed": 12.0}, "sensors.ray_range"),
+    ({"filter_margin": 1.5}, "safety.filter_margin"),
+    ({"pair_margin": 3.0}, "safety.pair_margin"),
+    ({"vertical_accel": 8.5}, "safety.vertical_accel"),
+])
+def test_unmeetable_safety_configuration_fails_at_construction(override: dict, culprit: str) -> None:
+    cfg = load_config(RUGGED, safety=override)
+    with pytest.raises(ValueError, match=culprit.replace(".", r"\.")):
+        ClimbCore(cfg, num_envs=1)
+    ClimbCore(load_config(RUGGED, safety={**override, "filter": False}), num_envs=1)  # unfiltered: no check
+
+
+def test_bad_safety_values_name_the_key() -> None:
+    with pytest.raises(Exception, match="safety.filter_rays"):
+        load_config(RUGGED, safety={"filter_rays": -1})
+    with pytest.raises(Exception, match="safety.brake_accel"):
+        load_config(RUGGED, safety={"brake_accel": 0.0})
