@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.optimize import minimize
+from scipy.optimize import LinearConstraint, minimize, nnls
 
 from climb_env.config.schema import load_config
 from climb_env.flight import dynamics
@@ -36,6 +36,20 @@ def nearest_rock(points: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.nda
     d = np.linalg.norm(xy[:, None, :] - q, axis=2)
     j = d.argmin(axis=1)
     return d[np.arange(len(xy)), j], q[np.arange(len(xy)), j]
+
+
+def reset(core: ClimbCore, envs: np.ndarray, seed: int) -> None:
+    """Reset `envs` from seeds seed, seed + 1, ..., skipping a seed whose rugged wall the generator
+    cannot build (its features do not fit the wall's length: ValueError)."""
+    for b in envs:
+        while True:
+            try:
+                core.reset(np.array([b]), [seed])
+                break
+            except ValueError:
+                pass
+            finally:
+                seed += 1
 
 
 def adversarial_actions(core: ClimbCore, mode: str, rng: np.random.Generator) -> np.ndarray:
@@ -76,7 +90,7 @@ def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: s
     cfg = core.config
     N = core.n_agents
     touch = cfg.safety.uav_radius + cfg.safety.contact_margin
-    core.reset(np.arange(B), [seed + b for b in range(B)])
+    reset(core, np.arange(B), seed)
     rng = np.random.default_rng(seed)
     for _ in range(STEPS):
         res = core.step(adversarial_actions(core, mode, rng))
@@ -90,7 +104,7 @@ def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: s
         assert (pair >= 2 * cfg.safety.uav_radius).all(), f"UAV contact {pair.min():.3f} m ({mode}, seed {seed})"
         if core.needs_reset.any():  # lost or flipped (not a contact, asserted above): start again
             ended = np.flatnonzero(core.needs_reset)
-            core.reset(ended, [seed + 1000 + int(b) for b in ended])
+            reset(core, ended, seed + 1000)
 
 
 def commands_at(core: ClimbCore, actions: np.ndarray) -> np.ndarray:
@@ -108,7 +122,7 @@ def desired_velocity(core: ClimbCore, command: np.ndarray) -> np.ndarray:
 
 def test_zero_command_at_the_start_passes_bit_for_bit(core: ClimbCore) -> None:
     """At the starts (at rest, clear of the rock), hovering in place is safe: unchanged, not flagged."""
-    core.reset(np.arange(B), [7 + b for b in range(B)])
+    reset(core, np.arange(B), 7)
     N = core.n_agents
     actions = np.zeros((B, N, 4))
     if core.config.action_type == "waypoint":
@@ -126,13 +140,13 @@ def test_zero_command_at_the_start_passes_bit_for_bit(core: ClimbCore) -> None:
 
 def near_rock_state(core: ClimbCore, seed: int) -> None:
     """Drive the UAVs at the rock for a while: states where the filter binds."""
-    core.reset(np.arange(B), [seed + b for b in range(B)])
+    reset(core, np.arange(B), seed)
     rng = np.random.default_rng(seed)
     for _ in range(25):
         core.step(adversarial_actions(core, "rock", rng))
         if core.needs_reset.any():
             ended = np.flatnonzero(core.needs_reset)
-            core.reset(ended, [seed + 500 + int(b) for b in ended])
+            reset(core, ended, seed + 500)
 
 
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -167,13 +181,19 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
                 np.testing.assert_allclose(u_all[k], u0, atol=1e-9)
                 continue
             moved += 1
-            res = minimize(lambda u: np.sum((u - u0) ** 2), u0, jac=lambda u: 2 * (u - u0), method="SLSQP",
-                           constraints=[{"type": "ineq", "fun": lambda u: h - G @ u, "jac": lambda u: -G}],
-                           options={"ftol": 1e-14, "maxiter": 500})
-            assert res.success
             u = u_all[k]
             assert (G @ u <= h + 1e-7).all()
-            np.testing.assert_allclose(u, res.x, atol=1e-5)
+            # Optimality (KKT): u0 - u is a non-negative combination of the rows active at u.
+            act = np.abs(G @ u - h) <= 1e-7 * (1.0 + np.abs(h))
+            lam, residual = nnls(G[act].T, u0 - u)
+            assert residual <= 1e-6 * (1.0 + np.linalg.norm(u0 - u))
+            # And scipy's trust-constr, on the same rows, finds the same point.
+            res = minimize(lambda x: 0.5 * np.sum((x - u0) ** 2), u0, jac=lambda x: x - u0,
+                           hess=lambda x: np.eye(2), method="trust-constr",
+                           constraints=[LinearConstraint(G, -np.inf, h)], options={"gtol": 1e-10, "xtol": 1e-12})
+            assert (G @ res.x <= h + 1e-6).all()
+            # (an interior-point method: a few 1e-4 of its own tolerance away from the vertex)
+            np.testing.assert_allclose(u, res.x, atol=2e-3 * (1.0 + np.linalg.norm(u0 - u)))
             assert np.sum((u - u0) ** 2) <= np.sum((res.x - u0) ** 2) + 1e-9
     assert moved > 0  # the state is near the rock: some random commands must have been unsafe
 
@@ -181,7 +201,7 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
 def test_degenerate_states_give_finite_commands(core: ClimbCore) -> None:
     """A UAV on the rock's surface, one inside it, two UAVs at the same point, extreme speeds:
     finite commands, and the ones with no safe command brake."""
-    core.reset(np.arange(B), [3 + b for b in range(B)])
+    reset(core, np.arange(B), 3)
     N = core.n_agents
     state = core.state.copy()
     wall = core.walls[0]
