@@ -47,7 +47,7 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
     episode_contact = np.zeros(envs, dtype=bool)
     counts = dict(env_steps=0, episodes_finished=0, episodes_with_contact=0, rock_contact_uav_steps=0,
                   uav_contact_uav_steps=0, filter_active_uav_steps=0, filter_braking_uav_steps=0,
-                  terminated_episodes=0)
+                  terminated_episodes=0, min_clearance=float("inf"), min_uav_distance=float("inf"))
     pair = 2.0 * cfg.safety.uav_radius
     steps = -(-env_steps // envs)
     for _ in range(steps):
@@ -56,6 +56,8 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
         rock = q.contact
         uav = q.nearest_uav < pair
         counts["env_steps"] += envs
+        counts["min_clearance"] = min(counts["min_clearance"], float(q.wall_clearance.min()))
+        counts["min_uav_distance"] = min(counts["min_uav_distance"], float(q.nearest_uav.min()))
         counts["rock_contact_uav_steps"] += int(rock.sum())
         counts["uav_contact_uav_steps"] += int(uav.sum())
         counts["filter_active_uav_steps"] += int(res.filter_active.sum())

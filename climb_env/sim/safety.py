@@ -20,7 +20,8 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   distance (reciprocal: if both obey, each stops before the midpoint);
 - speed: an octagon of apothem `safety.max_speed` (so the braking distance stays within the
   sensing range `sensors.ray_range`);
-- acceleration, while a rock or UAV row binds (the command or the current velocity breaks it):
+- acceleration, while a rock or UAV row binds (the command breaks it, or the current velocity
+  comes within a_b / k of breaking it):
   an octagon inscribed in |A| <= a_h = (g - a_z) tan(max_tilt) around v, with the vertical
   command clamped to |A_z| <= a_z, so that the tilt clamp of the cascade never shrinks the
   braking acceleration.
@@ -232,6 +233,19 @@ def _breaks(G, H, lo, hi, ux, uy):
     return False
 
 
+@nb.njit(cache=True, inline="always")
+def _binding(G, H, m, ux, uy, vx, vy, S):
+    """A rock or UAV row binds: the command breaks it, or the velocity is within a_b / k of it (the
+    speed band where the UAV relies on the loop's deceleration, which the tilt clamp could shrink)."""
+    if _breaks(G, H, OCTAGON, m, ux, uy):
+        return True
+    band = S[S_BRAKE] / S[S_K]
+    for r in range(OCTAGON, m):
+        if G[r, 0] * vx + G[r, 1] * vy > H[r] - band:
+            return True
+    return False
+
+
 @nb.njit(cache=True)
 def _add_accel_rows(G, H, m, vx, vy, S):
     """The acceleration octagon around v: |k (u - v)| inside the tilt budget."""
@@ -302,7 +316,7 @@ def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy,
         u0x, u0y, u0z = _desired(state, integral, cmd, k, S)
         vx, vy, vz = state[k, 3], state[k, 4], state[k, 5]
         m, inside = _rows(bank, b, N, i, state, S, rays, G, H)
-        binding = _breaks(G, H, OCTAGON, m, u0x, u0y) or _breaks(G, H, OCTAGON, m, vx, vy)
+        binding = _binding(G, H, m, u0x, u0y, vx, vy, S)
         kz_reach = S[S_VERTICAL] / S[S_KZ]
         uz = u0z
         if binding:
@@ -371,7 +385,7 @@ def _constraint_rows(bank, b, N, i, state, integral, cmd, S, rays):
     k = b * N + i
     u0x, u0y, _ = _desired(state, integral, cmd, k, S)
     m, inside = _rows(bank, b, N, i, state, S, rays, G, H)
-    binding = _breaks(G, H, OCTAGON, m, u0x, u0y) or _breaks(G, H, OCTAGON, m, state[k, 3], state[k, 4])
+    binding = _binding(G, H, m, u0x, u0y, state[k, 3], state[k, 4], S)
     if binding:
         m = _add_accel_rows(G, H, m, state[k, 3], state[k, 4], S)
     return G[:m].copy(), H[:m].copy(), np.array([u0x, u0y]), inside
