@@ -121,10 +121,10 @@ class SafetyConfig:
     filter_margin: float = 0.2  #: m kept from the rock beyond the contact distance (tracking error)
     pair_margin: float = 0.3  #: m kept between two UAVs' centres beyond two airframe radii
     brake_accel: float = 3.0  #: m/s^2, a_b: the deceleration the braking barrier plans with
-    max_speed: float = 6.0  #: m/s, the filtered command's horizontal speed cap (braking within ray_range)
+    max_speed: float = 5.0  #: m/s, the filtered command's horizontal speed cap (braking within ray_range)
     vertical_accel: float = 3.0  #: m/s^2, the vertical acceleration allowed while the filter brakes
     latency_margin: float = 0.05  #: s added to the loop's modelled latency (unmodelled delays)
-    filter_rays: int = 8  #: rays the filter casts for rock other than the nearest point
+    filter_rays: int = 6  #: rays the filter casts for rock other than the nearest point
 
     def __post_init__(self) -> None:
         for name in ("uav_radius", "lost_distance", "altitude_band", "brake_accel", "max_speed"):

@@ -15,7 +15,8 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   deceleration a_b, lowered by a_b times the loop's latency L). The points: the exact nearest
   one (the signed distance's gradient, so this row is the barrier of the clearance itself) and
   the first hit of `safety.filter_rays` rays within the engagement range (the rock that can
-  become the nearest: the other wall of a chimney or of an inside corner);
+  become the nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
+  the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
 - UAVs: each UAV treats another as rock at half their horizontal gap beyond the pair's contact
   distance (reciprocal: if both obey, each stops before the midpoint);
 - speed: an octagon of apothem `safety.max_speed` (so the braking distance stays within the
@@ -196,15 +197,27 @@ def _rows(bank, b, N, i, state, S, rays, G, H):
     s = slot_row[b]
     j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
                                       s * np_, s * nc_, s * ni_, skip, s * nk_)
-    inside = _side_sign(points, s * np_, n_points[s] - 1, j, t, x, y) < 0.0
+    last = n_points[s] - 2
+    inside = _side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
     d = math.sqrt(d2)
-    if 0.0 < d < reach:
+    if d >= reach:  # no rock within the engagement range: no rock row can bind
+        pass
+    elif d > 0.0:
         pb = s * np_ + j
         qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
         qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
         G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], brake, lag)
         m += 1
-    for r in range(rays.shape[0]):
+    if d < reach and ((j == 0 and t <= 0.0) or (j == last and t >= 1.0)):
+        # Beyond a wall's end the rock is the end segment's half-plane (as `queries.signed_distance`).
+        pb = s * np_ + j
+        ex, ey = points[pb + 1, 0] - points[pb, 0], points[pb + 1, 1] - points[pb, 1]
+        length = math.sqrt(ex * ex + ey * ey)
+        nx, ny = -ey / length, ex / length  # into the air (left)
+        line = nx * (x - points[pb, 0]) + ny * (y - points[pb, 1])
+        G[m, 0], G[m, 1], H[m] = -nx, -ny, _beta(line - S[S_ROCK], brake, lag)
+        m += 1
+    for r in range(rays.shape[0] if d < reach else 0):
         hit = _cast_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
                         s * ni_, skip, s * nk_, x, y, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], reach, 0.0)
         if hit < reach:
@@ -346,7 +359,7 @@ def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy,
 
 @nb.njit(cache=True, parallel=True)
 def _filter_parallel(bank, state, integral, cmd, S, rays, N, active, braking):
-    rows = OCTAGON * 2 + 1 + rays.shape[0] + N
+    rows = OCTAGON * 2 + 2 + rays.shape[0] + N
     for b in nb.prange(active.shape[0]):
         G, H = np.empty((rows, 2)), np.empty(rows)
         px, py, qx, qy = np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(
@@ -356,7 +369,7 @@ def _filter_parallel(bank, state, integral, cmd, S, rays, N, active, braking):
 
 @nb.njit(cache=True)
 def _filter_serial(bank, state, integral, cmd, S, rays, N, active, braking):
-    rows = OCTAGON * 2 + 1 + rays.shape[0] + N
+    rows = OCTAGON * 2 + 2 + rays.shape[0] + N
     G, H = np.empty((rows, 2)), np.empty(rows)
     px, py, qx, qy = np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(
         rows + OCTAGON)
@@ -380,7 +393,7 @@ def filter_commands(
 
 @nb.njit(cache=True)
 def _constraint_rows(bank, b, N, i, state, integral, cmd, S, rays):
-    rows = OCTAGON * 2 + 1 + rays.shape[0] + N
+    rows = OCTAGON * 2 + 2 + rays.shape[0] + N
     G, H = np.empty((rows, 2)), np.empty(rows)
     k = b * N + i
     u0x, u0y, _ = _desired(state, integral, cmd, k, S)
