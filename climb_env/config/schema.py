@@ -122,7 +122,7 @@ class SafetyConfig:
     pair_margin: float = 0.3  #: m kept between two UAVs' centres beyond two airframe radii
     brake_accel: float = 3.0  #: m/s^2, a_b: the deceleration the braking barrier plans with
     max_speed: float = 5.0  #: m/s, the filtered command's horizontal speed cap (braking within ray_range)
-    vertical_accel: float = 3.0  #: m/s^2, the vertical acceleration allowed while the filter brakes
+    vertical_accel: float = 3.0  #: m/s^2, the downward acceleration allowed while the filter brakes
     latency_margin: float = 0.05  #: s added to the loop's modelled latency (unmodelled delays)
     filter_rays: int = 6  #: rays the filter casts for rock other than the nearest point
 

@@ -24,8 +24,9 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
 - acceleration, while a rock or UAV row binds (the command breaks it, or the current velocity
   comes within a_b / k of breaking it):
   an octagon inscribed in |A| <= a_h = (g - a_z) tan(max_tilt) around v, with the vertical
-  command clamped to |A_z| <= a_z, so that the tilt clamp of the cascade never shrinks the
-  braking acceleration.
+  command's downward acceleration limited to a_z (only a descent lowers the tilt budget; a
+  two-sided clamp around the current vertical speed let random commands sink the UAVs), so that
+  the tilt clamp of the cascade never shrinks the braking acceleration.
 
 beta follows from the closed loop v' = k (u - v): along the braking curve the required
 deceleration is a_b, which a first-order loop tracks with a lag of a_b / k in speed; the
@@ -334,7 +335,7 @@ def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy,
         uz = u0z
         if binding:
             m = _add_accel_rows(G, H, m, vx, vy, S)
-            uz = min(max(u0z, vz - kz_reach), vz + kz_reach)
+            uz = max(u0z, vz - kz_reach)
         if not inside and uz == u0z and not _breaks(G, H, 0, m, u0x, u0y):
             continue
         if _breaks(G, H, 0, m, u0x, u0y):
@@ -347,7 +348,7 @@ def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy,
             speed = math.sqrt(vx * vx + vy * vy)
             cut = min(speed, S[S_ACCEL] / S[S_K])
             ux, uy = (vx - cut * vx / speed, vy - cut * vy / speed) if speed > 0.0 else (0.0, 0.0)
-            uz = min(max(0.0, vz - kz_reach), vz + kz_reach)
+            uz = max(0.0, vz - kz_reach)
         active[b, i] = True
         if S[S_LEVEL] == LEVEL_VELOCITY:
             cmd[k, 0], cmd[k, 1], cmd[k, 2] = ux, uy, uz
