@@ -24,9 +24,9 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
 - acceleration, while a rock or UAV row binds (the command breaks it, or the current velocity
   comes within a_b / k of breaking it):
   an octagon inscribed in |A| <= a_h = (g - a_z) tan(max_tilt) around v, with the vertical
-  command's downward acceleration limited to a_z (only a descent lowers the tilt budget; a
-  two-sided clamp around the current vertical speed let random commands sink the UAVs), so that
-  the tilt clamp of the cascade never shrinks the braking acceleration.
+  command's downward acceleration limited to a_z (a descent lowers the tilt budget) and, at the
+  waypoint level, its upward one too (thrust kept for the tilt; see `pack_filter`), so that the
+  tilt clamp of the cascade never shrinks the braking acceleration.
 
 beta follows from the closed loop v' = k (u - v): along the braking curve the required
 deceleration is a_b, which a first-order loop tracks with a lag of a_b / k in speed; the
@@ -62,8 +62,8 @@ OCTAGON_STRETCH = 1.0 / math.cos(math.pi / OCTAGON)
 
 # Indices of the packed filter constants (`pack_filter`).
 (S_LEVEL, S_K, S_KZ, S_RATIO, S_RATIO_Z, S_KI_XY, S_KI_Z, S_BRAKE, S_LATENCY, S_ROCK, S_PAIR, S_SPEED,
- S_ACCEL, S_VERTICAL, S_RANGE) = range(15)
-N_FILTER_CONSTANTS = 15
+ S_ACCEL, S_VERTICAL, S_RANGE, S_VERTICAL_UP) = range(16)
+N_FILTER_CONSTANTS = 16
 
 
 def latency(config: EnvConfig, params: QuadrotorParams) -> float:
@@ -153,6 +153,11 @@ def pack_filter(config: EnvConfig, params: QuadrotorParams) -> np.ndarray:
     out[S_ACCEL] = (params.g - s.vertical_accel) * math.tan(c.max_tilt) / OCTAGON_STRETCH
     out[S_VERTICAL] = s.vertical_accel
     out[S_RANGE] = engagement_range(config, params)
+    # The upward limit keeps thrust in reserve for the tilt (a waypoint far above asks for tens of m/s^2,
+    # and the mixer's thrust priority would take the roll/pitch authority the braking needs). At the
+    # velocity level it is left open: limited there, random vertical commands sank UAVs out of the
+    # altitude band (measured with scripts/random_contact_check.py), and vel_k (u - v) stays moderate.
+    out[S_VERTICAL_UP] = np.inf if velocity else s.vertical_accel
     return out
 
 
@@ -335,7 +340,7 @@ def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy,
         uz = u0z
         if binding:
             m = _add_accel_rows(G, H, m, vx, vy, S)
-            uz = max(u0z, vz - kz_reach)
+            uz = min(max(u0z, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
         if not inside and uz == u0z and not _breaks(G, H, 0, m, u0x, u0y):
             continue
         if _breaks(G, H, 0, m, u0x, u0y):
@@ -348,7 +353,7 @@ def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy,
             speed = math.sqrt(vx * vx + vy * vy)
             cut = min(speed, S[S_ACCEL] / S[S_K])
             ux, uy = (vx - cut * vx / speed, vy - cut * vy / speed) if speed > 0.0 else (0.0, 0.0)
-            uz = max(0.0, vz - kz_reach)
+            uz = min(max(0.0, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
         active[b, i] = True
         if S[S_LEVEL] == LEVEL_VELOCITY:
             cmd[k, 0], cmd[k, 1], cmd[k, 2] = ux, uy, uz
