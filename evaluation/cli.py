@@ -30,7 +30,7 @@ import numpy as np
 
 from evaluation.metrics import METRIC_KEYS, EpisodeRecord, episode_metrics, summarize
 
-BUILTIN_POLICIES = ("baseline", "baseline-nlp", "random")
+BUILTIN_POLICIES = ("baseline", "baseline-nlp", "baseline-plus", "random")
 CSV_COLUMNS = (
     "episode", "step", "time", "uav", "x", "y", "z", "yaw", "set_x", "set_y", "set_z",
     "distance", "nearest_uav", "wall_clearance", "occluded", "in_fov", "reward",
@@ -61,6 +61,14 @@ def make_policy(name: str, env: Any, options: dict[str, Any] | None = None) -> P
     """
     names = env.possible_agents
     options = options or {}
+    if name == "baseline-plus":
+        from agents.baseline_plus import BaselinePlus, make_params
+
+        try:
+            plus = BaselinePlus(env, make_params(options))
+        except (ValueError, TypeError) as exc:
+            raise UsageError(f"--policy {name}: {exc}") from None
+        return PolicyRunner(name, plus.act, lambda seed: plus.reset(), lambda: plus.offsets)
     if options and name not in ("baseline", "baseline-nlp"):
         raise UsageError(f"--policy-option applies to the baselines only, not to {name!r}")
     if name in ("baseline", "baseline-nlp"):

@@ -1,0 +1,246 @@
+"""`baseline-plus`: the paper's method (SHS -> formation -> cascade) with its open problems (§VII) solved.
+
+Per control step, for the climber c of the known map (the same inputs as
+`agents.baseline.FormationBaseline`):
+
+1. the SHS at c (eqs. 1-4);
+2. the slots (`agents.set_points.plan_layers`): the paper's heuristic (eqs.
+   6-16) planned with a buffer on dc, da, the edge margin and l, and, when
+   the SHS is too small for the formation, split into altitude layers;
+3. the slots matched to the UAVs' references (minimum total squared 3-D
+   distance, as the baseline does with its positions);
+4. a goal per UAV: along the arc round the climber when its reference is in
+   the sector (`set_points.arc_goal`); otherwise straight to the slot when
+   that segment is free of the inflated rock and of the climber's disc, else
+   along a shortest path through the free space (`agents.entry_paths`);
+5. a jerk-limited reference moving towards the goal at the goal's velocity
+   (`agents.jerk_limited`), fed to the cascade with its velocity and
+   acceleration fed forward (see `feedforward_target`);
+6. the camera looks at the climber from where the UAV is (yaw action 0).
+
+With the SHS empty the goals are held fixed in the world (as the baseline).
+Every part can be switched off (`PlusParams`) for the ablation table; all off
+is the paper's set points with a look-at-climber camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from agents.baseline import reconstruct_state
+from agents.entry_paths import EntryParams, FreeSpace, carrot
+from agents.jerk_limited import JerkLimitedReference, JerkLimits
+from agents.set_points import arc_goal, plan_layers, sector_polar
+from climb_env.env import ClimbParallelEnv
+from climb_env.flight import dynamics
+from climb_env.geometry.shs import SHS, compute_shs
+
+#: Control steps between two re-plans of an entry path (the slot moves with the climber).
+REPLAN_STEPS = 25
+#: An entry path is re-planned at once when its slot has moved this far from the path's end, m.
+REPLAN_SLOT_MOVE = 2.0
+#: The switches (`--policy-option key=on|off`) of `PlusParams`.
+SWITCHES = ("buffer", "smooth", "entry", "layers")
+
+
+@dataclass(frozen=True)
+class PlusParams:
+    """Options of `baseline-plus`; each switch is one row of the ablation table."""
+
+    buffer: bool = True  #: plan with the margins below (False: on the constraints, as the paper)
+    smooth: bool = True  #: jerk-limited set points with feed-forward (False: the slots themselves)
+    entry: bool = True  #: free paths (straight when free, else shortest) from outside the sector
+    layers: bool = True  #: altitude layers for an SHS too small (False: clip to l, as the baseline)
+    buffer_m: float = 1.0  #: m added to dc, da and the edge margin, and taken from l
+    lookahead: float = 3.0  #: m, how far along the arc or path the reference's goal runs ahead
+    limits: JerkLimits = field(default_factory=JerkLimits)
+    entry_params: EntryParams = field(default_factory=EntryParams)
+
+    def __post_init__(self) -> None:
+        for name in SWITCHES:
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"PlusParams.{name} must be on or off (a bool), got {getattr(self, name)!r}")
+        for name in ("buffer_m", "lookahead"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"PlusParams.{name} must be a finite number >= 0, got {v!r}")
+        if not self.lookahead > 0:
+            raise ValueError(f"PlusParams.lookahead must be > 0, got {self.lookahead!r}")
+
+    @classmethod
+    def option_names(cls) -> list[str]:
+        """The keys accepted by `--policy-option` (the scalar fields)."""
+        return [f.name for f in fields(cls) if f.name not in ("limits", "entry_params")]
+
+
+def feedforward_target(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
+                       env_feedforward: np.ndarray, k1: np.ndarray, k2: np.ndarray) -> np.ndarray:
+    """The position command that makes the env's PD loop (eq. 29) track (p, v, a) of the reference.
+
+    The waypoint level feeds the climber's velocity forward (sim/kernels `_pre_step`), so
+    `A = k1 (p* - p) + k2 (v_c - v)`. Commanding p* = p_r + (k2 (v_r - v_c) + a_r)/k1 gives
+    `A = k1 (p_r - p) + k2 (v_r - v) + a_r`: the reference's velocity and acceleration fed
+    forward, exactly, while the integral gain is 0 (the scenarios' default).
+    """
+    return position + (k2 * (velocity - env_feedforward) + acceleration) / k1
+
+
+def _segment_clear_of_disc(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """(K,) bool: the segments p_k q_k stay >= radius from `centre`."""
+    d = q - p
+    t = np.clip(((centre - p) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12), 0.0, 1.0)
+    closest = p + t[:, None] * d
+    return np.hypot(*(closest - centre).T) >= radius
+
+
+class BaselinePlus:
+    """The `baseline-plus` policy over a `ClimbParallelEnv` at the waypoint level (module docstring).
+
+    After each `act`: `offsets` (N, 3) the reference set points relative to the
+    climber, `plan` the slots, `shs` the SHS, `paths` the entry paths in use.
+    """
+
+    def __init__(self, env: ClimbParallelEnv, params: PlusParams | None = None) -> None:
+        cfg = env.config
+        if cfg.action_type != "waypoint":
+            raise ValueError(f"baseline-plus drives the 'waypoint' level, not {cfg.action_type!r}")
+        self.env, self.config = env, cfg
+        self.params = params if params is not None else PlusParams()
+        self.n = cfg.n_agents
+        g = cfg.geometry
+        self.margin = 0.5 * g.da if g.margin is None else g.margin
+        self.buffer = self.params.buffer_m if self.params.buffer else 0.0
+        if not g.shs_radius - self.buffer > g.dc + self.buffer:
+            raise ValueError(f"PlusParams.buffer_m = {self.buffer}: leaves no room between dc + buffer "
+                             f"and geometry.shs_radius - buffer")
+        if self.params.layers and g.da + self.buffer > cfg.action.altitude_range:
+            raise ValueError(f"layers need action.altitude_range >= da + buffer = {g.da + self.buffer}")
+        gains = cfg.control
+        self.k1 = np.array([gains.xy_k1, gains.xy_k1, gains.z_k1])
+        self.k2 = np.array([gains.xy_k2, gains.xy_k2, gains.z_k2])
+        self.quad = dynamics.load_quadrotor_params(cfg.quadrotor)
+        self.obs_slices = env.core.obs_slices
+        self._free: FreeSpace | None = None
+        self._free_wall = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the reference, the plan and the paths (call after `env.reset`)."""
+        self.reference = JerkLimitedReference(self.params.limits, self.config.control_dt)
+        self.offsets: np.ndarray | None = None
+        self.plan = None
+        self.shs: SHS | None = None
+        self.paths: list[np.ndarray | None] = [None] * self.n
+        self._path_age = np.zeros(self.n, dtype=np.int64)
+        self._goals: np.ndarray | None = None  #: (N, 3) world goals of the last non-empty SHS
+
+    def free_space(self) -> FreeSpace:
+        """The inflated free space of the current wall (rebuilt when the env draws a new wall)."""
+        wall = self.env.known_map().wall
+        if self._free is None or self._free_wall is not wall:
+            self._free, self._free_wall = FreeSpace(wall, self.params.entry_params), wall
+        return self._free
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Actions for every live agent from their observations."""
+        names = self.env.possible_agents
+        obs = np.stack([np.asarray(observations[a]) for a in names])
+        actions = self.act_array(obs)
+        return {a: actions[i].astype(np.float32) for i, a in enumerate(names) if a in observations}
+
+    def act_array(self, obs: np.ndarray) -> np.ndarray:
+        """(N, 4) normalised waypoint actions from (N, obs_dim) observations."""
+        cfg, g, act = self.config, self.config.geometry, self.config.action
+        km = self.env.known_map()
+        c, vc, z_c = km.climber, km.climber_velocity, km.climber_height
+        c_next3 = np.r_[c + vc * cfg.control_dt, z_c]
+        state = reconstruct_state(obs, np.r_[c, z_c], g.shs_radius, act.max_speed, self.quad.w_max,
+                                  self.obs_slices, False)
+        pos, vel = state[:, dynamics.POS], state[:, dynamics.VEL]
+        if self.reference.position is None:
+            self.reference.start(pos, vel)
+        here = self.reference.position if self.params.smooth else pos
+        goals, goal_vel = self._goals_for(c, vc, z_c, here)
+        vc3 = np.r_[vc, 0.0]
+        if self.params.smooth:
+            self.reference.step(goals, goal_vel)
+            ref = self.reference
+            set_points = ref.position
+            target = feedforward_target(ref.position, ref.velocity, ref.acceleration, vc3, self.k1, self.k2)
+        else:
+            set_points = target = goals
+        self.offsets = set_points - c_next3
+        cmd = target - c_next3
+        out = np.zeros((self.n, 4))
+        planar = cmd[:, :2] / act.waypoint_range
+        out[:, :2] = planar / np.maximum(1.0, np.abs(planar).max(axis=1, keepdims=True))
+        out[:, 2] = np.clip(cmd[:, 2] / act.altitude_range, -1.0, 1.0)
+        return out  # yaw action 0: each camera looks at the climber from where its UAV is
+
+    # ------------------------------------------------------------ internals
+    def _goals_for(self, c: np.ndarray, vc: np.ndarray, z_c: float, here: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) world goals and (N, 3) their velocities for references at `here` (N, 3)."""
+        g = self.config.geometry
+        shs = compute_shs(self.env.known_map().wall, c, g.shs_radius)
+        self.shs = shs
+        if shs.empty or not shs.alpha > 0:
+            # Hold the last goals fixed in the world (the rock closing the sector moves with the climber).
+            if self._goals is None:
+                self._goals = here.copy()
+            return self._goals, np.zeros((self.n, 3))
+        plan = plan_layers(shs, self.n, g.dc, g.da, self.margin, self.buffer, 3 if self.params.layers else 1)
+        self.plan = plan
+        slots = np.c_[plan.positions, z_c + plan.altitudes]
+        cost = ((here[:, None, :] - slots[None, :, :]) ** 2).sum(axis=-1)
+        rows, cols = linear_sum_assignment(cost)
+        perm = np.empty(self.n, dtype=np.intp)
+        perm[rows] = cols
+        slots = slots[perm]
+        self._goals = slots
+        vel = np.tile(np.r_[vc, 0.0], (self.n, 1))
+        if not self.params.smooth:
+            return slots, vel
+        goals = slots.copy()
+        ang, rad = sector_polar(shs, here[:, :2])
+        in_sector = (ang >= 0.0) & (ang <= shs.alpha) & (rad <= shs.radius) & (rad >= g.dc)
+        if in_sector.any():
+            idx = np.flatnonzero(in_sector)
+            goals[idx, :2] = arc_goal(shs, here[idx, :2], plan.angles[perm[idx]], plan.distances[perm[idx]],
+                                      self.params.lookahead, g.dc + self.buffer)
+        out = np.flatnonzero(~in_sector)
+        if self.params.entry and out.size:
+            goals[out, :2] = self._entry_goals(out, c, here[out, :2], slots[out, :2])
+        return goals, vel
+
+    def _entry_goals(self, agents: np.ndarray, c: np.ndarray, here: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """Goals for references outside the sector: straight when free, else along a shortest path."""
+        free = self.free_space()
+        radius = self.config.geometry.dc + self.buffer
+        straight = free.segments_free(here, slots) & _segment_clear_of_disc(here, slots, c, radius)
+        goals = slots.copy()
+        for k, agent in enumerate(agents):
+            if straight[k]:
+                self.paths[agent] = None
+                continue
+            path = self.paths[agent]
+            stale = (path is None or self._path_age[agent] >= REPLAN_STEPS
+                     or np.hypot(*(path[-1] - slots[k])) > REPLAN_SLOT_MOVE)
+            if stale:
+                path = free.shortest_path(here[k], slots[k], avoid=(c, radius))
+                self.paths[agent], self._path_age[agent] = path, 0
+            self._path_age[agent] += 1
+            goals[k], _ = carrot(path, here[k], self.params.lookahead)
+        return goals
+
+
+def make_params(options: dict) -> PlusParams:
+    """PlusParams from `--policy-option` values; ValueError naming an unknown key."""
+    known = PlusParams.option_names()
+    for key in options:
+        if key not in known:
+            raise ValueError(f"--policy-option {key}: unknown for baseline-plus (allowed: {', '.join(known)})")
+    return PlusParams(**options)

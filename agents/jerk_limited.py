@@ -1,0 +1,126 @@
+"""A jerk-limited reference generator: smooth set points with bounded velocity, acceleration and jerk.
+
+The paper's set points jump when a corner enters or leaves the SHS (§VII): the
+cascade then sees a step in its position error and shakes phi and theta. Here
+each UAV's set point is the state (p, v, a) of a triple integrator driven by a
+piecewise-constant jerk j, integrated exactly over the control period dt:
+
+    p+ = p + v dt + a dt^2/2 + j dt^3/6,   v+ = v + a dt + j dt^2/2,   a+ = a + j dt.
+
+Per axis, the state stays inside the box |v| <= V, |a| <= A, and every step's
+jerk satisfies |j| <= J. The jerk is the one a nested-saturation law asks for
+(v_d = v_goal + sat_V(kp e), a_d = sat_A(kv (v_d - v)), j = ka (a_d - a)),
+projected onto the interval of jerks that keeps the state admissible:
+
+- acceleration: a + j dt in [-A, A];
+- velocity: the largest velocity reachable while braking the acceleration to
+  zero at full jerk, `v_peak = v+ + a+|a+|/(2J) + sign(a+) J dt^2/8` (the last
+  term bounds the discrete braking's extra drift), stays in [-V, V].
+
+Both constraints are monotone in j, so the admissible jerks form an interval,
+found by bisection. It is never empty: the braking jerk clip(-a/dt, -J, J)
+keeps v_peak where it was (the invariant), so an admissible state stays
+admissible whatever the goal does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Bisection steps for the ends of the admissible jerk interval (the bracket shrinks 2^-40).
+BISECTION_STEPS = 40
+
+
+@dataclass(frozen=True)
+class JerkLimits:
+    """Per-axis bounds of the reference and the gains of its tracking law."""
+
+    max_velocity: float = 3.0  #: V, m/s
+    max_acceleration: float = 2.5  #: A, m/s^2
+    max_jerk: float = 6.0  #: J, m/s^3
+    kp: float = 1.2  #: 1/s, position error -> velocity
+    kv: float = 3.0  #: 1/s, velocity error -> acceleration
+    ka: float = 8.0  #: 1/s, acceleration error -> jerk
+
+    def __post_init__(self) -> None:
+        for name in ("max_velocity", "max_acceleration", "max_jerk", "kp", "kv", "ka"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"JerkLimits.{name} must be finite and > 0, got {v!r}")
+
+
+def _peak_velocity(v: np.ndarray, a: np.ndarray, j: np.ndarray, dt: float, J: float) -> np.ndarray:
+    """The velocity reached after this step's jerk j and a full-jerk braking of the acceleration."""
+    v1 = v + a * dt + 0.5 * j * dt * dt
+    a1 = a + j * dt
+    return v1 + a1 * np.abs(a1) / (2.0 * J) + np.sign(a1) * J * dt * dt / 8.0
+
+
+def admissible_jerk(
+    v: np.ndarray, a: np.ndarray, wanted: np.ndarray, dt: float, limits: JerkLimits
+) -> np.ndarray:
+    """The jerk nearest `wanted` (elementwise) that keeps |a| <= A and v_peak in [-V, V] (module docstring)."""
+    V, A, J = limits.max_velocity, limits.max_acceleration, limits.max_jerk
+    lo = np.maximum(-J, (-A - a) / dt)
+    hi = np.minimum(J, (A - a) / dt)
+    brake = np.clip(-a / dt, -J, J)
+    # Largest admissible jerk: bisect on [brake, hi] keeping the feasible end.
+    ok_hi = _peak_velocity(v, a, hi, dt, J) <= V
+    f, g = brake.copy(), hi.copy()
+    for _ in range(BISECTION_STEPS):
+        mid = 0.5 * (f + g)
+        good = _peak_velocity(v, a, mid, dt, J) <= V
+        f, g = np.where(good, mid, f), np.where(good, g, mid)
+    top = np.where(ok_hi, hi, f)
+    # Smallest admissible jerk: bisect on [lo, brake].
+    ok_lo = _peak_velocity(v, a, lo, dt, J) >= -V
+    f, g = brake.copy(), lo.copy()
+    for _ in range(BISECTION_STEPS):
+        mid = 0.5 * (f + g)
+        good = _peak_velocity(v, a, mid, dt, J) >= -V
+        f, g = np.where(good, mid, f), np.where(good, g, mid)
+    bottom = np.where(ok_lo, lo, f)
+    return np.clip(wanted, bottom, np.maximum(bottom, top))
+
+
+class JerkLimitedReference:
+    """K independent 3-D references (p, v, a), each axis bounded by `limits` (module docstring)."""
+
+    def __init__(self, limits: JerkLimits, dt: float) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+        self.limits = limits
+        self.dt = float(dt)
+        self.position: np.ndarray | None = None
+        self.velocity: np.ndarray | None = None
+        self.acceleration: np.ndarray | None = None
+        self.jerk: np.ndarray | None = None
+
+    def start(self, position: np.ndarray, velocity: np.ndarray) -> None:
+        """Start at the UAVs' state; the velocity is clipped into the box, the acceleration is 0."""
+        p = np.array(position, dtype=np.float64)
+        if p.ndim != 2 or not np.isfinite(p).all():
+            raise ValueError(f"position must be a finite (K, D) array, got shape {p.shape}")
+        V = self.limits.max_velocity
+        self.position = p
+        self.velocity = np.clip(np.asarray(velocity, dtype=np.float64).reshape(p.shape), -V, V)
+        self.acceleration = np.zeros_like(p)
+        self.jerk = np.zeros_like(p)
+
+    def step(self, goal: np.ndarray, goal_velocity: np.ndarray) -> None:
+        """Advance one control period towards `goal` (K, D) moving at `goal_velocity` (K, D) or (D,)."""
+        if self.position is None:
+            raise RuntimeError("JerkLimitedReference.step before start")
+        lim, dt = self.limits, self.dt
+        p, v, a = self.position, self.velocity, self.acceleration
+        vg = np.broadcast_to(np.asarray(goal_velocity, dtype=np.float64), p.shape)
+        v_d = np.clip(vg + np.clip(lim.kp * (goal - p), -lim.max_velocity, lim.max_velocity),
+                      -lim.max_velocity, lim.max_velocity)
+        a_d = np.clip(lim.kv * (v_d - v), -lim.max_acceleration, lim.max_acceleration)
+        j = admissible_jerk(v, a, lim.ka * (a_d - a), dt, lim)
+        self.position = p + v * dt + 0.5 * a * dt**2 + j * dt**3 / 6.0
+        self.velocity = v + a * dt + 0.5 * j * dt**2
+        self.acceleration = a + j * dt
+        self.jerk = j

@@ -1,0 +1,123 @@
+"""Set points of `baseline-plus`: a buffered formation, layers for an SHS too small, arcs round the climber.
+
+Three of the paper's open problems (§VII, SPEC §8):
+
+- **Margins.** The paper's formation sits on its own constraints (eqs. 11-12
+  active), so any tracking error violates dc or da. `plan_layers` plans with
+  dc + b, da + b, the edge margin + b and the radius l - b, b the buffer.
+- **An SHS too small for the formation** (some d_i > l - b): instead of
+  clipping to l (which gives up da), the agents are split into L = 2 or 3
+  layers at altitudes 0, +h, -h with h = da + b, each layer a formation of
+  ceil(n/L) agents of its own (eqs. 6-16 with fewer agents, so smaller d_i).
+  Two agents of different layers are >= h >= da apart in 3-D whatever their
+  planar positions; two of one layer keep da + b by the heuristic. Only when
+  even L = 3 does not fit are the distances clipped to l - b (`feasible` is
+  then False, and da may fail in that last case only).
+- **Paths round the climber.** `arc_goal` moves a set point towards its slot
+  along the polar arc about the climber (angle and radius interpolated), so a
+  transition stays inside the sector and outside the dc disc instead of
+  cutting across the climber.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.formation import heuristic_distances
+from climb_env.geometry.shs import SHS
+
+#: Altitude layers, in the order they are opened: 0, +h, -h (multiples of h).
+LAYER_LEVELS = (0.0, 1.0, -1.0)
+
+
+@dataclass(frozen=True)
+class SlotPlan:
+    """The planned slots of n agents: planar positions, altitude offsets, polar coordinates."""
+
+    positions: np.ndarray  #: (n, 2) world xy
+    altitudes: np.ndarray  #: (n,) m above the climber's height
+    angles: np.ndarray  #: (n,) rad, clockwise from a0 - c (SPEC §1)
+    distances: np.ndarray  #: (n,) planar distance from the climber
+    layers: int  #: how many altitude layers are used
+    feasible: bool  #: every d_i <= l - b
+
+
+def layer_sizes(n: int, layers: int) -> list[int]:
+    """n agents over `layers` layers, the lower layers first: 5 over 2 -> [3, 2]."""
+    base, extra = divmod(n, layers)
+    return [base + (1 if k < extra else 0) for k in range(layers)]
+
+
+def sector_directions(shs: SHS, angles: np.ndarray) -> np.ndarray:
+    """(K, 2) unit vectors at `angles` clockwise from a0 - c (eq. 7's F)."""
+    u = np.asarray(shs.a0, dtype=np.float64) - shs.climber
+    u = u / np.hypot(*u)
+    ca, sa = np.cos(angles), np.sin(angles)
+    return np.stack([u[0] * ca + u[1] * sa, -u[0] * sa + u[1] * ca], axis=-1)
+
+
+def sector_polar(shs: SHS, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(angle clockwise from a0 - c in (-pi, pi], distance) of (K, 2) points about the climber.
+
+    An angle in [0, alpha] lies in the sector; the others are folded to (-pi, pi]
+    around the sector's middle, so a point just past either edge reads just
+    below 0 or just above alpha.
+    """
+    rel = np.asarray(points, dtype=np.float64) - shs.climber
+    u = np.asarray(shs.a0, dtype=np.float64) - shs.climber
+    ccw = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(u[1], u[0])
+    mid = 0.5 * shs.alpha
+    cw = -ccw
+    cw = mid + (cw - mid + np.pi) % (2 * np.pi) - np.pi
+    return cw, np.hypot(rel[:, 0], rel[:, 1])
+
+
+def plan_layers(
+    shs: SHS, n: int, dc: float, da: float, margin: float, buffer: float, max_layers: int = 3
+) -> SlotPlan:
+    """The buffered, layered formation in a non-empty SHS (module docstring)."""
+    if shs.empty or not shs.alpha > 0:
+        raise ValueError("plan_layers needs a non-empty SHS")
+    if max_layers not in (1, 2, 3):
+        raise ValueError(f"max_layers must be 1, 2 or 3, got {max_layers!r}")
+    dc_b, da_b, margin_b = dc + buffer, da + buffer, margin + buffer
+    room = shs.radius - buffer
+    if not room > dc_b:
+        raise ValueError(f"the SHS radius {shs.radius} leaves no room beyond dc + buffer = {dc_b}")
+    chosen = max_layers
+    for layers in range(1, max_layers + 1):
+        k = layer_sizes(n, layers)[0]
+        if heuristic_distances(shs.alpha, k, dc_b, da_b, margin_b).max() <= room:
+            chosen = layers
+            break
+    angles, dist, alt = [], [], []
+    for level, k in zip(LAYER_LEVELS, layer_sizes(n, chosen)):
+        if k == 0:
+            continue
+        angles.append(np.arange(1, k + 1) * shs.alpha / (k + 1))  # eq. 8 within the layer
+        dist.append(heuristic_distances(shs.alpha, k, dc_b, da_b, margin_b))
+        alt.append(np.full(k, level * da_b))
+    angles, dist, alt = np.concatenate(angles), np.concatenate(dist), np.concatenate(alt)
+    feasible = bool(dist.max() <= room)
+    dist = np.minimum(dist, room)
+    positions = shs.climber + dist[:, None] * sector_directions(shs, angles)
+    return SlotPlan(positions, alt, angles, dist, chosen, feasible)
+
+
+def arc_goal(
+    shs: SHS, position: np.ndarray, slot_angle: np.ndarray, slot_distance: np.ndarray,
+    lookahead: float, min_distance: float,
+) -> np.ndarray:
+    """(K, 2) intermediate goals `lookahead` m along the polar arc from `position` to the slots.
+
+    The angle moves by at most lookahead / radius and the radius by at most
+    lookahead, the radius never below `min_distance`: the goal circles the
+    climber through the sector instead of crossing the dc disc.
+    """
+    ang, rad = sector_polar(shs, position)
+    rad_safe = np.maximum(rad, min_distance)
+    dang = np.clip(slot_angle - ang, -lookahead / rad_safe, lookahead / rad_safe)
+    new_rad = np.maximum(rad + np.clip(slot_distance - rad, -lookahead, lookahead), min_distance)
+    return shs.climber + new_rad[:, None] * sector_directions(shs, ang + dang)
