@@ -33,7 +33,7 @@ from scipy.optimize import linear_sum_assignment
 from agents.baseline import reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
-from agents.set_points import arc_goal, plan_layers, sector_polar
+from agents.set_points import arc_goal, plan_layers, sector_core, sector_polar
 from climb_env.env import ClimbParallelEnv
 from climb_env.flight import dynamics
 from climb_env.geometry.shs import SHS, compute_shs
@@ -42,6 +42,8 @@ from climb_env.geometry.shs import SHS, compute_shs
 REPLAN_STEPS = 25
 #: An entry path is re-planned at once when its slot has moved this far from the path's end, m.
 REPLAN_SLOT_MOVE = 2.0
+#: m inside da + buffer over which the push between two references grows to full (`separation_push`).
+SEPARATION_BAND = 1.0
 #: The switches (`--policy-option key=on|off`) of `PlusParams`.
 SWITCHES = ("buffer", "smooth", "entry", "layers")
 
@@ -86,6 +88,26 @@ def feedforward_target(position: np.ndarray, velocity: np.ndarray, acceleration:
     forward, exactly, while the integral gain is 0 (the scenarios' default).
     """
     return position + (k2 * (velocity - env_feedforward) + acceleration) / k1
+
+
+def separation_push(here: np.ndarray, reach: float, lookahead: float) -> np.ndarray:
+    """(N, 3) goal corrections that part two references closer than `reach` (3-D).
+
+    Transitions (a slot jump, an entry) can send one UAV's path through
+    another's. Each close pair pushes both goals apart, in proportion to how
+    far inside `reach` they are, along their separating vector plus a vertical
+    tie-break (the higher index climbs), so head-on meetings pass one above
+    the other instead of stalling.
+    """
+    n = here.shape[0]
+    rel = here[:, None, :] - here[None, :, :]
+    dist = np.linalg.norm(rel, axis=-1) + np.eye(n) * reach
+    weight = np.clip((reach - dist) / SEPARATION_BAND, 0.0, 1.0)
+    tie = np.sign(np.arange(n)[:, None] - np.arange(n)[None, :])
+    away = rel / np.maximum(dist, 1e-9)[..., None]
+    away[..., 2] += 0.5 * tie
+    away /= np.maximum(np.linalg.norm(away, axis=-1, keepdims=True), 1e-9)
+    return lookahead * (weight[..., None] * away).sum(axis=1)
 
 
 def _segment_clear_of_disc(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -214,7 +236,16 @@ class BaselinePlus:
         out = np.flatnonzero(~in_sector)
         if self.params.entry and out.size:
             goals[out, :2] = self._entry_goals(out, c, here[out, :2], slots[out, :2])
-        return goals, vel
+        pushed = goals + separation_push(here, g.da + self.buffer, self.params.lookahead)
+        # A push must not lead towards the rock: inside the sector it is projected back into the
+        # sector's core (the edge margin kept); outside, it is kept only if its segment is free.
+        core = sector_core(shs, pushed[in_sector, :2], self.margin + self.buffer, g.dc + self.buffer,
+                           shs.radius - self.buffer)
+        pushed[in_sector, :2] = core
+        if out.size:
+            ok = self.free_space().segments_free(here[out, :2], pushed[out, :2])
+            pushed[out[~ok], :2] = goals[out[~ok], :2]
+        return pushed, vel
 
     def _entry_goals(self, agents: np.ndarray, c: np.ndarray, here: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Goals for references outside the sector: straight when free, else along a shortest path."""

@@ -10,9 +10,9 @@ Three of the paper's open problems (§VII, SPEC §8):
   layers at altitudes 0, +h, -h with h = da + b, each layer a formation of
   ceil(n/L) agents of its own (eqs. 6-16 with fewer agents, so smaller d_i).
   Two agents of different layers are >= h >= da apart in 3-D whatever their
-  planar positions; two of one layer keep da + b by the heuristic. Only when
-  even L = 3 does not fit are the distances clipped to l - b (`feasible` is
-  then False, and da may fail in that last case only).
+  planar positions; two of one layer keep da + b by the heuristic. When even
+  L = 3 does not fit (`feasible` False), the agents wait on the sector's
+  bisector, da + b apart along it within each layer (`_column`).
 - **Paths round the climber.** `arc_goal` moves a set point towards its slot
   along the polar arc about the climber (angle and radius interpolated), so a
   transition stays inside the sector and outside the dc disc instead of
@@ -101,9 +101,26 @@ def plan_layers(
         alt.append(np.full(k, level * da_b))
     angles, dist, alt = np.concatenate(angles), np.concatenate(dist), np.concatenate(alt)
     feasible = bool(dist.max() <= room)
-    dist = np.minimum(dist, room)
+    if not feasible:
+        angles, dist = _column(shs.alpha, alt, room, dc_b, da_b)
     positions = shs.climber + dist[:, None] * sector_directions(shs, angles)
     return SlotPlan(positions, alt, angles, dist, chosen, feasible)
+
+
+def _column(alpha: float, altitudes: np.ndarray, room: float, dc_b: float, da_b: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Waiting positions for a sector too narrow even for three layers: every agent on the bisector.
+
+    The bisector is the ray farthest from both edges (the rock); within a layer
+    the agents stand da + b apart along it from l - b inwards, so da holds in
+    3-D (radially within a layer, vertically between layers) while dc + b is
+    kept; only the edge margin is given up, the sector being narrower than it.
+    """
+    rank = np.zeros(altitudes.size)
+    for level in np.unique(altitudes):
+        members = np.flatnonzero(altitudes == level)
+        rank[members] = np.arange(members.size)
+    return np.full(altitudes.size, 0.5 * alpha), np.maximum(room - rank * da_b, dc_b)
 
 
 def arc_goal(
@@ -121,3 +138,19 @@ def arc_goal(
     dang = np.clip(slot_angle - ang, -lookahead / rad_safe, lookahead / rad_safe)
     new_rad = np.maximum(rad + np.clip(slot_distance - rad, -lookahead, lookahead), min_distance)
     return shs.climber + new_rad[:, None] * sector_directions(shs, ang + dang)
+
+
+def sector_core(shs: SHS, points: np.ndarray, margin: float, min_distance: float, max_distance: float) -> np.ndarray:
+    """(K, 2) points moved into the sector's core: radius in [min, max], >= `margin` from both edges.
+
+    The angle is clipped to [asin(m/d), alpha - asin(m/d)] at the point's
+    radius d (the bisector when the sector is narrower than that).
+    """
+    if len(points) == 0:
+        return np.zeros((0, 2))
+    ang, rad = sector_polar(shs, points)
+    rad = np.clip(rad, min_distance, max_distance)
+    edge = np.arcsin(np.minimum(1.0, margin / rad))
+    lo, hi = edge, shs.alpha - edge
+    ang = np.where(lo <= hi, np.clip(ang, lo, np.maximum(lo, hi)), 0.5 * shs.alpha)
+    return shs.climber + rad[:, None] * sector_directions(shs, ang)

@@ -1,0 +1,231 @@
+"""baseline-plus: entry paths, the jerk-limited reference, the layered formation, the registration."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString
+
+from agents.baseline_plus import PlusParams, feedforward_target, make_params, separation_push
+from agents.entry_paths import EntryParams, FreeSpace, carrot
+from agents.jerk_limited import JerkLimitedReference, JerkLimits, admissible_jerk
+from agents.set_points import layer_sizes, plan_layers, sector_core, sector_polar
+from climb_env.geometry.generator import generate_wall
+from climb_env.geometry.shs import SHS
+from climb_env.geometry.wall import Wall, resample_polyline, segments_intersect
+
+
+# ------------------------------------------------------------ entry paths
+def _ridge_wall() -> Wall:
+    """A wall along +x with a 10 m high, narrow ridge at x = 0 (air at +y)."""
+    pts = np.array([[-30.0, 0.0], [-1.0, 0.0], [0.0, 10.0], [1.0, 0.0], [30.0, 0.0]])
+    return Wall(resample_polyline(pts, 0.1))
+
+
+def _path_clearance(wall: Wall, path: np.ndarray) -> float:
+    """The smallest distance from the path to the wall polyline (shapely's distance, not its buffer)."""
+    return float(LineString(path).distance(LineString(wall.points)))
+
+
+def _crosses_wall(wall: Wall, path: np.ndarray) -> bool:
+    """Any path segment crossing any wall segment (the wall module's own intersection test)."""
+    w = wall.points
+    return any(segments_intersect(p, q, w[:-1], w[1:]).any() for p, q in zip(path[:-1], path[1:]))
+
+
+def test_entry_path_goes_round_a_ridge_not_through_it() -> None:
+    wall = _ridge_wall()
+    free = FreeSpace(wall, EntryParams(clearance=1.0))
+    start, goal = np.array([-4.0, 3.0]), np.array([4.0, 3.0])
+    assert _crosses_wall(wall, np.array([start, goal]))  # the chord runs through the ridge
+    path = free.shortest_path(start, goal)
+    np.testing.assert_allclose(path[0], start)
+    np.testing.assert_allclose(path[-1], goal)
+    assert not _crosses_wall(wall, path)
+    assert _path_clearance(wall, path) >= 1.0 - 1e-2
+    assert path[:, 1].max() > 10.0  # over the top of the ridge
+    # The shortest free path is no shorter than the straight lines to and from the ridge's top.
+    over_top = np.hypot(4.0, 7.0 + 1.0) * 2
+    assert LineString(path).length >= over_top - 0.5
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), data=st.data())
+def test_entry_paths_on_random_walls_keep_the_clearance(seed: int, data: st.DataObject) -> None:
+    wall = generate_wall(seed, length=60.0)
+    free = FreeSpace(wall, EntryParams(clearance=1.0))
+    pts = wall.points
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
+    lo, hi = pts.min(axis=0) - [0.0, 0.0], pts.max(axis=0) + [0.0, 15.0]
+    cand = rng.uniform(lo, hi, size=(400, 2))
+    air = cand[free.contains_free(cand)]
+    dist = np.array([LineString(pts).distance(LineString([p, p + 1e-9])) for p in air])
+    air = air[dist > 1.5]  # starts as the env draws them: clear of the rock
+    if len(air) < 2:
+        return
+    start, goal = air[0], air[-1]
+    path = free.shortest_path(start, goal)
+    assert not _crosses_wall(wall, path)
+    assert _path_clearance(wall, path[1:] if len(path) > 2 else path) >= 1.0 - 1e-2
+
+
+def test_carrot_runs_ahead_along_the_path() -> None:
+    path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    point, left = carrot(path, np.array([9.0, 0.5]), 3.0)
+    np.testing.assert_allclose(point, [10.0, 2.0], atol=1e-9)
+    assert left == pytest.approx(8.0)
+
+
+# ------------------------------------------------------- smooth reference
+@settings(max_examples=40, deadline=None)
+@given(
+    jumps=st.lists(st.tuples(st.floats(-25, 25), st.floats(-25, 25), st.floats(-5, 5), st.integers(1, 120)),
+                   min_size=1, max_size=8),
+    v0=st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-10, 10)),
+    goal_speed=st.floats(0.0, 1.0),
+)
+def test_reference_stays_within_its_bounds_over_random_jumps(jumps, v0, goal_speed) -> None:
+    lim = JerkLimits()
+    dt = 0.04
+    ref = JerkLimitedReference(lim, dt)
+    ref.start(np.zeros((1, 3)), np.array([v0]))
+    gv = np.array([goal_speed, 0.0, 0.0])
+    tol = 1e-9
+    for gx, gy, gz, steps in jumps:
+        goal = np.array([[gx, gy, gz]])
+        for _ in range(steps):
+            p, v, a = ref.position.copy(), ref.velocity.copy(), ref.acceleration.copy()
+            ref.step(goal, gv)
+            goal = goal + gv * dt
+            assert np.abs(ref.velocity).max() <= lim.max_velocity + tol
+            assert np.abs(ref.acceleration).max() <= lim.max_acceleration + tol
+            assert np.abs(ref.jerk).max() <= lim.max_jerk + tol
+            # The state is the exact integral of the piecewise-constant jerk (no clipping of v or a).
+            np.testing.assert_allclose(ref.acceleration, a + ref.jerk * dt, atol=1e-12)
+            np.testing.assert_allclose(ref.velocity, v + a * dt + 0.5 * ref.jerk * dt**2, atol=1e-12)
+            np.testing.assert_allclose(ref.position, p + v * dt + 0.5 * a * dt**2 + ref.jerk * dt**3 / 6, atol=1e-12)
+
+
+def test_reference_reaches_a_moving_goal() -> None:
+    ref = JerkLimitedReference(JerkLimits(), 0.04)
+    ref.start(np.zeros((2, 3)), np.zeros((2, 3)))
+    goal = np.array([[10.0, -3.0, 1.0], [-6.0, 8.0, -2.0]])
+    gv = np.array([0.5, 0.0, 0.0])
+    for _ in range(500):
+        ref.step(goal, gv)
+        goal = goal + gv * 0.04
+    np.testing.assert_allclose(ref.position, goal, atol=1e-3)
+    np.testing.assert_allclose(ref.velocity, np.tile(gv, (2, 1)), atol=1e-3)
+
+
+def test_admissible_jerk_brakes_at_the_velocity_limit() -> None:
+    lim = JerkLimits()
+    # At full speed with full acceleration outwards, any admissible jerk must be braking.
+    j = admissible_jerk(np.array([lim.max_velocity]), np.array([0.5]), np.array([lim.max_jerk]), 0.04, lim)
+    assert j[0] < 0
+
+
+def test_feedforward_target_gives_the_pd_loop_the_reference_velocity() -> None:
+    rng = np.random.default_rng(3)
+    k1, k2 = np.array([9.0, 9.0, 16.0]), np.array([6.0, 6.0, 8.0])
+    p_r, v_r, a_r, v_c, p, v = rng.normal(size=(6, 4, 3))
+    target = feedforward_target(p_r, v_r, a_r, v_c, k1, k2)
+    env_acc = k1 * (target - p) + k2 * (v_c - v)  # the waypoint level: climber velocity fed forward
+    np.testing.assert_allclose(env_acc, k1 * (p_r - p) + k2 * (v_r - v) + a_r, atol=1e-12)
+
+
+# ------------------------------------------------------------- formation
+def _sector(alpha: float, radius: float) -> SHS:
+    """An SHS at the origin whose a0 edge points along +x."""
+    a_end = radius * np.array([np.cos(-alpha), np.sin(-alpha)])
+    return SHS(climber=np.zeros(2), radius=radius, alpha=alpha, a0=np.array([radius, 0.0]), a_end=a_end,
+               v_r=np.array([radius, 0.0]), v_l=a_end)
+
+
+@settings(max_examples=80, deadline=None)
+@given(alpha=st.floats(0.05, 2 * np.pi - 0.05), n=st.integers(2, 7), radius=st.floats(15.0, 25.0),
+       buffer=st.floats(0.0, 1.5))
+def test_layered_formation_keeps_da_and_dc_in_3d(alpha: float, n: int, radius: float, buffer: float) -> None:
+    dc, da = 5.0, 3.0
+    plan = plan_layers(_sector(alpha, radius), n, dc, da, 0.5 * da, buffer)
+    xyz = np.c_[plan.positions, plan.altitudes]
+    gaps = np.linalg.norm(xyz[:, None] - xyz[None], axis=-1)[np.triu_indices(n, 1)]
+    assert gaps.min() >= da + buffer - 1e-9
+    assert plan.distances.min() >= dc + buffer - 1e-9
+    assert plan.distances.max() <= radius - buffer + 1e-9
+    ang, _ = sector_polar(_sector(alpha, radius), plan.positions)
+    assert ((ang > 0) & (ang < alpha)).all()
+    assert np.abs(plan.altitudes).max() <= da + buffer + 1e-9
+    assert sorted(np.unique(plan.altitudes, return_counts=True)[1], reverse=True) == \
+        sorted(layer_sizes(n, plan.layers), reverse=True)
+
+
+def test_small_sector_opens_layers_where_the_paper_clips() -> None:
+    from agents.formation import plan_formation
+
+    shs = _sector(0.6, 20.0)
+    paper = plan_formation(shs, 5, 5.0, 3.0)
+    assert not paper.feasible  # the paper's formation needs more than l
+    plan = plan_layers(shs, 5, 5.0, 3.0, 1.5, 1.0)
+    assert plan.feasible and plan.layers > 1
+
+
+def test_sector_core_keeps_the_edge_margin() -> None:
+    shs = _sector(1.0, 20.0)
+    pts = np.array([[10.0, 0.1], [3.0, -0.5], [30.0, -30.0]])
+    out = sector_core(shs, pts, 2.0, 6.0, 19.0)
+    ang, rad = sector_polar(shs, out)
+    assert (rad >= 6.0 - 1e-9).all() and (rad <= 19.0 + 1e-9).all()
+    assert (rad * np.sin(np.minimum(ang, 1.0 - ang)) >= 2.0 - 1e-9).all()
+
+
+def test_separation_push_parts_close_references_only() -> None:
+    here = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [20.0, 0.0, 0.0]])
+    push = separation_push(here, 5.0, 3.0)
+    assert push[0, 0] < 0 < push[1, 0]  # the close pair moves apart
+    np.testing.assert_allclose(push[2], 0.0)  # the far one is untouched
+
+
+# ---------------------------------------------------------- registration
+def test_bad_policy_option_is_named() -> None:
+    with pytest.raises(ValueError, match="nonsense"):
+        make_params({"nonsense": 1})
+    with pytest.raises(ValueError, match="PlusParams.smooth"):
+        make_params({"smooth": "sometimes"})
+    assert make_params({"entry": False}) == PlusParams(entry=False)
+
+
+def test_climb_eval_runs_baseline_plus_end_to_end(tmp_path, capsys) -> None:
+    from evaluation.cli import main
+
+    args = ["--policy", "baseline-plus", "--config", "configs/rugged.yaml", "--episodes", "1", "--seed", "100000",
+            "--out", str(tmp_path), "--no-progress", "--set", "episode_seconds=3.0"]
+    assert main(args + ["--policy-option", "layers=off"]) == 0
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["policy"] == "baseline-plus" and doc["episodes_done"] == 1
+    assert doc["episodes"][0]["steps"] == 75
+    assert doc["metrics"]["tracking_rmse"] is not None
+    assert main(args + ["--policy-option", "bogus=1"]) == 2
+    assert "bogus" in capsys.readouterr().err
+
+
+def test_entry_on_the_env_never_plans_through_rock() -> None:
+    import climb_env
+    from agents.baseline_plus import BaselinePlus
+
+    env = climb_env.parallel_env("configs/rugged.yaml")
+    obs, _ = env.reset(seed=100000)
+    policy = BaselinePlus(env)
+    free = policy.free_space()
+    wall = env.known_map().wall
+    for _ in range(50):
+        obs, *_ = env.step(policy.act(obs))
+        for path in policy.paths:
+            if path is not None:
+                assert not _crosses_wall(wall, path)
+        assert policy.shs is not None
+    assert free is policy.free_space()  # built once per wall
