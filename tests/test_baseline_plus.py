@@ -70,7 +70,7 @@ def test_entry_paths_on_random_walls_keep_the_clearance(seed: int, data: st.Data
     start, goal = air[0], air[-1]
     path = free.shortest_path(start, goal)
     assert not _crosses_wall(wall, path)
-    assert _path_clearance(wall, path[1:] if len(path) > 2 else path) >= 1.0 - 1e-2
+    assert _path_clearance(wall, path) >= 1.0 - 1e-2
 
 
 def test_carrot_runs_ahead_along_the_path() -> None:
@@ -143,7 +143,7 @@ def _sector(alpha: float, radius: float) -> SHS:
     """An SHS at the origin whose a0 edge points along +x."""
     a_end = radius * np.array([np.cos(-alpha), np.sin(-alpha)])
     return SHS(climber=np.zeros(2), radius=radius, alpha=alpha, a0=np.array([radius, 0.0]), a_end=a_end,
-               v_r=np.array([radius, 0.0]), v_l=a_end)
+               v_r=np.array([radius, 0.0]), v_l=a_end, empty=False)
 
 
 @settings(max_examples=80, deadline=None)
@@ -160,18 +160,24 @@ def test_layered_formation_keeps_da_and_dc_in_3d(alpha: float, n: int, radius: f
     ang, _ = sector_polar(_sector(alpha, radius), plan.positions)
     assert ((ang > 0) & (ang < alpha)).all()
     assert np.abs(plan.altitudes).max() <= da + buffer + 1e-9
-    assert sorted(np.unique(plan.altitudes, return_counts=True)[1], reverse=True) == \
-        sorted(layer_sizes(n, plan.layers), reverse=True)
+    assert sorted(np.unique(plan.altitudes, return_counts=True)[1].tolist(), reverse=True) == \
+        sorted([k for k in layer_sizes(n, plan.layers) if k > 0], reverse=True)
 
 
-def test_small_sector_opens_layers_where_the_paper_clips() -> None:
-    from agents.formation import plan_formation
+def test_small_sector_keeps_da_in_3d_where_the_paper_clip_loses_it() -> None:
+    from agents.formation import formation_positions, plan_formation
 
-    shs = _sector(0.6, 20.0)
+    shs = _sector(0.4, 20.0)
     paper = plan_formation(shs, 5, 5.0, 3.0)
     assert not paper.feasible  # the paper's formation needs more than l
+    clipped, _ = formation_positions(shs, np.minimum(paper.distances, shs.radius))  # the baseline's clip
+    gaps = np.linalg.norm(clipped[:, None] - clipped[None], axis=-1)[np.triu_indices(5, 1)]
+    assert gaps.min() < 3.0
     plan = plan_layers(shs, 5, 5.0, 3.0, 1.5, 1.0)
-    assert plan.feasible and plan.layers > 1
+    assert plan.layers == 3
+    xyz = np.c_[plan.positions, plan.altitudes]
+    gaps = np.linalg.norm(xyz[:, None] - xyz[None], axis=-1)[np.triu_indices(5, 1)]
+    assert gaps.min() >= 4.0 - 1e-9
 
 
 def test_sector_core_keeps_the_edge_margin() -> None:
