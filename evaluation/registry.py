@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.baseline import BaselineParams, FormationBaseline
+from agents.baseline_plus import BaselinePlus, PlusParams
 from climb_env.config.schema import EnvConfig
 from evaluation.adapters import ArrayPolicy, RandomPolicy, ScriptedPolicy
 from evaluation.runner import BatchPolicy
@@ -45,6 +46,7 @@ def _random(config: EnvConfig, options: dict[str, Any]) -> BatchPolicy:
 POLICIES: dict[str, PolicyFactory] = {
     "baseline": scripted(FormationBaseline, BaselineParams, method="heuristic"),
     "baseline-nlp": scripted(FormationBaseline, BaselineParams, method="nlp"),
+    "baseline-plus": scripted(BaselinePlus, PlusParams),
     "random": _random,
 }
 
