@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -138,8 +139,8 @@ def test_fit_bound_is_never_below_a_placement_that_exists(r_in: float, width: fl
     r_out = r_in + width
     bound = max_points_in_half_annulus(r_in, r_out, gap)
     lattice = _hex_points(r_in, r_out, gap, offset)
-    d = np.hypot(*(lattice[:, None, :] - lattice[None, :, :]).transpose(2, 0, 1))
-    assert np.all(d[~np.eye(len(lattice), dtype=bool)] >= gap * (1 - 1e-9))  # the placement is valid
+    # The placement is valid: no two points closer than gap (a k-d tree: the lattice can hold 10^4 points).
+    assert not cKDTree(lattice).query_pairs(gap * (1 - 1e-9)) if len(lattice) else True
     assert bound >= len(lattice)
     assert bound >= _arc_points(r_out, gap)
 

@@ -234,7 +234,8 @@ def test_measured_occlusion_separation_and_contact(short_config) -> None:
 
 
 def test_uav_driven_into_rock_is_terminated_and_mates_truncated(short_env) -> None:
-    env = short_env(action_type="velocity", episode_seconds=20.0)
+    # The safety filter off: with it, the UAV would stop short of the rock.
+    env = short_env(action_type="velocity", episode_seconds=20.0, safety__filter=False)
     env.reset(seed=1)
     core = env.core
     c = core.climber_xy[0, 0]

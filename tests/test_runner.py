@@ -53,7 +53,7 @@ def test_runner_matches_the_parallel_env_loop():
         while env.agents:
             actions = {a: rng.uniform(-1.0, 1.0, 4).astype(np.float32) for a in env.possible_agents}
             obs, rew, _, _, info = env.step(actions)
-            causes = [info[a]["end_cause"] for a in env.possible_agents]
+            causes = [END_CAUSES[info[a]["end_cause"]] for a in env.possible_agents]
             positions.append(env.core.state[:, 0:3].copy())
             rewards.append([rew[a] for a in env.possible_agents])
             clearance.append([info[a]["wall_clearance"] for a in env.possible_agents])

@@ -30,7 +30,7 @@ TINY = [
     "n_envs=2", "n_steps=32", "batch_size=64", "n_epochs=1", "net_arch=[8]",
     "total_timesteps=640", "checkpoint_interval=320", "eval.interval=320", "eval.episodes=2",
     "eval.seconds=1.0", "eval.wall_pool_size=2", "progress_bar=false",
-    "env_overrides.episode_seconds=2.0", "env_overrides.wall_pool_size=2",
+    "env_overrides.episode_seconds=1.0", "env_overrides.wall_pool_size=2",  # an episode ends in every rollout
     "env_overrides.wall.length=60.0",
 ]
 ROLLOUT = 320

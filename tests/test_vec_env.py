@@ -44,7 +44,8 @@ def test_time_limit_auto_reset() -> None:
 
 
 def test_termination_is_not_a_time_limit() -> None:
-    venv = make_vec_env(2, "paper", **{**SHORT, "episode_seconds": 20.0})
+    # The safety filter off: with it, the UAV would stop short of the rock.
+    venv = make_vec_env(2, "paper", **{**SHORT, "episode_seconds": 20.0, "safety__filter": False})
     venv.seed(1)
     venv.reset()
     core = venv.core

@@ -28,7 +28,6 @@ from climb_env.config.schema import EnvConfig
 from climb_env.sim.core import ACTION_DIM
 from climb_env.threads import IDLE_THREADS_SLEEP
 from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, build_payload, save_policy
-from train.checkpoint import write_state
 from train.config import RllibSettings, TrainConfig, save_train_config
 
 #: The id of the one policy (RLModule) every UAV maps to.
@@ -193,7 +192,6 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
         seconds = time.perf_counter() - t0
         payload = policy_payload_from_module(algo.get_module(SHARED_POLICY), env_config, config.activation)
         save_policy(run_dir / CHECKPOINT_DIR / POLICY_FILE, payload)
-        write_state(run_dir, agent_steps)
     finally:
         algo.stop()
         if started:

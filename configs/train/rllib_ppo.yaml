@@ -2,7 +2,7 @@
 # Unset rllib.ray_address starts a local Ray; set it (e.g. --set rllib.ray_address=HEAD_IP:6379) to
 # join a running cluster, whose env runners may be on other machines.
 backend: rllib
-env_config: configs/paper.yaml
+env_config: paper
 env_overrides:
   wall_pool_size: 256        # training walls: seeds 0..255
   wall_seed_offset: 0
