@@ -10,7 +10,7 @@ Both use only the public API (`climb_env.parallel_env`, `climb_env.make_vec_env`
 before and after a refactor share. Make a tree of an older commit with
 `git worktree add --detach /tmp/old <commit>`, then:
 
-    .venv/bin/python benchmarks/compare_trees.py /tmp/old . [--repeats 7]
+    .venv/bin/python benchmarks/compare_trees.py /tmp/old . [--repeats 7] [--b-set safety__filter=false]
 
 Each repeat runs tree A then tree B (alternating which goes first); the ratio B / A is the median
 of the per-repeat ratios, with their range. Run it on an idle machine: a loaded host slows the
@@ -34,9 +34,10 @@ import numpy as np
 import climb_env
 
 config, single_steps, batched_steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+overrides = json.loads(sys.argv[4])
 rng = np.random.default_rng(0)
 
-env = climb_env.parallel_env(config)
+env = climb_env.parallel_env(config, **overrides)
 env.reset(seed=0)
 actions = rng.uniform(-1, 1, (single_steps, len(env.possible_agents), 4)).astype(np.float32)
 
@@ -46,7 +47,7 @@ def single():
             env.reset()
         env.step({a: actions[k, i] for i, a in enumerate(env.agents)})
 
-venv = climb_env.make_vec_env(1024, config, wall_pool_size=64)
+venv = climb_env.make_vec_env(1024, config, wall_pool_size=64, **overrides)
 venv.seed(0)
 venv.reset()
 batched_actions = rng.uniform(-1, 1, (8, venv.num_envs, 4))
@@ -65,11 +66,12 @@ print(json.dumps(out))
 """
 
 
-def run_tree(tree: Path, single_steps: int, batched_steps: int) -> dict[str, float]:
+def run_tree(tree: Path, single_steps: int, batched_steps: int, overrides: dict[str, object]) -> dict[str, float]:
     """The child's figures on `tree` (imported first through PYTHONPATH), in a fresh process."""
     config = str(tree / "configs" / "paper.yaml")
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.run([sys.executable, "-c", CHILD, config, str(single_steps), str(batched_steps)],
+    proc = subprocess.run([sys.executable, "-c", CHILD, config, str(single_steps), str(batched_steps),
+                           json.dumps(overrides)],
                           cwd=tree, env=env, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"the benchmark failed in {tree}:\n{proc.stderr[-2000:]}")
@@ -83,14 +85,17 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--single-steps", type=int, default=3000)
     p.add_argument("--batched-steps", type=int, default=30)
+    p.add_argument("--b-set", action="append", default=[], metavar="KEY=JSON",
+                   help="a scenario override for tree B only, e.g. safety__filter=false (a key tree A lacks)")
     args = p.parse_args()
+    b_overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.b_set)}
     a_runs: list[dict[str, float]] = []
     b_runs: list[dict[str, float]] = []
     for r in range(args.repeats):
-        order = [(args.tree_a, a_runs), (args.tree_b, b_runs)]
-        for tree, runs in order if r % 2 == 0 else order[::-1]:
-            runs.append(run_tree(tree.resolve(), args.single_steps, args.batched_steps))
-    print(f"{args.repeats} interleaved repeats; A = {args.tree_a}, B = {args.tree_b}")
+        order = [(args.tree_a, a_runs, {}), (args.tree_b, b_runs, b_overrides)]
+        for tree, runs, overrides in order if r % 2 == 0 else order[::-1]:
+            runs.append(run_tree(tree.resolve(), args.single_steps, args.batched_steps, overrides))
+    print(f"{args.repeats} interleaved repeats; A = {args.tree_a}, B = {args.tree_b} {b_overrides or ''}")
     for key, unit in (("single", "env-steps/s, one env, ParallelEnv"), ("batched", "agent-steps/s, B = 1,024")):
         a = [run[key] for run in a_runs]
         b = [run[key] for run in b_runs]

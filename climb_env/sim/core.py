@@ -20,6 +20,7 @@ from climb_env.sim import kernels
 from climb_env.sim import safety
 from climb_env.geometry.climber import climber_trajectory
 from climb_env.config.limits import StartPlacementError
+from climb_env.config.loading import ConfigError
 from climb_env.config.schema import EnvConfig
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.sim.task import (
@@ -122,6 +123,7 @@ class ClimbCore:
         self._filter_on = config.safety.filter and self.level in safety.FILTERED_LEVELS
         self._filter_constants = safety.pack_filter(config, self.params) if self._filter_on else None
         self._filter_rays = safety.filter_rays(config) if self._filter_on else None
+        self._check_start_room()
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
             self._wall_cache["file"] = Wall.from_csv(config.wall_file, max_spacing=config.wall.e, resample=True)
@@ -158,7 +160,7 @@ class ClimbCore:
             self.climber_xy[b] = traj.position
             self.climber_velocity[b] = traj.velocity
             self.climber_normal[b] = reset_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
-            start_xy = self._start_positions(b, rng)
+            start_xy = self._start_positions(self.bank, b, self.climber_xy[b, 0], rng)
             if start_xy is not None:
                 break
         else:
@@ -198,10 +200,25 @@ class ClimbCore:
         self._wall_cache.move_to_end(wall_seed)
         return wall
 
-    def _start_positions(self, b: int, rng: np.random.Generator) -> np.ndarray | None:
-        """Hover points in the air around the climber, >= da apart, clear of the rock (None: no room)."""
+    def _check_start_room(self) -> None:
+        """Refuse, at construction, a scenario whose UAVs the start sampler cannot place around a
+        climber on a straight wall (the open half-plane), naming the keys that decide it: such a
+        scenario would otherwise fail at its first reset (`n_agents: 50` on the paper's numbers)."""
+        half = self.config.geometry.shs_radius + 10.0
+        straight = WallBank(1, 3)
+        straight.set_wall(0, Wall(np.array([[-half, 0.0], [0.0, 0.0], [half, 0.0]])))
+        if self._start_positions(straight, 0, np.zeros(2), np.random.default_rng(0)) is None:
+            g = self.config.geometry
+            raise ConfigError(
+                f"n_agents={self.n_agents} UAVs do not fit at the start even around a climber on a straight "
+                f"wall: geometry.da={g.da} (+0.5 m start spacing), geometry.dc={g.dc} and "
+                f"geometry.shs_radius={g.shs_radius} leave too little room; lower n_agents or da, or raise shs_radius"
+            )
+
+    def _start_positions(self, bank: WallBank, b: int, c: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
+        """Hover points in the air around the climber c of slot b of `bank`, >= da apart, clear of
+        the rock (None: no room)."""
         g = self.config.geometry
-        c = self.climber_xy[b, 0]
         n = self.n_agents
         clearance = 2.0 * (self.config.safety.uav_radius + self.config.safety.contact_margin) + 0.5
         attempts = 8
@@ -215,7 +232,7 @@ class ClimbCore:
             cand = np.empty((k, 2))
             cand[:, 0] = c[0] + r * np.cos(ang)
             cand[:, 1] = c[1] + r * np.sin(ang)
-            chosen = reset_kernels.spaced_clear_points(self.bank.arrays(), b, cand, n, g.da + 0.5, clearance,
+            chosen = reset_kernels.spaced_clear_points(bank.arrays(), b, cand, n, g.da + 0.5, clearance,
                                                       self.config.sensors.ray_range)
             if len(chosen) == n:
                 return chosen

@@ -25,7 +25,7 @@ from evaluation.output import RunDamaged, verify_run
 from evaluation.policy_file import build_payload, payload_digest, save_policy
 from evaluation.run_folder import TEMP_SUFFIX
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 N_AGENTS = 5
 #: Episodes of a run that is still going when the signal comes.
 LONG = 2000

@@ -23,7 +23,7 @@ from train import rllib_backend  # noqa: E402
 from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, load_policy, policy_from_payload  # noqa: E402
 from train.config import load_train_config  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FAST_ENV = {"config": str(ROOT / "configs" / "paper.yaml"), "episode_seconds": 20.0, "wall_pool_size": 2,
             "action_type": "velocity"}
 

@@ -15,7 +15,7 @@ from climb_env.sim.task import REWARD_TERMS
 torchrl_envs = pytest.importorskip("torchrl.envs")
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 #: 0.4 s episodes at 25 Hz: a 12-step rollout crosses an episode end and a reset.
 FAST = {"episode_seconds": 0.4, "wall_pool_size": 2, "action_type": "velocity"}
 GROUP = "agents"

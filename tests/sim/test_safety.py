@@ -17,7 +17,7 @@ from climb_env.flight import dynamics
 from climb_env.sim import kernels, safety
 from climb_env.sim.core import ClimbCore
 
-RUGGED = Path(__file__).resolve().parents[1] / "configs" / "rugged.yaml"
+RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
 STEPS = 60  #: 2.4 s: long enough to cross 10 m at full speed
 

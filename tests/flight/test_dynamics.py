@@ -268,7 +268,7 @@ def test_appendix_script_writes_the_figure(tmp_path, capsys) -> None:  # noqa: A
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "scripts" / "appendix_fig14.py"
+    path = Path(__file__).resolve().parents[2] / "scripts" / "appendix_fig14.py"
     spec = importlib.util.spec_from_file_location("appendix_fig14", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

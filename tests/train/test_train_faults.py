@@ -24,7 +24,7 @@ from evaluation.run_folder import TEMP_SUFFIX, Transaction
 from train.cli import main
 from train.run_store import CHECKPOINT_DIR, read_manifest, verify_checkpoint
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: A tiny run (as tests/test_train.py): 2 envs x 5 UAVs x 32 steps = 320 agent-steps a rollout.
 TINY = [
     "n_envs=2", "n_steps=32", "batch_size=64", "n_epochs=1", "net_arch=[8]",

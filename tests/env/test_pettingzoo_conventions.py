@@ -13,7 +13,7 @@ from climb_env.env import MEASUREMENT_KEYS
 from climb_env.sim import reference
 from climb_env.sim.task import END_CAUSES, REWARD_TERMS
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 FAST = {"episode_seconds": 2.0, "wall_pool_size": 4}
 
 

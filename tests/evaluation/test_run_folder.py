@@ -26,7 +26,7 @@ from evaluation.run_folder import (
 )
 
 MARKERS = ("metrics.json", "steps.csv")
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def temps(folder: Path) -> list[Path]:

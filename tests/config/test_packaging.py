@@ -22,7 +22,7 @@ from climb_env.config.schema import load_config
 from evaluation.shipped import shipped_policy, shipped_policy_names
 from train.config import load_train_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: What the checkout holds, listed from its folders (the installed package must hold the same).
 PRESETS = sorted(p.stem for p in (ROOT / "climb_env" / "config" / "quadrotors").glob("*.yaml"))
 SCENARIOS = sorted(p.stem for p in (ROOT / "climb_env" / "config" / "scenarios").glob("*.yaml"))

@@ -170,3 +170,18 @@ def test_make_vec_env_names_the_wrong_argument(args: tuple, error: type, message
 def test_climb_vec_env_wants_an_env_config() -> None:
     with pytest.raises(TypeError, match="config must be an EnvConfig .* got str"):
         ClimbVecEnv("paper", 2)
+
+
+# ------------------------------------------------------------------ start room, at construction
+@pytest.mark.parametrize(("overrides", "fits"), [({"n_agents": 50}, False), ({"n_agents": 20}, True),
+                                                 ({"geometry__da": 12.0}, False), ({}, True)])
+def test_a_crowded_start_is_refused_when_the_env_is_built(overrides: dict, fits: bool) -> None:
+    """Past the load-time bound, the start sampler itself is tried on a straight wall when the env
+    is built: 50 UAVs of the paper's numbers (the bound admits 74) fail there, naming the keys."""
+    import climb_env
+
+    if fits:
+        climb_env.parallel_env("paper", **overrides).reset(seed=0)
+        return
+    with pytest.raises(ConfigError, match=r"n_agents=\d+ UAVs do not fit .*geometry\.da=.*geometry\.shs_radius"):
+        climb_env.parallel_env("paper", **overrides)
