@@ -102,6 +102,12 @@ def reconstruct_state(
     return state
 
 
+def act_per_agent(names: list[str], act_array, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """The ParallelEnv's action dict from a planner's `act_array` ((N, obs_dim) -> (N, 4)) over every agent."""
+    actions = act_array(np.stack([np.asarray(observations[a]) for a in names]))
+    return {a: actions[i].astype(np.float32) for i, a in enumerate(names) if a in observations}
+
+
 def assign_slots(positions: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """perm with agent k -> slot perm[k], minimising the total squared distance (linear assignment).
 
@@ -150,10 +156,7 @@ class FormationBaseline:
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions for every live agent from their observations (eqs. 1-17, then 25-34 at the rotor level)."""
-        names = self.env.possible_agents
-        obs = np.stack([np.asarray(observations[a]) for a in names])
-        actions = self.act_array(obs)
-        return {a: actions[i].astype(np.float32) for i, a in enumerate(names) if a in observations}
+        return act_per_agent(self.env.possible_agents, self.act_array, observations)
 
     def act_array(self, obs: np.ndarray) -> np.ndarray:
         """(N, 4) normalised actions from (N, obs_dim) observations."""

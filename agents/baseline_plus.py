@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agents.baseline import reconstruct_state
+from agents.baseline import act_per_agent, reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
 from agents.set_points import arc_goal, plan_layers, sector_core, sector_polar
@@ -168,10 +168,7 @@ class BaselinePlus:
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions for every live agent from their observations."""
-        names = self.env.possible_agents
-        obs = np.stack([np.asarray(observations[a]) for a in names])
-        actions = self.act_array(obs)
-        return {a: actions[i].astype(np.float32) for i, a in enumerate(names) if a in observations}
+        return act_per_agent(self.env.possible_agents, self.act_array, observations)
 
     def act_array(self, obs: np.ndarray) -> np.ndarray:
         """(N, 4) normalised waypoint actions from (N, obs_dim) observations."""
