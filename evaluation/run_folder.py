@@ -157,8 +157,13 @@ class Transaction:
                     os.close(fd)
             except OSError as exc:
                 raise _os_error("cannot write", target, exc) from None
+        # Held back by Python-level handlers that only note the signal: a signal mask would cover
+        # the main thread alone, and a process-directed SIGINT taken by another thread (numba's,
+        # torch's) still runs Python's handler in the main thread between two renames.
+        held: list[int] = []
         main = threading.current_thread() is threading.main_thread()
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED_SIGNALS) if main else None
+        previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in _DEFERRED_SIGNALS} \
+            if main else {}
         try:
             for tmp, target in self._staged:
                 os.replace(tmp, target)
@@ -169,8 +174,10 @@ class Transaction:
         except OSError as exc:
             raise _os_error("cannot write", self._folder.path, exc) from None
         finally:
-            if old is not None:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            for s, handler in previous.items():
+                signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+            if held:
+                signal.raise_signal(held[0])  # now, under the handler the caller had
 
     def discard(self) -> None:
         for tmp, _ in self._staged:

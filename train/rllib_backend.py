@@ -28,7 +28,7 @@ from climb_env.config.schema import EnvConfig
 from climb_env.sim.core import ACTION_DIM
 from climb_env.threads import IDLE_THREADS_SLEEP
 from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, build_payload, save_policy
-from train.config import RllibSettings, TrainConfig, save_train_config
+from train.config import RllibSettings, TrainConfig, train_config_yaml
 
 #: The id of the one policy (RLModule) every UAV maps to.
 SHARED_POLICY = "shared_uav"
@@ -173,7 +173,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
     env_config = config.env()
     started = connect(config.rllib)
     run_dir.mkdir(parents=True, exist_ok=True)
-    save_train_config(config, run_dir / "config.yaml")
+    (run_dir / "config.yaml").write_text(train_config_yaml(config))
     (run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
     algo = build_algorithm(config)
     try:
