@@ -70,12 +70,9 @@ def _run(args: argparse.Namespace) -> dict[str, float]:
 
     config, run_dir = _read_config(args)
     if config.backend == "rllib":  # Ray is imported only for this backend
-        from evaluation.run_folder import RunFolder
         from train import rllib_backend
 
-        with RunFolder(run_dir, ("config.yaml",), overwrite=args.overwrite, resumable=False,
-                       products=("curve.csv", "checkpoint")):
-            return rllib_backend.train(config, run_dir, resume=bool(args.resume))
+        return rllib_backend.train(config, run_dir, resume=bool(args.resume), overwrite=args.overwrite)
     return run_training(config, run_dir, resume=bool(args.resume), overwrite=args.overwrite)
 
 

@@ -28,6 +28,7 @@ from climb_env.config.schema import EnvConfig
 from climb_env.sim.core import ACTION_DIM
 from climb_env.threads import IDLE_THREADS_SLEEP
 from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, build_payload, save_policy
+from evaluation.run_folder import RunFolder
 from train.config import RllibSettings, TrainConfig, train_config_yaml
 
 #: The id of the one policy (RLModule) every UAV maps to.
@@ -166,14 +167,18 @@ def sampled_steps(result: dict[str, Any]) -> tuple[int, int]:
     return env_steps, agent_steps
 
 
-def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str, float]:
-    """Train until `total_timesteps` agent-steps; returns {'timesteps', 'seconds', 'agent_steps_per_s'}."""
+def train(config: TrainConfig, run_dir: Path, resume: bool = False, overwrite: bool = False) -> dict[str, float]:
+    """Train until `total_timesteps` agent-steps; returns {'timesteps', 'seconds', 'agent_steps_per_s'}.
+
+    The cluster is reached before the run folder is touched; the folder is then held (refused if
+    it holds a run, unless `overwrite`; locked) by `evaluation.run_folder.RunFolder`."""
     if resume:
         raise ConfigError("--resume: the rllib backend starts runs afresh (resume is SB3-only)")
     env_config = config.env()
     started = connect(config.rllib)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(train_config_yaml(config))
+    folder = RunFolder(run_dir, ("config.yaml",), overwrite=overwrite, resumable=False,
+                       products=("curve.csv", CHECKPOINT_DIR)).open()
+    folder.write_text("config.yaml", train_config_yaml(config))
     (run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
     algo = build_algorithm(config)
     try:
@@ -194,6 +199,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
         save_policy(run_dir / CHECKPOINT_DIR / POLICY_FILE, payload)
     finally:
         algo.stop()
+        folder.close()
         if started:
             import ray
 

@@ -29,7 +29,7 @@ FAST_ENV = {"config": str(ROOT / "configs" / "paper.yaml"), "episode_seconds": 2
 
 
 def test_crash_ends_the_episode_for_rllib() -> None:
-    env = adapter.make_env(FAST_ENV)
+    env = adapter.make_env({**FAST_ENV, "safety__filter": False})  # with the filter the UAV stops short
     env.reset(seed=1)
     core = env.par_env.core
     toward = core.climber_xy[0, 0] - core.state[2, :2]
