@@ -12,7 +12,9 @@ Three of the paper's open problems (§VII, SPEC §8):
   Two agents of different layers are >= h >= da apart in 3-D whatever their
   planar positions; two of one layer keep da + b by the heuristic. When even
   L = 3 does not fit (`feasible` False), the agents wait on the sector's
-  bisector, da + b apart along it within each layer (`_column`).
+  bisector, da + b apart along it within each layer (`_column`); when the
+  bisector between dc + b and l - b is too short for that, they spread evenly
+  over it and `SlotPlan.spacing` says the smaller gap they keep.
 - **Paths round the climber.** `arc_goal` moves a set point towards its slot
   along the polar arc about the climber (angle and radius interpolated), so a
   transition stays inside the sector and outside the dc disc instead of
@@ -42,6 +44,7 @@ class SlotPlan:
     distances: np.ndarray  #: (n,) planar distance from the climber
     layers: int  #: how many altitude layers are used
     feasible: bool  #: every d_i <= l - b
+    spacing: float  #: the 3-D gap every pair keeps: da + b, less only in a column too short for it
 
 
 def layer_sizes(n: int, layers: int) -> list[int]:
@@ -101,26 +104,31 @@ def plan_layers(
         alt.append(np.full(k, level * da_b))
     angles, dist, alt = np.concatenate(angles), np.concatenate(dist), np.concatenate(alt)
     feasible = bool(dist.max() <= room)
+    spacing = da_b
     if not feasible:
-        angles, dist = _column(shs.alpha, alt, room, dc_b, da_b)
+        angles, dist, spacing = _column(shs.alpha, alt, room, dc_b, da_b)
     positions = shs.climber + dist[:, None] * sector_directions(shs, angles)
-    return SlotPlan(positions, alt, angles, dist, chosen, feasible)
+    return SlotPlan(positions, alt, angles, dist, chosen, feasible, spacing)
 
 
 def _column(alpha: float, altitudes: np.ndarray, room: float, dc_b: float, da_b: float
-            ) -> tuple[np.ndarray, np.ndarray]:
+            ) -> tuple[np.ndarray, np.ndarray, float]:
     """Waiting positions for a sector too narrow even for three layers: every agent on the bisector.
 
     The bisector is the ray farthest from both edges (the rock); within a layer
-    the agents stand da + b apart along it from l - b inwards, so da holds in
-    3-D (radially within a layer, vertically between layers) while dc + b is
-    kept; only the edge margin is given up, the sector being narrower than it.
+    the agents stand `step` apart along it from l - b inwards, so the gap holds
+    in 3-D (radially within a layer, >= h vertically between layers) while
+    dc + b is kept; only the edge margin is given up, the sector being narrower
+    than it. `step` is da + b when the layer's column fits in [dc + b, l - b],
+    else that span shared evenly. Returns (angles, distances, step).
     """
     rank = np.zeros(altitudes.size)
     for level in np.unique(altitudes):
         members = np.flatnonzero(altitudes == level)
         rank[members] = np.arange(members.size)
-    return np.full(altitudes.size, 0.5 * alpha), np.maximum(room - rank * da_b, dc_b)
+    deepest = rank.max()
+    step = da_b if deepest == 0 else min(da_b, (room - dc_b) / deepest)
+    return np.full(altitudes.size, 0.5 * alpha), room - rank * step, float(step)
 
 
 def arc_goal(

@@ -2,13 +2,20 @@
 
 Scenarios are named as the package ships them (`"paper"`, `"rugged"`, see
 `climb_env.config.packaged`), so no test depends on the working directory.
+
+Hypothesis profiles (`HYPOTHESIS_PROFILE`): `dev`, the default, draws new
+examples each run, so local runs keep exploring; `ci` (set by `.ci/run`) draws
+the same examples for the same code, so a CI verdict depends on the change and
+not on the draw. A failure prints the blob that replays it.
 """
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING, Any, Callable
 
 import pytest
+from hypothesis import settings
 
 import climb_env
 from climb_env.config.packaged import packaged_names
@@ -16,6 +23,10 @@ from climb_env.config.packaged import packaged_names
 if TYPE_CHECKING:  # the env and its kernels load on first use, not for every test module
     from climb_env.config.schema import EnvConfig
     from climb_env.env import ClimbParallelEnv
+
+settings.register_profile("dev", print_blob=True)
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
 #: Short episodes and a small cached wall pool: env API and robustness tests, fast to reset.
 SHORT_EPISODES = {"episode_seconds": 2.0, "wall_pool_size": 4}

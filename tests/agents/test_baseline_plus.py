@@ -154,7 +154,13 @@ def test_layered_formation_keeps_da_and_dc_in_3d(alpha: float, n: int, radius: f
     plan = plan_layers(_sector(alpha, radius), n, dc, da, 0.5 * da, buffer)
     xyz = np.c_[plan.positions, plan.altitudes]
     gaps = np.linalg.norm(xyz[:, None] - xyz[None], axis=-1)[np.triu_indices(n, 1)]
-    assert gaps.min() >= da + buffer - 1e-9
+    assert gaps.min() >= plan.spacing - 1e-9
+    # the gap drops below da + b only when a waiting column of the widest layer cannot hold it
+    deepest = -(-n // 3) - 1
+    column_fits = dc + buffer + deepest * (da + buffer) <= radius - buffer + 1e-9
+    assert plan.spacing == da + buffer or (not plan.feasible and not column_fits)
+    if dc + buffer + deepest * da <= radius - buffer:
+        assert plan.spacing >= da - 1e-9
     assert plan.distances.min() >= dc + buffer - 1e-9
     assert plan.distances.max() <= radius - buffer + 1e-9
     ang, _ = sector_polar(_sector(alpha, radius), plan.positions)
@@ -162,6 +168,14 @@ def test_layered_formation_keeps_da_and_dc_in_3d(alpha: float, n: int, radius: f
     assert np.abs(plan.altitudes).max() <= da + buffer + 1e-9
     assert sorted(np.unique(plan.altitudes, return_counts=True)[1].tolist(), reverse=True) == \
         sorted([k for k in layer_sizes(n, plan.layers) if k > 0], reverse=True)
+
+
+def test_a_column_too_short_for_da_plus_b_spreads_evenly_and_says_so() -> None:
+    # 7 agents, 3 layers of 3/2/2; bisector from dc + b = 6.5 to l - b = 13.5: 7 m for two gaps of 4.5
+    plan = plan_layers(_sector(0.5, 15.0), 7, 5.0, 3.0, 1.5, 1.5)
+    assert not plan.feasible and plan.spacing == pytest.approx(3.5)
+    ground = np.sort(plan.distances[plan.altitudes == 0.0])
+    np.testing.assert_allclose(ground, [6.5, 10.0, 13.5])
 
 
 def test_small_sector_keeps_da_in_3d_where_the_paper_clip_loses_it() -> None:
