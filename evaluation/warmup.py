@@ -1,7 +1,7 @@
 """`python -m evaluation.warmup`: compile the numba kernels now and cache them on disk.
 
-A fresh install compiles every kernel the first time it runs (about a minute on
-two idle cores), so the first episode of `make demo` or the first step of a
+A fresh install compiles every kernel the first time it runs (one to four minutes
+on two cores: 206 s measured on a slow day of the shared host), so the first episode of `make demo` or the first step of a
 training run would wait without a word. `make setup` runs this once instead;
 later processes load the kernels from numba's cache (`__pycache__`, or
 `NUMBA_CACHE_DIR`) in seconds. It runs one short episode of the paper's
@@ -41,7 +41,7 @@ def warm_up(scenario: str = "paper") -> float:
 
 def main() -> int:
     print("Compiling the simulation kernels once (numba, cached on disk for every later run; "
-          "about a minute on two cores)...", flush=True)
+          "one to four minutes on two cores)...", flush=True)
     seconds = warm_up()
     print(f"Kernels compiled and cached in {seconds:.0f} s.", file=sys.stdout)
     return 0
