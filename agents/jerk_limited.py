@@ -18,9 +18,26 @@ projected onto the interval of jerks that keeps the state admissible:
   term bounds the discrete braking's extra drift), stays in [-V, V].
 
 Both constraints are monotone in j, so the admissible jerks form an interval,
-found by bisection. It is never empty: the braking jerk clip(-a/dt, -J, J)
-keeps v_peak where it was (the invariant), so an admissible state stays
-admissible whatever the goal does.
+and its ends have a closed form. With a1 = a + j dt and c0 = v + a dt/2,
+
+    v_peak(a1) = c0 + (dt/2) a1 + a1|a1|/(2J) + sign(a1) J dt^2/8,
+
+a quadratic on each side of a1 = 0, increasing on both, with an upward jump of
+J dt^2/4 at 0 (numpy's sign(0) = 0 puts v_peak(0) = c0 mid-jump). The largest
+a1 >= 0 with v_peak <= V solves x^2 + J dt x = 2 J r, r = V - c0 - J dt^2/8,
+taken as x = 4 J r / (J dt + sqrt(J^2 dt^2 + 8 J r)) (no cancellation), and
+x = 0 when r < 0. The upper end is then j = (x - a)/dt, clipped to hi and never
+below the braking jerk. No end on the a1 < 0 branch is needed: an end there
+lies below the a1 the braking jerk reaches (a1 = 0 when |a| <= J dt; otherwise
+the reachable a1 all share a's sign and the brake gives the one nearest 0), so
+the braking jerk wins; and when r < 0 with a1 = 0 reachable, x = 0 is the
+braking jerk itself. So the result is the one the bisection this replaced
+converged to, a1 = 0 included. The lower end is the mirror image (v_peak - c0
+is odd in a1): the same root with c0 -> -c0, negated.
+
+The interval is never empty: the braking jerk clip(-a/dt, -J, J) keeps v_peak
+where it was (the invariant), so an admissible state stays admissible whatever
+the goal does.
 """
 
 from __future__ import annotations
@@ -28,9 +45,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-#: Bisection steps for the ends of the admissible jerk interval (the bracket shrinks 2^-40).
-BISECTION_STEPS = 40
 
 
 @dataclass(frozen=True)
@@ -58,6 +72,13 @@ def _peak_velocity(v: np.ndarray, a: np.ndarray, j: np.ndarray, dt: float, J: fl
     return v1 + a1 * np.abs(a1) / (2.0 * J) + np.sign(a1) * J * dt * dt / 8.0
 
 
+def _largest_positive_acceleration(c0: np.ndarray, bound: float, dt: float, J: float) -> np.ndarray:
+    """The largest a1 >= 0 with c0 + (dt/2) a1 + a1^2/(2J) + J dt^2/8 <= bound, 0 if none (module docstring)."""
+    r = np.maximum(bound - c0 - J * dt * dt / 8.0, 0.0)
+    jdt = J * dt
+    return 4.0 * J * r / (jdt + np.sqrt(jdt * jdt + 8.0 * J * r))
+
+
 def admissible_jerk(
     v: np.ndarray, a: np.ndarray, wanted: np.ndarray, dt: float, limits: JerkLimits
 ) -> np.ndarray:
@@ -66,22 +87,13 @@ def admissible_jerk(
     lo = np.maximum(-J, (-A - a) / dt)
     hi = np.minimum(J, (A - a) / dt)
     brake = np.clip(-a / dt, -J, J)
-    # Largest admissible jerk: bisect on [brake, hi] keeping the feasible end.
-    ok_hi = _peak_velocity(v, a, hi, dt, J) <= V
-    f, g = brake.copy(), hi.copy()
-    for _ in range(BISECTION_STEPS):
-        mid = 0.5 * (f + g)
-        good = _peak_velocity(v, a, mid, dt, J) <= V
-        f, g = np.where(good, mid, f), np.where(good, g, mid)
-    top = np.where(ok_hi, hi, f)
-    # Smallest admissible jerk: bisect on [lo, brake].
-    ok_lo = _peak_velocity(v, a, lo, dt, J) >= -V
-    f, g = brake.copy(), lo.copy()
-    for _ in range(BISECTION_STEPS):
-        mid = 0.5 * (f + g)
-        good = _peak_velocity(v, a, mid, dt, J) >= -V
-        f, g = np.where(good, mid, f), np.where(good, g, mid)
-    bottom = np.where(ok_lo, lo, f)
+    c0 = v + 0.5 * a * dt  # v_peak at a1 = 0
+    # Largest admissible jerk: hi if it keeps v_peak <= V, else the root, never below the brake.
+    up = (_largest_positive_acceleration(c0, V, dt, J) - a) / dt
+    top = np.where(_peak_velocity(v, a, hi, dt, J) <= V, hi, np.maximum(brake, np.minimum(up, hi)))
+    # Smallest admissible jerk: the mirror image (v_peak - c0 is odd in a1).
+    down = (-_largest_positive_acceleration(-c0, V, dt, J) - a) / dt
+    bottom = np.where(_peak_velocity(v, a, lo, dt, J) >= -V, lo, np.minimum(brake, np.maximum(down, lo)))
     return np.clip(wanted, bottom, np.maximum(bottom, top))
 
 
