@@ -8,6 +8,12 @@ Definitions (the keys of `climb-eval`'s metrics.json):
 - crash_rate: fraction of episodes with any contact, rock, UAV-UAV or UAV-climber (the end
   causes in `climb_env.sim.task.CRASH_CAUSES`; the headline).
 - min_clearance: the smallest UAV-rock distance of the episode (signed, m; None if not recorded).
+- filter_activity: fraction of UAV-steps whose command the safety filter changed
+  (`StepResult.filter_active`); 0 with `safety.filter: false` (no filter changes anything, and
+  the number stays comparable across runs; metrics.json's `overrides` say the filter was off),
+  None for a record made without it.
+- filter_braking: fraction of UAV-steps where no command met every constraint and the filter
+  braked to a hover (`StepResult.filter_braking`); 0 and None as filter_activity.
 - collision_rate: fraction of UAV-episodes with a rock contact.
 - separation_violation_rate: fraction of UAV-pair-steps closer than da (eq. 12).
 - target_violation_rate: fraction of UAV-steps closer than dc to the climber (eq. 11).
@@ -20,6 +26,13 @@ Definitions (the keys of `climb-eval`'s metrics.json):
 - attitude_rate_rms: RMS of the body roll and pitch rates p, q over UAV-steps and both axes, rad/s.
 - reconstruction_error / unobserved_rate: `reconstruction_error`.
 - episode_return: the per-UAV return (sum of rewards), averaged over the UAVs.
+- term_line_of_sight, term_separation, term_target_distance: the mean over UAV-steps of the
+  unweighted reward terms of those names (`climb_env.sim.task.reward_terms`: 1 for a clear
+  sight line; minus the relative depth of a da, dc violation), the task's occlusion and
+  spacing rewards; None for a record made without them.
+
+`BETTER` says for each metric which way is better, for the paired comparison's verdicts
+(`evaluation.paired`).
 """
 
 from __future__ import annotations
@@ -34,18 +47,39 @@ from climb_env.sim.task import CRASH_CAUSES
 #: A Fisher information matrix this ill-conditioned (views along one line) leaves the point unobserved.
 MAX_CONDITION = 1e12
 
+#: The reward terms (of `climb_env.sim.task.REWARD_TERMS`) reported as metrics `term_<name>`: the
+#: mission's occlusion and spacing rewards.
+REPORTED_TERMS = ("line_of_sight", "separation", "target_distance")
+TERM_KEYS = tuple(f"term_{name}" for name in REPORTED_TERMS)
+
 METRIC_KEYS = (
-    "crash_rate", "min_clearance", "occlusion_rate", "out_of_fov_rate", "collision_rate", "separation_violation_rate",
-    "target_violation_rate", "shs_containment", "mean_distance", "angular_coverage",
-    "tracking_rmse", "attitude_rate_rms", "reconstruction_error", "unobserved_rate", "episode_return",
+    "crash_rate", "min_clearance", "filter_activity", "filter_braking", "occlusion_rate", "out_of_fov_rate",
+    "collision_rate", "separation_violation_rate", "target_violation_rate", "shs_containment", "mean_distance",
+    "angular_coverage", "tracking_rmse", "attitude_rate_rms", "reconstruction_error", "unobserved_rate",
+    "episode_return", *TERM_KEYS,
 )
 #: The range each metric can take; a confidence interval is clipped to it (a rate is never < 0).
 METRIC_BOUNDS = {
-    key: (0.0, 1.0) if key.endswith("_rate") or key == "shs_containment" else (0.0, np.inf)
+    key: (0.0, 1.0) if key.endswith("_rate") or key.startswith("filter_") or key == "shs_containment"
+    else (0.0, np.inf)
     for key in METRIC_KEYS
 }
 METRIC_BOUNDS["episode_return"] = (-np.inf, np.inf)
 METRIC_BOUNDS["min_clearance"] = (-np.inf, np.inf)  # signed: negative inside the rock
+METRIC_BOUNDS["term_line_of_sight"] = (0.0, 1.0)
+METRIC_BOUNDS["term_separation"] = METRIC_BOUNDS["term_target_distance"] = (-1.0, 0.0)
+
+LOWER, HIGHER = "lower", "higher"
+#: Which way each metric is better (None: neither, e.g. mean_distance): rates, errors and the
+#: filter's activity are better lower; containment, coverage, return, clearance and the reward
+#: terms higher. The one table the paired comparison's verdicts follow.
+BETTER: dict[str, str | None] = {
+    **{key: LOWER for key in METRIC_KEYS if key.endswith("_rate") or key.startswith("filter_")},
+    "tracking_rmse": LOWER, "attitude_rate_rms": LOWER, "reconstruction_error": LOWER,
+    "min_clearance": HIGHER, "shs_containment": HIGHER, "angular_coverage": HIGHER, "episode_return": HIGHER,
+    **{key: HIGHER for key in TERM_KEYS},
+    "mean_distance": None,
+}
 
 
 @dataclass
@@ -69,6 +103,10 @@ class EpisodeRecord:
     #: (N,) int8 index into `climb_env.sim.task.END_CAUSES`, as the core reported it; None: a record
     #: without causes, whose crashes are its rock contacts (`contact`).
     end_cause: np.ndarray | None = None
+    filter_active: np.ndarray | None = None  #: (T, N) bool: the safety filter changed the command
+    filter_braking: np.ndarray | None = None  #: (T, N) bool: the filter braked to a hover
+    #: `REPORTED_TERMS` name -> (T, N) the unweighted reward term at each step
+    terms: dict[str, np.ndarray] | None = None
 
 
 def _check(name: str, a: np.ndarray, ndim: int) -> np.ndarray:
@@ -200,6 +238,10 @@ def crashed(rec: EpisodeRecord) -> bool:
     return bool(np.isin(rec.end_cause, CRASH_CAUSES).any())
 
 
+def _step_mean(values: np.ndarray | None) -> float | None:
+    return None if values is None else float(np.mean(values))
+
+
 def episode_metrics(
     rec: EpisodeRecord, dc: float, da: float, shs_radius: float, focal_px: float, pixel_noise: float
 ) -> dict[str, float | None]:
@@ -213,6 +255,8 @@ def episode_metrics(
     return {
         "crash_rate": float(crashed(rec)),
         "min_clearance": None if rec.wall_clearance is None else float(np.min(rec.wall_clearance)),
+        "filter_activity": _step_mean(rec.filter_active),
+        "filter_braking": _step_mean(rec.filter_braking),
         "occlusion_rate": float(np.mean(rec.occluded)),
         "out_of_fov_rate": float(1.0 - np.mean(rec.in_fov)),
         "collision_rate": float(np.mean(rec.contact)),
@@ -226,6 +270,7 @@ def episode_metrics(
         "reconstruction_error": recon,
         "unobserved_rate": unobserved,
         "episode_return": float(rec.rewards.sum(axis=0).mean()),
+        **{f"term_{name}": _step_mean(None if rec.terms is None else rec.terms[name]) for name in REPORTED_TERMS},
     }
 
 

@@ -11,7 +11,9 @@ observations (B, N, obs_dim) at once and returns (B, N, 4) actions; a scripted p
 one planner per slot. Every step the runner records the state after the step, for the
 metrics (`evaluation.metrics.EpisodeRecord`): positions, yaws, body rates, the climber,
 sight lines, field of view, rewards, distances, the nearest UAV, the rock clearance, the SHS
-(alpha, a0) and the policy's set points, and, from the core, each UAV's end cause
+(alpha, a0), the policy's set points, the reward terms of `evaluation.metrics.REPORTED_TERMS`,
+where the safety filter changed a command or braked (`StepResult.filter_active`,
+`filter_braking`: all False with the filter off), and, from the core, each UAV's end cause
 (`climb_env.sim.task.END_CAUSES`); it yields each episode as it finishes.
 """
 
@@ -29,7 +31,7 @@ from climb_env.flight import dynamics
 from climb_env.geometry.shs_batch import safe_hovering_spaces
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.task import E_ROCK_CONTACT
-from evaluation.metrics import METRIC_KEYS, EpisodeRecord, episode_metrics
+from evaluation.metrics import METRIC_KEYS, REPORTED_TERMS, EpisodeRecord, episode_metrics
 
 #: Environments stepped together by default (more only helps a policy that is cheap per slot).
 DEFAULT_ENVS = 8
@@ -72,6 +74,8 @@ class _Recorder:
             "rewards": np.zeros((B, T, N)), "shs_alpha": np.zeros((B, T)), "shs_a0": np.zeros((B, T, 2)),
             "set_points": np.full((B, T, N, 3), np.nan), "distance": np.zeros((B, T, N)),
             "nearest_uav": np.zeros((B, T, N)), "wall_clearance": np.zeros((B, T, N)),
+            "filter_active": np.zeros((B, T, N), bool), "filter_braking": np.zeros((B, T, N), bool),
+            **{_term_array(name): np.zeros((B, T, N)) for name in REPORTED_TERMS},
         }
         self.steps = np.zeros(B, dtype=np.int64)
         self.end_cause = np.zeros((B, N), dtype=np.int8)  # the core's StepResult.end_cause at the last step
@@ -93,9 +97,14 @@ class _Recorder:
         n = int(self.steps[b])
         a = {name: arr[b, :n].copy() for name, arr in self.arrays.items()}
         set_points = a.pop("set_points")
+        terms = {name: a.pop(_term_array(name)) for name in REPORTED_TERMS}
         cause = self.end_cause[b].copy()
         return EpisodeRecord(contact=cause == E_ROCK_CONTACT, end_cause=cause,
-                             set_points=set_points if self.has_set_points[b] else None, **a)
+                             set_points=set_points if self.has_set_points[b] else None, terms=terms, **a)
+
+
+def _term_array(name: str) -> str:
+    return f"term_{name}"
 
 
 def _measure(core: ClimbCore, result, slots: np.ndarray, set_points: np.ndarray | None) -> dict[str, np.ndarray]:
@@ -114,6 +123,8 @@ def _measure(core: ClimbCore, result, slots: np.ndarray, set_points: np.ndarray 
         "occluded": q.occluded[slots], "in_fov": q.in_fov[slots], "rewards": result.rewards[slots],
         "shs_alpha": shs.alpha, "shs_a0": shs.a0, "distance": q.distance_to_climber[slots],
         "nearest_uav": q.nearest_uav[slots], "wall_clearance": q.wall_clearance[slots],
+        "filter_active": result.filter_active[slots], "filter_braking": result.filter_braking[slots],
+        **{_term_array(name): result.terms[name][slots] for name in REPORTED_TERMS},
     }
     if set_points is not None:
         values["set_points"] = set_points[slots]
