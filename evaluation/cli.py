@@ -1,16 +1,20 @@
 """`climb-eval`: run a policy on a scenario and report the metrics (`evaluation.metrics`).
 
-    climb-eval --policy {baseline,baseline-nlp,random,<shipped name>,PATH} --config paper \\
+    climb-eval --policy {baseline,baseline-nlp,baseline-plus,random,<shipped name>,PATH} --config paper \\
         --episodes 10 --seed 0 --out runs/eval [--overwrite] [--envs 8] [--video] [--json FILE] \\
         [--set key=value ...] [--policy-option key=value ...]
+    climb-eval --policy baseline --policy baseline:buffer=0.5 --policy baseline-plus ...   # paired
     climb-eval --verify runs/eval
 
 Episode k runs with seed `seed + k`; `--envs` episodes run together on the batched core
-(`evaluation.runner`; the results do not depend on it). The output folder is refused if it
+(`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
+per policy: `evaluation.policy_specs`) every policy runs the same seeds, one policy after the
+other, and the table and metrics.json compare each with the first (`evaluation.paired`); an
+interrupted paired run compares the episodes both policies finished. The output folder is refused if it
 holds a run (unless `--overwrite`) and locked while running (`evaluation.run_folder`).
 After every finished episode, `steps.csv` (one row per UAV-step) and `metrics.json`
 (per-episode metrics and end causes, their means under "metrics" and 95% Student-t
-intervals under "intervals", `steps_rows` and `steps_sha256` for the steps.csv written with
+intervals under "intervals", per policy in a paired run (`evaluation.output`), `steps_rows` and `steps_sha256` for the steps.csv written with
 it, and `sha256`, its own) are rewritten together, through temporary files renamed with
 interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
 `metrics.png` and with `--video` `episode_0.gif`. `--verify DIR` checks both digests (a
@@ -48,8 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="climb-eval", description=__doc__.split("\n\n")[0])
     p.add_argument("--verify", type=Path, metavar="DIR", default=None,
                    help="only check that DIR's metrics.json and steps.csv are whole and belong together")
-    p.add_argument("--policy",
-                   help="baseline, baseline-nlp, random, a shipped policy's name, or a policy file / run folder")
+    p.add_argument("--policy", action="append", default=[],
+                   help="baseline, baseline-nlp, baseline-plus, random, a shipped policy's name, or a policy file / "
+                        "run folder, optionally NAME:KEY=VALUE[,KEY=VALUE]; repeat it for a paired comparison")
     p.add_argument("--config", default="paper", help="a packaged scenario's name (paper, rugged) or a YAML path")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="episode k runs with seed + k")
@@ -59,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true", help="write the first episode's top view as a GIF")
     p.add_argument("--json", type=Path, default=None, help="also write metrics.json here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
-    p.add_argument("--policy-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an option of a scripted policy, e.g. buffer=0.5 or assignment=index")
+    p.add_argument("--policy-option", action="append", default=[], metavar="[NAME.]KEY=VALUE",
+                   help="an option of a scripted policy, e.g. buffer=0.5 or assignment=index; with several "
+                        "--policy flags NAME.KEY=VALUE, e.g. baseline-plus.buffer=off")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -78,11 +84,13 @@ def _pairs(items: list[str], flag: str) -> dict[str, Any]:
     return out
 
 
-def prepare(args: argparse.Namespace) -> tuple[Any, Any]:
-    """Check every input, build the env (B = 1, for the video) and the policy; UsageError naming the culprit."""
+def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """Check every input, build the env (B = 1, for the video) and the policies by label (in the
+    order given); UsageError naming the culprit."""
     import climb_env
     from climb_env.config.packaged import looks_like_name
-    from evaluation.registry import make_policy
+    from evaluation.policy_specs import parse_policy_specs
+    from evaluation.registry import known_policy_names, make_policy
 
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
@@ -98,47 +106,63 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any]:
         env = climb_env.parallel_env(config, **overrides)
     except (ValueError, TypeError, OSError) as exc:
         raise UsageError(f"--config {config}: {exc}") from None
+    policies = {}
     try:
-        policy = make_policy(args.policy, env.config, _pairs(args.policy_option, "--policy-option"))
-        policy.bind(env.core)  # a planner that cannot drive this scenario says so now
+        specs = parse_policy_specs(args.policy, args.policy_option, known_policy_names())
+        for spec in specs:
+            policy = make_policy(spec.name, env.config, spec.options)
+            policy.bind(env.core)  # a planner that cannot drive this scenario says so now
+            policies[spec.label] = policy
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from None
-    return env, policy
+    if len(policies) == 1:  # a run of one policy is labelled as it was given (its metrics.json "policy")
+        policies = {args.policy[0]: policy}
+    return env, policies
 
 
 class Output:
-    """metrics.json and steps.csv in the run folder, rewritten together after each episode."""
+    """metrics.json and steps.csv in the run folder, rewritten together after each episode.
 
-    def __init__(self, folder: RunFolder, args: argparse.Namespace, control_dt: float) -> None:
+    `labels`: the policies' labels; with more than one, a paired run (`evaluation.output`)."""
+
+    def __init__(self, folder: RunFolder, args: argparse.Namespace, control_dt: float, labels: list[str]) -> None:
         from evaluation.output import csv_header
 
         self.folder, self.args, self.control_dt = folder, args, control_dt
+        self.labels = labels if len(labels) > 1 else None
         self.episodes: list[dict] = []
         self.rows = 0
-        self.steps_hash = hashlib.sha256(csv_header())  # of the committed steps.csv
+        self.steps_hash = hashlib.sha256(csv_header(paired=self.labels is not None))  # of the committed steps.csv
+        who = {"policy": labels[0]} if self.labels is None else {}  # a paired document lists "policies"
         self.run = {
-            "policy": args.policy, "policy_options": list(args.policy_option), "config": str(args.config),
+            **who, "policy_options": list(args.policy_option), "config": str(args.config),
             "overrides": list(args.set), "seed": args.seed, "episodes_requested": args.episodes,
         }
 
-    def document(self) -> dict:
+    def _document(self, episodes: list[dict], rows: int, steps_sha256: str) -> dict:
         from evaluation.output import results_document
 
-        return results_document(self.run, self.episodes, self.rows, self.steps_hash.hexdigest())
+        return results_document(self.run, episodes, rows, steps_sha256, self.labels)
 
-    def add(self, index: int, seed: int, record: Any, metrics: dict) -> None:
-        """Commit one more finished episode: steps.csv, then metrics.json, renamed together."""
+    def document(self) -> dict:
+        return self._document(self.episodes, self.rows, self.steps_hash.hexdigest())
+
+    def add(self, index: int, seed: int, record: Any, metrics: dict, label: str) -> None:
+        """Commit one more finished episode of policy `label`: steps.csv, then metrics.json, renamed together."""
         from climb_env.sim.task import END_CAUSES
-        from evaluation.output import csv_header, csv_rows, results_document
+        from evaluation.output import csv_header, csv_rows
 
-        rows = csv_rows(record, index, self.control_dt)
+        policy = None if self.labels is None else self.labels.index(label)
+        rows = csv_rows(record, index, self.control_dt, policy)
         causes = [END_CAUSES[c] for c in record.end_cause.tolist()]
         entry = {"episode": index, "seed": seed, "steps": len(record.positions), "end_causes": causes, "metrics": metrics}
+        if policy is not None:
+            entry = {"policy": label, **entry}
         episodes = [*self.episodes, entry]
         total = self.rows + record.positions.shape[0] * record.positions.shape[1]
         steps_hash = self.steps_hash.copy()
         steps_hash.update(rows)
-        text = json.dumps(results_document(self.run, episodes, total, steps_hash.hexdigest()), indent=2).encode()
+        text = json.dumps(self._document(episodes, total, steps_hash.hexdigest()), indent=2).encode()
         committed = self.folder.path / "steps.csv"
 
         def fill_steps(f: Any) -> None:
@@ -146,7 +170,7 @@ class Output:
                 with open(committed, "rb") as old:
                     shutil.copyfileobj(old, f)
             else:
-                f.write(csv_header())
+                f.write(csv_header(paired=self.labels is not None))
             f.write(rows)
 
         tx = None
@@ -162,15 +186,16 @@ class Output:
             atomic_write_bytes(self.args.json, text)
 
 
-def evaluate(args: argparse.Namespace, env: Any, policy: Any, folder: RunFolder) -> int:
-    """Run the episodes into `folder`; 0, or 130 when interrupted."""
+def evaluate(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: RunFolder) -> int:
+    """Run the episodes of every policy (by label) into `folder`, one policy after the other;
+    0, or 130 when interrupted."""
     from tqdm import tqdm
 
     from evaluation.output import print_table, write_plots
     from evaluation.runner import metrics_of, run_episodes
 
     cfg = env.config
-    out = Output(folder, args, cfg.control_dt)
+    out = Output(folder, args, cfg.control_dt, list(policies))
     seeds = [args.seed + k for k in range(args.episodes)]
     frames: list = []
     first = None
@@ -185,28 +210,33 @@ def evaluate(args: argparse.Namespace, env: Any, policy: Any, folder: RunFolder)
             sp = None if set_points is None else set_points[0, :, :2]
             frames.append(renderer[0].render(env.top_view_frame(set_points=sp)))
 
-    bar = tqdm(total=args.episodes, desc=args.policy, unit="ep", disable=args.no_progress, file=sys.stderr)
+    bars: list = []
     printed = False
     try:
-        batches = [(seeds[:1], dict(core=env.core, on_step=render)), (seeds[1:], dict(num_envs=args.envs))] \
-            if args.video else [(seeds, dict(num_envs=args.envs))]
-        for batch, how in batches:
-            for done in run_episodes(cfg, policy, batch, **how):
-                index = done.seed - args.seed
-                out.add(index, done.seed, done.record, metrics_of(cfg, done.record))
-                first = done.record if index == 0 else first
-                bar.update(1)
-        bar.close()
-        print_table(out.document())
+        for number, (label, policy) in enumerate(policies.items()):
+            bars.append(tqdm(total=args.episodes, desc=label, unit="ep", disable=args.no_progress, file=sys.stderr))
+            # The video: the first policy's first episode, on the env's own core (B = 1).
+            batches = [(seeds[:1], dict(core=env.core, on_step=render)), (seeds[1:], dict(num_envs=args.envs))] \
+                if args.video and number == 0 else [(seeds, dict(num_envs=args.envs))]
+            for batch, how in batches:
+                for done in run_episodes(cfg, policy, batch, **how):
+                    index = done.seed - args.seed
+                    out.add(index, done.seed, done.record, metrics_of(cfg, done.record), label)
+                    first = done.record if index == 0 and number == 0 else first
+                    bars[-1].update(1)
+            bars[-1].close()
+        doc = out.document()
+        print_table(doc)
         printed = True
-        write_plots(folder, first, sorted(out.episodes, key=lambda e: e["episode"]), cfg)
+        write_plots(folder, first, doc["episodes"], cfg)
         if frames:
             import imageio.v2 as imageio
 
             with folder.staged(VIDEO_FILE) as tmp:
                 imageio.mimsave(tmp, frames, format="GIF", duration=1.0 / VIDEO_FPS, loop=0)
     except KeyboardInterrupt:
-        bar.close()
+        for bar in bars:
+            bar.close()
         print(f"\nclimb-eval: interrupted; {len(out.episodes)} finished episode(s) are in {folder.path}",
               file=sys.stderr)
         if out.episodes and not printed:
@@ -237,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.verify is not None:
         return verify(args.verify)
-    if args.policy is None or args.out is None:
+    if not args.policy or args.out is None:
         parser.error("--policy and --out are required (or --verify DIR)")
     import numba
 
@@ -246,10 +276,10 @@ def main(argv: list[str] | None = None) -> int:
     # A few environments of a few UAVs: numba's threads only contend (25x slower on a loaded 2-core box).
     numba.set_num_threads(1)
     try:
-        env, policy = prepare(args)
+        env, policies = prepare(args)
         with RunFolder(args.out, MARKERS, overwrite=args.overwrite, resumable=False,
                        products=(*PLOT_FILES, VIDEO_FILE)) as folder:
-            return evaluate(args, env, policy, folder)
+            return evaluate(args, env, policies, folder)
     except (UsageError, RunFolderError) as exc:
         lines = str(exc).strip().splitlines() or [""]
         # One line: a library's multi-line message keeps its first line only.

@@ -1,4 +1,10 @@
-"""What `climb-eval` writes: the steps.csv rows, the metrics.json document, the table, the plots."""
+"""What `climb-eval` writes: the steps.csv rows, the metrics.json document, the table, the plots.
+
+A run of one policy has steps.csv's `CSV_COLUMNS` and metrics.json's per-metric "metrics"
+(means) and "intervals"; a paired run of several (`evaluation.paired`) has a first steps.csv
+column `policy` (the index into metrics.json's "policies"), and in metrics.json "per_policy"
+(each label's episodes_done, metrics and intervals), "paired" and episodes tagged with "policy".
+"""
 
 from __future__ import annotations
 
@@ -10,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from evaluation.metrics import METRIC_KEYS, EpisodeRecord, summarize
+from evaluation.metrics import BETTER, HIGHER, METRIC_KEYS, EpisodeRecord, summarize
+from evaluation.paired import paired_section
 from evaluation.run_folder import RunFolder
 
 CSV_COLUMNS = (
@@ -18,18 +25,21 @@ CSV_COLUMNS = (
     "distance", "nearest_uav", "wall_clearance", "occluded", "in_fov", "reward",
 )
 PLOT_FILES = ("episode_0.png", "metrics.png")
+POLICY_COLUMN = "policy"
 
 
-def csv_header() -> bytes:
-    return (",".join(CSV_COLUMNS) + "\n").encode()
+def csv_header(paired: bool = False) -> bytes:
+    """steps.csv's first line; a paired run's starts with the policy column."""
+    return (",".join((POLICY_COLUMN, *CSV_COLUMNS) if paired else CSV_COLUMNS) + "\n").encode()
 
 
-def csv_rows(rec: EpisodeRecord, episode: int, control_dt: float) -> bytes:
-    """One episode's rows of steps.csv (one per UAV-step), encoded."""
+def csv_rows(rec: EpisodeRecord, episode: int, control_dt: float, policy: int | None = None) -> bytes:
+    """One episode's rows of steps.csv (one per UAV-step), encoded; `policy`: its index in a paired run."""
     T, N = rec.positions.shape[:2]
     sets = rec.set_points if rec.set_points is not None else np.full((T, N, 3), np.nan)
     steps = np.arange(1, T + 1)
     rows = np.column_stack([
+        *([np.full(T * N, policy)] if policy is not None else []),
         np.full(T * N, episode), np.repeat(steps, N), np.repeat(steps * control_dt, N), np.tile(np.arange(N), T),
         rec.positions.reshape(-1, 3), rec.yaws.reshape(-1), sets.reshape(-1, 3), rec.distance.reshape(-1),
         rec.nearest_uav.reshape(-1), rec.wall_clearance.reshape(-1), rec.occluded.reshape(-1),
@@ -46,19 +56,34 @@ def document_digest(doc: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def results_document(run: dict[str, Any], episodes: list[dict], steps_rows: int, steps_sha256: str) -> dict:
+def _summary(episodes: list[dict]) -> dict:
+    summary = summarize([e["metrics"] for e in episodes])
+    return {"metrics": {k: summary[k]["mean"] for k in METRIC_KEYS}, "intervals": summary}
+
+
+def results_document(run: dict[str, Any], episodes: list[dict], steps_rows: int, steps_sha256: str,
+                     policies: list[str] | None = None) -> dict:
     """metrics.json: the run's inputs (`run`), per-episode metrics (sorted by episode), their
     means and intervals, the number and SHA-256 of the steps.csv bytes that go with them, and
-    its own SHA-256 (`verify_run` checks both)."""
-    episodes = sorted(episodes, key=lambda e: e["episode"])
-    summary = summarize([e["metrics"] for e in episodes])
+    its own SHA-256 (`verify_run` checks both). With the labels of several `policies` (episodes
+    tagged with "policy"): each one's means and intervals under "per_policy", and "paired"."""
+    if policies is None:
+        episodes = sorted(episodes, key=lambda e: e["episode"])
+        results = _summary(episodes)
+    else:
+        episodes = sorted(episodes, key=lambda e: (policies.index(e["policy"]), e["episode"]))
+        mine = {label: [e for e in episodes if e["policy"] == label] for label in policies}
+        results = {
+            "policies": list(policies),
+            "per_policy": {label: {"episodes_done": len(own), **_summary(own)} for label, own in mine.items()},
+            "paired": paired_section(policies, episodes),
+        }
     doc = {
         **run,
         "episodes_done": len(episodes),
         "steps_rows": steps_rows,
         "steps_sha256": steps_sha256,
-        "metrics": {k: summary[k]["mean"] for k in METRIC_KEYS},
-        "intervals": summary,
+        **results,
         "episodes": episodes,
     }
     doc["sha256"] = document_digest(doc)
@@ -91,10 +116,13 @@ def verify_run(path: Path) -> dict:
 
 
 def print_table(doc: dict) -> None:
-    """The means and 95% intervals, crash_rate first."""
+    """The means and 95% intervals, crash_rate first (a paired run: `print_paired_table`)."""
     from rich.console import Console
     from rich.table import Table
 
+    if "paired" in doc:
+        print_paired_table(doc)
+        return
     table = Table(title=f"{doc['policy']} on {doc['config']}: {doc['episodes_done']} episode(s), mean and 95% interval")
     table.add_column("metric")
     table.add_column("mean", justify="right")
@@ -104,6 +132,53 @@ def print_table(doc: dict) -> None:
         mean = "-" if s["mean"] is None else f"{s['mean']:.4g}"
         ci = "-" if s["low"] is None else f"[{s['low']:.4g}, {s['high']:.4g}]"
         table.add_row(key, mean, ci)
+    Console().print(table)
+
+
+def _number(x: float | None) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
+def _difference_cell(c: dict, pairs: int) -> str:
+    if c["difference"] is None:
+        return "-"
+    ci = "" if c["low"] is None else f" [{c['low']:+.3g}, {c['high']:+.3g}]"
+    n = "" if c["n"] == pairs else f" (n={c['n']})"
+    return f"{c['difference']:+.4g}{ci}{n}"
+
+
+_VERDICT_STYLE = {"better": "green", "worse": "red"}
+
+
+def print_paired_table(doc: dict) -> None:
+    """Each policy's means side by side and, for each after the first, the paired difference to
+    the first with its 95% bootstrap interval and the verdict (`evaluation.paired`)."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    labels, paired = doc["policies"], doc["paired"]
+    reference = labels[0]
+    pairs = paired["pairs"]
+    table = Table(title=f"{escape(', '.join(labels))} on {escape(doc['config'])}, the same seeds: means, and the "
+                        f"paired difference to {escape(reference)} with its 95% bootstrap interval over episodes")
+    table.add_column("metric")
+    table.add_column("better", justify="center")
+    for label in labels:
+        table.add_column(f"{escape(label)} ({doc['per_policy'][label]['episodes_done']} ep.)", justify="right")
+    for label in labels[1:]:
+        table.add_column(escape(f"{label} - {reference}"), justify="right")
+        table.add_column("verdict")
+    for key in METRIC_KEYS:
+        better = BETTER[key]
+        cells = [key, "-" if better is None else ("higher" if better == HIGHER else "lower")]
+        cells += [_number(doc["per_policy"][label]["metrics"][key]) for label in labels]
+        for label in labels[1:]:
+            c = paired["comparisons"][label][key]
+            word = c["verdict"] or "-"
+            style = _VERDICT_STYLE.get(word)
+            cells += [_difference_cell(c, pairs[label]), f"[{style}]{word}[/{style}]" if style else word]
+        table.add_row(*cells)
     Console().print(table)
 
 
@@ -139,16 +214,21 @@ def write_plots(folder: RunFolder, rec: EpisodeRecord, episodes: list[dict], cfg
     plt.close(fig)
 
     keys = [k for k in METRIC_KEYS if any(e["metrics"][k] is not None for e in episodes)]
+    policies = list(dict.fromkeys(e.get("policy") for e in episodes))  # [None] for a run of one policy
     cols = 4
     rows = -(-len(keys) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.2 * rows))
     for a, key in zip(axes.flat, keys):
-        vals = [e["metrics"][key] for e in episodes]
-        a.plot(range(len(vals)), [np.nan if v is None else v for v in vals], "o-", ms=3)
+        for policy in policies:
+            own = [e for e in episodes if e.get("policy") == policy]
+            vals = [np.nan if e["metrics"][key] is None else e["metrics"][key] for e in own]
+            a.plot([e["episode"] for e in own], vals, "o-", ms=3, label=policy)
         a.set_title(key, fontsize=8)
         a.tick_params(labelsize=7)
     for a in list(axes.flat)[len(keys):]:
         a.axis("off")
+    if len(policies) > 1:
+        fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="lower right", fontsize=7)
     fig.supxlabel("episode", fontsize=8)
     fig.tight_layout()
     with folder.staged("metrics.png") as tmp:

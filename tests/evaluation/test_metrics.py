@@ -9,6 +9,7 @@ from scipy import stats
 
 from evaluation.metrics import (
     METRIC_KEYS,
+    TERM_KEYS,
     EpisodeRecord,
     angular_coverage,
     angular_span,
@@ -212,3 +213,26 @@ def test_crash_rate_counts_every_contact_cause_and_collision_rate_the_rock_only(
     assert m["crash_rate"] == crash and m["collision_rate"] == collision
     assert m["min_clearance"] == -0.1
     assert METRIC_KEYS[0] == "crash_rate"
+
+
+def test_filter_and_reward_term_metrics_are_step_means_and_none_when_not_recorded():
+    T, N = 4, 2
+    base = dict(
+        positions=np.tile([[0.0, 6.0, 20.0], [4.0, 6.0, 20.0]], (T, 1, 1)), yaws=np.zeros((T, N)),
+        body_rates=np.zeros((T, N, 3)), climber=np.tile([0.0, 0.0, 20.0], (T, 1)), occluded=np.zeros((T, N), bool),
+        in_fov=np.ones((T, N), bool), contact=np.zeros(N, bool), rewards=np.zeros((T, N)),
+        shs_alpha=np.full(T, np.pi), shs_a0=np.tile([-20.0, 0.0], (T, 1)),
+    )
+    kw = dict(dc=5.0, da=3.0, shs_radius=20.0, focal_px=800.0, pixel_noise=1.0)
+    bare = episode_metrics(EpisodeRecord(**base), **kw)
+    assert all(bare[k] is None for k in ("filter_activity", "filter_braking", *TERM_KEYS))
+    active = np.zeros((T, N), bool)
+    active[1, 0] = active[2, 1] = active[3, 1] = True  # 3 of 8 UAV-steps changed
+    braking = np.zeros((T, N), bool)
+    braking[2, 1] = True
+    terms = {"line_of_sight": np.array([[1.0, 0.0]] * T), "separation": np.full((T, N), -0.25),
+             "target_distance": np.array([[0.0, -1.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])}
+    m = episode_metrics(EpisodeRecord(**base, filter_active=active, filter_braking=braking, terms=terms), **kw)
+    assert m["filter_activity"] == pytest.approx(3 / 8) and m["filter_braking"] == pytest.approx(1 / 8)
+    assert m["term_line_of_sight"] == 0.5 and m["term_separation"] == -0.25
+    assert m["term_target_distance"] == pytest.approx(-1 / 8)

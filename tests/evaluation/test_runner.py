@@ -12,7 +12,7 @@ from climb_env.sim.task import END_CAUSES
 from evaluation.adapters import ArrayPolicy, RandomPolicy
 from evaluation.metrics import METRIC_KEYS
 from evaluation.registry import make_policy
-from evaluation.runner import mean_metrics, run_episodes
+from evaluation.runner import mean_metrics, metrics_of, run_episodes
 
 CONFIG = load_config("paper", episode_seconds=2.0)
 FIELDS = ("positions", "yaws", "body_rates", "climber", "occluded", "in_fov", "rewards", "shs_alpha", "shs_a0",
@@ -113,3 +113,24 @@ def test_unknown_policy_lists_the_known_names(tmp_path):
     message = str(info.value)
     for name in ("baseline", "baseline-nlp", "random", "ppo_waypoint", "policy file"):
         assert name in message
+
+
+def test_recorded_reward_terms_agree_with_the_recorded_quantities():
+    """The kernel's terms against their definitions (`task.reward_terms`) on the runner's own records."""
+    (done,) = run_episodes(CONFIG, RandomPolicy(), [21])
+    rec, g = done.record, CONFIG.geometry
+    np.testing.assert_array_equal(rec.terms["line_of_sight"], (~rec.occluded).astype(float))
+    np.testing.assert_allclose(rec.terms["separation"], -np.clip((g.da - rec.nearest_uav) / g.da, 0, 1), atol=1e-12)
+    np.testing.assert_allclose(rec.terms["target_distance"], -np.clip((g.dc - rec.distance) / g.dc, 0, 1), atol=1e-12)
+    m = metrics_of(CONFIG, rec)
+    assert m["term_line_of_sight"] == pytest.approx(1.0 - m["occlusion_rate"])
+
+
+def test_filter_activity_is_positive_for_random_flight_and_zero_without_the_filter():
+    seeds = [31, 32]
+    on = [metrics_of(CONFIG, e.record) for e in run_episodes(CONFIG, RandomPolicy(), seeds)]
+    assert all(m["filter_activity"] > 0 for m in on)
+    assert all(0 <= m["filter_braking"] <= m["filter_activity"] for m in on)
+    off_config = load_config("paper", episode_seconds=2.0, safety__filter=False)
+    off = [metrics_of(off_config, e.record) for e in run_episodes(off_config, RandomPolicy(), seeds)]
+    assert all(m["filter_activity"] == 0.0 and m["filter_braking"] == 0.0 for m in off)

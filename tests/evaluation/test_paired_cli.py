@@ -1,0 +1,117 @@
+"""`climb-eval` with several --policy flags: the same seeds for every policy, the paired table and
+metrics.json, per-policy options, and bad input naming the culprit."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from evaluation import cli, registry
+from evaluation.metrics import METRIC_KEYS
+from evaluation.output import verify_run
+
+SHORT = ["--config", "paper", "--seed", "40", "--no-progress", "--set", "episode_seconds=1"]
+
+
+class Spy:
+    """A BatchPolicy that notes, at every reset, each slot's seed, wall and starting state."""
+
+    def __init__(self, inner, starts: dict) -> None:
+        self.inner, self.starts, self.name = inner, starts, inner.name
+
+    def bind(self, core) -> None:
+        self.core = core
+        self.inner.bind(core)
+
+    def reset(self, slots, seeds) -> None:
+        state = self.core.state.reshape(self.core.num_envs, self.core.n_agents, -1)
+        climber, _ = self.core.climber_now()
+        for b, seed in zip(slots, seeds):
+            self.starts[seed] = (self.core.walls[b].points.copy(), state[b].copy(), climber[b].copy())
+        self.inner.reset(slots, seeds)
+
+    def act(self, obs, active):
+        return self.inner.act(obs, active)
+
+    def offsets(self):
+        return self.inner.offsets()
+
+
+def test_every_policy_runs_the_same_seeds_and_the_run_is_paired(tmp_path, monkeypatch, capsys):
+    starts: list[dict] = []
+    real = registry.make_policy
+
+    def spied(name, config, options=None):
+        starts.append({})
+        return Spy(real(name, config, options), starts[-1])
+
+    monkeypatch.setattr(registry, "make_policy", spied)
+    out = tmp_path / "out"
+    assert cli.main(["--policy", "baseline", "--policy", "random", "--episodes", "3", "--envs", "2",
+                     "--out", str(out), *SHORT]) == 0
+    # prepare() binds each policy once on the env's core (B = 1) before the runs: its reset notes nothing.
+    first, second = starts
+    assert sorted(first) == sorted(second) == [40, 41, 42]
+    for seed in first:
+        for a, b in zip(first[seed], second[seed]):
+            np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(first[40][0], first[41][0])  # and the seeds do differ
+
+    doc = verify_run(out)
+    assert doc["policies"] == ["baseline", "random"] and "policy" not in doc and "metrics" not in doc
+    assert doc["episodes_done"] == 6
+    assert {label: s["episodes_done"] for label, s in doc["per_policy"].items()} == {"baseline": 3, "random": 3}
+    comparison = doc["paired"]["comparisons"]["random"]
+    assert doc["paired"]["reference"] == "baseline" and set(comparison) == set(METRIC_KEYS)
+    by = {(e["policy"], e["episode"]): e["metrics"] for e in doc["episodes"]}
+    occlusion = [by[("random", k)]["occlusion_rate"] - by[("baseline", k)]["occlusion_rate"] for k in range(3)]
+    assert comparison["occlusion_rate"]["difference"] == pytest.approx(np.mean(occlusion))
+    assert comparison["occlusion_rate"]["n"] == 3 and comparison["tracking_rmse"]["n"] == 0  # random: no set points
+    assert [e["seed"] for e in doc["episodes"]] == [40, 41, 42, 40, 41, 42]
+    with open(out / "steps.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == doc["steps_rows"] == sum(e["steps"] for e in doc["episodes"]) * 5
+    assert {r["policy"] for r in rows} == {"0", "1"}
+    table = capsys.readouterr().out
+    for text in ("random - baseline", "verdict", "term_line_of_sight", "filter_activity", "baseline (3 ep.)"):
+        assert text in table
+
+
+def test_options_apply_per_policy(tmp_path):
+    out = tmp_path / "out"
+    assert cli.main(["--policy", "baseline", "--policy", "baseline:assignment=index", "--policy", "baseline-plus",
+                     "--policy-option", "baseline-plus.smooth=off", "--episodes", "1", "--out", str(out), *SHORT]) == 0
+    doc = verify_run(out)
+    assert doc["policies"] == ["baseline", "baseline:assignment=index", "baseline-plus:smooth=off"]
+    assert set(doc["paired"]["comparisons"]) == {"baseline:assignment=index", "baseline-plus:smooth=off"}
+    assert json.loads((out / "metrics.json").read_text()) == doc
+
+
+def test_one_policy_keeps_the_single_policy_document(tmp_path):
+    out = tmp_path / "out"
+    assert cli.main(["--policy", "random", "--episodes", "1", "--out", str(out), *SHORT]) == 0
+    doc = verify_run(out)
+    assert doc["policy"] == "random" and "paired" not in doc and set(doc["metrics"]) == set(METRIC_KEYS)
+    with open(out / "steps.csv") as f:
+        assert "policy" not in next(csv.reader(f))
+
+
+@pytest.mark.parametrize(
+    "args, culprit",
+    [
+        (["--policy", "baseline", "--policy", "greedy"], "greedy"),
+        (["--policy", "baseline", "--policy", "random", "--policy-option", "baseline-plus.buffer=off"], "baseline-plus"),
+        (["--policy", "baseline", "--policy", "random", "--policy-option", "buffer=0.5"], "buffer=0.5"),
+        (["--policy", "baseline", "--policy", "baseline-plus:speed=2"], "speed"),
+        (["--policy", "random", "--policy", "random"], "listed twice"),
+    ],
+)
+def test_bad_policy_lists_are_one_line_before_any_episode(tmp_path, capsys, args, culprit):
+    out = tmp_path / "out"
+    assert cli.main([*args, "--out", str(out), *SHORT]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and culprit in err and err.startswith("climb-eval: error:")
+    assert not (out / "metrics.json").exists()
