@@ -9,15 +9,17 @@ policy B is compared with the first policy A episode by episode. For each metric
   resampling (the same episodes drawn for A and B), the bias-corrected and accelerated (BCa)
   interval, `BOOTSTRAP_RESAMPLES` resamples from a generator seeded with `BOOTSTRAP_SEED`, so a
   run's metrics.json is reproducible. When every pair differs by the same amount the interval
-  is that one value (the bootstrap distribution has no spread);
+  is that one value (the bootstrap distribution has no spread); None with fewer than 2 pairs,
+  or where BCa cannot be formed (scipy's DegenerateDataWarning);
 - verdict: "better" or "worse" when the interval excludes 0, following the metric's direction
   (`evaluation.metrics.BETTER`), "no difference" when it holds 0; "higher" or "lower" for a
-  metric with no better direction (mean_distance); None with fewer than 2 pairs;
+  metric with no better direction (mean_distance); None without an interval;
 - n: the number of pairs.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -38,8 +40,7 @@ def _mean_difference(reference: np.ndarray, other: np.ndarray, axis: int = -1) -
 
 def paired_interval(reference: np.ndarray, other: np.ndarray, confidence: float = CONFIDENCE,
                     seed: int = BOOTSTRAP_SEED) -> tuple[float, float] | None:
-    """The bootstrap interval of mean(other - reference) over paired values (module docstring);
-    None with fewer than 2 pairs."""
+    """The bootstrap interval of mean(other - reference) over paired values, or None (module docstring)."""
     reference, other = np.asarray(reference, dtype=np.float64), np.asarray(other, dtype=np.float64)
     if reference.shape != other.shape or reference.ndim != 1:
         raise ValueError(f"paired values must be two 1-D arrays of one length, got {reference.shape}, {other.shape}")
@@ -48,10 +49,13 @@ def paired_interval(reference: np.ndarray, other: np.ndarray, confidence: float 
     d = other - reference
     if np.ptp(d) == 0.0:
         return float(d[0]), float(d[0])
-    res = stats.bootstrap((reference, other), _mean_difference, paired=True, vectorized=True,
-                          confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES, method=BOOTSTRAP_METHOD,
-                          rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)  # a NaN bound: None below
+        res = stats.bootstrap((reference, other), _mean_difference, paired=True, vectorized=True,
+                              confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
+                              method=BOOTSTRAP_METHOD, rng=np.random.default_rng(seed))
+    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return (low, high) if np.isfinite(low) and np.isfinite(high) else None
 
 
 def verdict(low: float | None, high: float | None, better: str | None) -> str | None:
