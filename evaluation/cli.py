@@ -10,12 +10,13 @@ Episode k runs with seed `seed + k`; `--envs` episodes run together on the batch
 (`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
 per policy: `evaluation.policy_specs`) every policy runs the same seeds, one policy after the
 other, and the table and metrics.json compare each with the first (`evaluation.paired`); an
-interrupted paired run compares the episodes both policies finished. The output folder is refused if it
-holds a run (unless `--overwrite`) and locked while running (`evaluation.run_folder`).
-After every finished episode, `steps.csv` (one row per UAV-step) and `metrics.json`
-(per-episode metrics and end causes, their means under "metrics" and 95% Student-t
-intervals under "intervals", per policy in a paired run (`evaluation.output`), `steps_rows` and `steps_sha256` for the steps.csv written with
-it, and `sha256`, its own) are rewritten together, through temporary files renamed with
+interrupted paired run compares the episodes both policies finished. The output folder is
+refused if it holds a run (unless `--overwrite`) and locked while running
+(`evaluation.run_folder`). After every finished episode, `steps.csv` (one row per UAV-step)
+and `metrics.json` (per-episode metrics and end causes, their means under "metrics" and 95%
+Student-t intervals under "intervals", per policy in a paired run (`evaluation.output`),
+`steps_rows` and `steps_sha256` for the steps.csv written with it, and `sha256`, its own)
+are rewritten together, through temporary files renamed with
 interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
 `metrics.png` and with `--video` `episode_0.gif`. `--verify DIR` checks both digests (a
 changed byte, a truncation, or the files of two runs). Ctrl-C (or SIGTERM) keeps the
