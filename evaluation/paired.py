@@ -5,12 +5,17 @@ policy B is compared with the first policy A episode by episode. For each metric
 
 - difference: the mean over the episodes of (B's value - A's value), the paired difference
   (episodes where either value is None are dropped from that metric's pairs);
-- low, high: its 95 % bootstrap interval over episodes: `scipy.stats.bootstrap` with paired
-  resampling (the same episodes drawn for A and B), the bias-corrected and accelerated (BCa)
-  interval, `BOOTSTRAP_RESAMPLES` resamples from a generator seeded with `BOOTSTRAP_SEED`, so a
-  run's metrics.json is reproducible. When every pair differs by the same amount the interval
-  is that one value (the bootstrap distribution has no spread); None with fewer than 2 pairs,
-  or where BCa cannot be formed (scipy's DegenerateDataWarning);
+- low, high: its 95 % bootstrap interval over episodes: pairs resampled with replacement (the
+  same episodes drawn for A and B, so the statistic is the mean of resampled differences), the
+  bias-corrected and accelerated (BCa) interval (Efron and Tibshirani, An Introduction to the
+  Bootstrap, eqs. 14.9-14.15; the jackknife acceleration of a mean in closed form,
+  a = sum (d_i - m)^3 / (6 (sum (d_i - m)^2)^(3/2))), from `BOOTSTRAP_RESAMPLES` resamples of a
+  generator seeded with `BOOTSTRAP_SEED`, so a run's metrics.json is reproducible. It is the
+  interval `scipy.stats.bootstrap(..., paired=True, method="BCa")` computes (the tests compare
+  them), written in numpy so that one draw of resamples serves every metric with the same pairs:
+  metrics.json is rewritten after every episode. When every pair differs by the same amount the
+  interval is that one value (the bootstrap distribution has no spread); None with fewer than
+  2 pairs, or where BCa cannot be formed;
 - verdict: "better" or "worse" when the interval excludes 0, following the metric's direction
   (`evaluation.metrics.BETTER`), "no difference" when it holds 0; "higher" or "lower" for a
   metric with no better direction (mean_distance); None without an interval;
@@ -19,23 +24,50 @@ policy B is compared with the first policy A episode by episode. For each metric
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats
+from scipy.special import ndtr, ndtri
 
 from evaluation.metrics import BETTER, HIGHER, METRIC_KEYS
 
 CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 9999
 BOOTSTRAP_SEED = 0
-BOOTSTRAP_METHOD = "BCa"
 BETTER_VERDICT, WORSE_VERDICT, NO_DIFFERENCE = "better", "worse", "no difference"
 
 
-def _mean_difference(reference: np.ndarray, other: np.ndarray, axis: int = -1) -> np.ndarray:
-    return np.mean(other - reference, axis=axis)
+def _resample_counts(n: int, resamples: int, seed: int) -> np.ndarray:
+    """(resamples, n): how often each of n pairs is drawn in each resample (n draws with replacement)."""
+    draws = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
+    flat = draws + n * np.arange(resamples)[:, None]
+    return np.bincount(flat.ravel(), minlength=resamples * n).reshape(resamples, n)
+
+
+def bca_intervals(differences: np.ndarray, confidence: float = CONFIDENCE, seed: int = BOOTSTRAP_SEED,
+                  resamples: int = BOOTSTRAP_RESAMPLES) -> np.ndarray:
+    """(M, 2) the BCa intervals of the mean of each row of `differences` (M, n), n >= 2, from
+    one draw of resamples shared by the rows (module docstring); NaN where BCa has none."""
+    d = np.asarray(differences, dtype=np.float64)
+    if d.ndim != 2 or d.shape[1] < 2:
+        raise ValueError(f"differences must be (metrics, pairs) with at least 2 pairs, got shape {d.shape}")
+    n = d.shape[1]
+    theta = d.mean(axis=1)
+    boot = _resample_counts(n, resamples, seed) @ d.T / n  # (resamples, M) the resampled means
+    below = ((boot < theta).sum(axis=0) + (boot <= theta).sum(axis=0)) / (2.0 * resamples)  # ties count half
+    dev = d - theta[:, None]
+    out = np.full((len(d), 2), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z0 = ndtri(below)
+        accel = (dev**3).sum(axis=1) / (6.0 * (dev**2).sum(axis=1) ** 1.5)
+        z = ndtri(np.array([(1.0 - confidence) / 2.0, (1.0 + confidence) / 2.0]))
+        shifted = z0[:, None] + z
+        levels = ndtr(z0[:, None] + shifted / (1.0 - accel[:, None] * shifted))  # (M, 2)
+    for m in np.flatnonzero(np.isfinite(levels).all(axis=1)):
+        out[m] = np.quantile(boot[:, m], levels[m])
+    constant = np.ptp(d, axis=1) == 0.0
+    out[constant] = theta[constant, None]
+    return out
 
 
 def paired_interval(reference: np.ndarray, other: np.ndarray, confidence: float = CONFIDENCE,
@@ -46,16 +78,8 @@ def paired_interval(reference: np.ndarray, other: np.ndarray, confidence: float 
         raise ValueError(f"paired values must be two 1-D arrays of one length, got {reference.shape}, {other.shape}")
     if reference.size < 2:
         return None
-    d = other - reference
-    if np.ptp(d) == 0.0:
-        return float(d[0]), float(d[0])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)  # a NaN bound: None below
-        res = stats.bootstrap((reference, other), _mean_difference, paired=True, vectorized=True,
-                              confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
-                              method=BOOTSTRAP_METHOD, rng=np.random.default_rng(seed))
-    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    return (low, high) if np.isfinite(low) and np.isfinite(high) else None
+    low, high = bca_intervals((other - reference)[None, :], confidence, seed)[0]
+    return (float(low), float(high)) if np.isfinite(low) and np.isfinite(high) else None
 
 
 def verdict(low: float | None, high: float | None, better: str | None) -> str | None:
@@ -70,18 +94,31 @@ def verdict(low: float | None, high: float | None, better: str | None) -> str | 
     return BETTER_VERDICT if went_up == (better == HIGHER) else WORSE_VERDICT
 
 
-def compare_metric(reference: Sequence[float | None], other: Sequence[float | None], better: str | None) -> dict:
-    """One metric's paired comparison over episodes (the values of episode k at index k)."""
-    if len(reference) != len(other):
-        raise ValueError(f"paired values of {len(reference)} and {len(other)} episodes")
-    pairs = [(a, b) for a, b in zip(reference, other) if a is not None and b is not None]
-    if not pairs:
-        return {"difference": None, "low": None, "high": None, "verdict": None, "n": 0}
-    a, b = np.array(pairs, dtype=np.float64).T
-    interval = paired_interval(a, b)
-    low, high = interval if interval is not None else (None, None)
-    return {"difference": float(np.mean(b - a)), "low": low, "high": high, "verdict": verdict(low, high, better),
-            "n": len(pairs)}
+def compare_metrics(reference: dict[str, Sequence[float | None]], other: dict[str, Sequence[float | None]],
+                    better: dict[str, str | None] = BETTER) -> dict[str, dict]:
+    """Each metric's paired comparison (module docstring) from its values per episode (episode k
+    at index k), as {"difference", "low", "high", "verdict", "n"}; the metrics that keep the same
+    pairs share one draw of resamples (so each gets what `paired_interval` gives it alone)."""
+    kept, groups = {}, {}
+    for key, values in reference.items():
+        if len(values) != len(other[key]):
+            raise ValueError(f"{key}: paired values of {len(values)} and {len(other[key])} episodes")
+        kept[key] = np.array([a is not None and b is not None for a, b in zip(values, other[key])], dtype=bool)
+        groups.setdefault(kept[key].tobytes(), []).append(key)
+    out = {}
+    for keys in groups.values():
+        ok = kept[keys[0]]
+        d = np.array([[b - a for a, b, k in zip(reference[key], other[key], ok) if k] for key in keys],
+                     dtype=np.float64).reshape(len(keys), int(ok.sum()))
+        n = d.shape[1]
+        intervals = bca_intervals(d) if n >= 2 else np.full((len(keys), 2), np.nan)
+        for key, row, (low, high) in zip(keys, d, intervals):
+            if not (np.isfinite(low) and np.isfinite(high)):
+                low = high = None
+            out[key] = {"difference": float(row.mean()) if n else None,
+                        "low": None if low is None else float(low), "high": None if high is None else float(high),
+                        "verdict": verdict(low, high, better[key]), "n": n}
+    return {key: out[key] for key in reference}
 
 
 def paired_section(labels: Sequence[str], episodes: Sequence[dict]) -> dict:
@@ -95,14 +132,11 @@ def paired_section(labels: Sequence[str], episodes: Sequence[dict]) -> dict:
     for label in labels[1:]:
         common = sorted(set(reference) & set(by_policy[label]))
         pairs[label] = len(common)
-        comparisons[label] = {
-            key: compare_metric([reference[k][key] for k in common], [by_policy[label][k][key] for k in common],
-                                BETTER[key])
-            for key in METRIC_KEYS
-        }
+        comparisons[label] = compare_metrics({key: [reference[k][key] for k in common] for key in METRIC_KEYS},
+                                             {key: [by_policy[label][k][key] for k in common] for key in METRIC_KEYS})
     return {
         "reference": labels[0], "difference": "other - reference, mean over paired episodes",
-        "interval": f"{CONFIDENCE:.0%} bootstrap over episodes, paired resampling, {BOOTSTRAP_METHOD}, "
-                    f"{BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED} (scipy.stats.bootstrap)",
+        "interval": f"{CONFIDENCE:.0%} BCa bootstrap over episodes, pairs resampled together, "
+                    f"{BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}",
         "better": dict(BETTER), "pairs": pairs, "comparisons": comparisons,
     }

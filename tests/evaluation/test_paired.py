@@ -9,7 +9,11 @@ from scipy import stats
 
 from climb_env.sim.task import REWARD_TERMS
 from evaluation.metrics import BETTER, HIGHER, LOWER, METRIC_KEYS, REPORTED_TERMS, TERM_KEYS
-from evaluation.paired import compare_metric, paired_interval, paired_section, verdict
+from evaluation.paired import bca_intervals, compare_metrics, paired_interval, paired_section, verdict
+
+
+def compare_metric(reference, other, better):
+    return compare_metrics({"m": reference}, {"m": other}, {"m": better})["m"]
 
 
 def test_difference_is_the_mean_of_per_episode_differences_with_nones_dropped_pairwise():
@@ -60,6 +64,54 @@ def test_interval_covers_the_true_mean_difference_95_percent_of_the_time():
         low, high = paired_interval(reference, reference + rng.exponential(1.0, 30))
         covered += low <= 1.0 <= high
     assert 0.88 <= covered / trials <= 0.99
+
+
+@pytest.mark.parametrize("sample", ["normal", "skewed", "crashes", "small"])
+def test_bca_interval_agrees_with_scipy_bootstrap(sample):
+    """scipy.stats.bootstrap (paired resampling, BCa) is the independent implementation; both are
+    Monte Carlo with their own draws, so they agree to a few percent of the interval's width."""
+    rng = np.random.default_rng(5)
+    n = 12 if sample == "small" else 80
+    reference = rng.uniform(0.0, 1.0, n)
+    d = {"normal": rng.normal(0.1, 0.3, n), "skewed": rng.lognormal(0.0, 1.0, n),
+         "crashes": (rng.uniform(size=n) < 0.15).astype(float), "small": rng.normal(0.0, 1.0, n)}[sample]
+    other = reference + d
+    low, high = paired_interval(reference, other)
+    res = stats.bootstrap((reference, other), lambda a, b, axis=-1: np.mean(b - a, axis=axis), paired=True,
+                          vectorized=True, method="BCa", n_resamples=20000, rng=np.random.default_rng(6))
+    width = high - low
+    assert low == pytest.approx(res.confidence_interval.low, abs=0.05 * width)
+    assert high == pytest.approx(res.confidence_interval.high, abs=0.05 * width)
+
+
+def test_bca_interval_is_scipy_bootstraps_with_the_same_draws():
+    """With the same seed scipy draws the same resamples (rng.integers(0, n, (resamples, n))), so
+    the two BCa intervals agree to rounding: the acceleration, the bias correction and the
+    quantiles are the same formulas."""
+    rng = np.random.default_rng(8)
+    reference, other = rng.uniform(size=40), rng.lognormal(size=40)
+    res = stats.bootstrap((reference, other), lambda a, b, axis=-1: np.mean(b - a, axis=axis), paired=True,
+                          vectorized=True, method="BCa", n_resamples=9999, rng=np.random.default_rng(0))
+    assert paired_interval(reference, other, seed=0) == pytest.approx(
+        (res.confidence_interval.low, res.confidence_interval.high), rel=1e-9)
+
+
+def test_metrics_sharing_their_pairs_get_what_each_gets_alone():
+    rng = np.random.default_rng(7)
+    ref = {k: list(rng.uniform(size=15)) for k in ("a", "b", "c")}
+    oth = {k: list(np.array(v) + rng.normal(0.1, 0.2, 15)) for k, v in ref.items()}
+    ref["c"][3] = None  # c keeps 14 pairs: its own draw
+    together = compare_metrics(ref, oth, {"a": LOWER, "b": HIGHER, "c": None})
+    for key in ref:
+        keep = [k for k in range(15) if ref[key][k] is not None]
+        alone = paired_interval(np.array([ref[key][k] for k in keep]), np.array([oth[key][k] for k in keep]))
+        assert (together[key]["low"], together[key]["high"]) == alone
+    assert together["c"]["n"] == 14 and together["a"]["n"] == 15
+
+
+def test_bca_intervals_reject_too_few_pairs():
+    with pytest.raises(ValueError, match="at least 2 pairs"):
+        bca_intervals(np.zeros((3, 1)))
 
 
 def test_interval_is_reproducible():
