@@ -148,6 +148,8 @@ def _difference_cell(c: dict, pairs: int) -> str:
 
 
 _VERDICT_STYLE = {"better": "green", "worse": "red"}
+#: Columns for a paired table printed to a file or pipe (rich's default of 80 wraps every cell).
+PIPED_WIDTH = 200
 
 
 def print_paired_table(doc: dict) -> None:
@@ -160,9 +162,9 @@ def print_paired_table(doc: dict) -> None:
     labels, paired = doc["policies"], doc["paired"]
     reference = labels[0]
     pairs = paired["pairs"]
-    table = Table(title=f"{escape(', '.join(labels))} on {escape(doc['config'])}, the same seeds: means, and the "
-                        f"paired difference to {escape(reference)} with its 95% bootstrap interval over episodes")
-    table.add_column("metric")
+    table = Table(title=f"{escape(', '.join(labels))} on {escape(doc['config'])}, the same seeds: means; difference "
+                        f"to {escape(reference)}, paired, with its 95% bootstrap interval over episodes")
+    table.add_column("metric", no_wrap=True)
     table.add_column("better", justify="center")
     for label in labels:
         table.add_column(f"{escape(label)} ({doc['per_policy'][label]['episodes_done']} ep.)", justify="right")
@@ -179,7 +181,8 @@ def print_paired_table(doc: dict) -> None:
             style = _VERDICT_STYLE.get(word)
             cells += [_difference_cell(c, pairs[label]), f"[{style}]{word}[/{style}]" if style else word]
         table.add_row(*cells)
-    Console().print(table)
+    console = Console()
+    (console if console.is_terminal else Console(width=PIPED_WIDTH)).print(table)
 
 
 def write_plots(folder: RunFolder, rec: EpisodeRecord, episodes: list[dict], cfg: Any) -> None:
