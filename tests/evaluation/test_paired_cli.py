@@ -83,11 +83,40 @@ def test_every_policy_runs_the_same_seeds_and_the_run_is_paired(tmp_path, monkey
 def test_options_apply_per_policy(tmp_path):
     out = tmp_path / "out"
     assert cli.main(["--policy", "baseline", "--policy", "baseline:assignment=index", "--policy", "baseline-plus",
-                     "--policy-option", "baseline-plus.smooth=off", "--episodes", "1", "--out", str(out), *SHORT]) == 0
+                     "--policy-option", "baseline-plus.smooth=off", "--episodes", "1", "--video", "--out", str(out),
+                     *SHORT]) == 0
     doc = verify_run(out)
+    assert (out / "episode_0.gif").stat().st_size > 0 and (out / "metrics.png").stat().st_size > 0
     assert doc["policies"] == ["baseline", "baseline:assignment=index", "baseline-plus:smooth=off"]
     assert set(doc["paired"]["comparisons"]) == {"baseline:assignment=index", "baseline-plus:smooth=off"}
     assert json.loads((out / "metrics.json").read_text()) == doc
+
+
+def test_an_interrupted_paired_run_keeps_its_episodes_and_pairs_what_both_finished(tmp_path, monkeypatch, capsys):
+    from evaluation import runner
+
+    real = runner.run_episodes
+    calls = []
+
+    def interrupted_in_the_second_policy(*a, **k):
+        calls.append(a[1])
+        for n, done in enumerate(real(*a, **k)):
+            if len(calls) == 2 and n == 1:
+                raise KeyboardInterrupt
+            yield done
+
+    monkeypatch.setattr(runner, "run_episodes", interrupted_in_the_second_policy)
+    out = tmp_path / "out"
+    assert cli.main(["--policy", "random", "--policy", "baseline", "--episodes", "2", "--envs", "1",
+                     "--out", str(out), *SHORT]) == 130
+    assert "interrupted; 3 finished episode(s)" in capsys.readouterr().err
+    doc = verify_run(out)
+    assert {label: s["episodes_done"] for label, s in doc["per_policy"].items()} == {"random": 2, "baseline": 1}
+    assert doc["paired"]["pairs"] == {"baseline": 1}
+    assert doc["paired"]["comparisons"]["baseline"]["occlusion_rate"]["n"] == 1
+    with open(out / "steps.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == doc["steps_rows"] == sum(e["steps"] for e in doc["episodes"]) * 5
 
 
 def test_one_policy_keeps_the_single_policy_document(tmp_path):
