@@ -121,7 +121,8 @@ class ClimbCore:
         self.state_dim = self._state_size()
         # The safety filter (sim/safety.py): its constants (checked: ValueError naming the keys) and rays.
         self._filter_on = config.safety.filter and self.level in safety.FILTERED_LEVELS
-        self._filter_constants = safety.pack_filter(config, self.params) if self._filter_on else None
+        self._filter_constants = safety.pack_filter(config, self.params, CLIMBER_STANDOFF) if self._filter_on else None
+        self.climber_reserve = np.zeros(B)  #: r_c of each environment's climber (`safety.climber_reserve`), m/s
         self._filter_rays = safety.filter_rays(config) if self._filter_on else None
         self._check_start_room()
         if config.wall_file is not None:
@@ -168,6 +169,8 @@ class ClimbCore:
                 f"could not place {self.n_agents} UAVs in the air around the climber of wall seed "
                 f"{wall_seed} (too little free space for da={cfg.geometry.da})"
             )
+        if self._filter_on:
+            self.climber_reserve[b] = safety.climber_reserve(self.climber_xy[b], cfg, self.params)
         z = np.full((self.n_agents, 1), cfg.geometry.climber_height)
         yaw = bearing(start_xy, self.climber_xy[b, 0])
         rows = slice(b * self.n_agents, (b + 1) * self.n_agents)
@@ -268,7 +271,7 @@ class ClimbCore:
         if self._filter_on:
             filter_active, filter_braking = safety.filter_commands(
                 self.bank.arrays(), self.state, self.integral, command, self._filter_constants, self._filter_rays,
-                self.num_envs, self.n_agents)
+                self.climber_xy, self.step_count, self.climber_reserve)
         else:
             filter_active = filter_braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)
         cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,

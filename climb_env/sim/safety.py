@@ -19,10 +19,18 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
 - UAVs: each UAV treats another as rock at half their horizontal gap beyond the pair's contact
   distance (reciprocal: if both obey, each stops before the midpoint);
+- the climber: at horizontal distance d in direction w, moving at v_c (its displacement over the
+  coming control period, so the row is exact for a climber at constant velocity),
+  w . (u - v_c) <= beta(d - h_climber) - r_c: the same braking curve on the relative velocity,
+  h_climber = uav_radius + climber_radius + the climber's body standoff + filter_margin (the
+  contact is 3-D, to the body centre at z_c: a horizontal row is conservative). r_c, the
+  reserve, is the largest change of the climber's velocity within the loop's recovery time
+  (`climber_reserve`, from each trajectory: a start or stop of `stop_and_go`, a turn): a sudden
+  change no larger than r_c leaves the relative approach speed on the braking curve;
 - speed: an octagon of apothem `safety.max_speed` (so the braking distance stays within the
   sensing range `sensors.ray_range`);
-- acceleration, while a rock or UAV row binds (the command breaks it, or the current velocity
-  comes within a_b / k of breaking it):
+- acceleration, while a rock, UAV or climber row binds (the command breaks it, or the current
+  velocity comes within a_b / k of breaking it):
   an octagon inscribed in |A| <= a_h = (g - a_z) tan(max_tilt) around v, with the vertical
   command's downward acceleration limited to a_z (a descent lowers the tilt budget) and, at the
   waypoint level, its upward one too (thrust kept for the tilt; see `pack_filter`), so that the
@@ -33,39 +41,59 @@ deceleration is a_b, which a first-order loop tracks with a lag of a_b / k in sp
 attitude loop (a ramp lag of att_k2 / att_k1), the motor lag and the held command (one control
 period) add their delays, so L = 1 / k + att_k2 / att_k1 + tau_motor + dt + latency_margin.
 
-C is a convex polygon in the plane: it is built by clipping the speed octagon with every other
-row (Sutherland-Hodgman), and the projection is the nearest point of its boundary: exact, in a
-bounded number of operations, with no iteration to converge. An empty polygon means no command
-meets every row: the UAV brakes to a hover (deceleration a_h cos(pi/8) opposite its velocity)
-and `braking` says so. A command in C passes unchanged, bit for bit.
+C is a convex polygon (`safety_polygon.project`: exact, no iteration). An empty polygon means no
+command meets every row: the UAV brakes to a hover (deceleration a_h cos(pi/8) opposite its
+velocity) and `braking` says so. A command in C passes unchanged, bit for bit.
+
+Rays are cast lazily, with the same result as casting all of them: every ray's row has
+h >= beta(d - h_safe) = h_min (its hit is no nearer than the nearest rock, d), so a ray is cast
+only when its direction r can bind: r . u0 > h_min or r . v > h_min - a_b / k (it could break the
+command or flag the band); then, while a row binds, r . v + the acceleration octagon's reach >
+h_min (the polygon lies in that octagon); else, when u0 leaves the speed octagon, r . u > h_min
+at the projection u (recast and reprojected until no uncast ray can cut it).
 """
 
 from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from climb_env.config.schema import EnvConfig
 from climb_env.flight.cascade import LEVEL_POSITION, LEVEL_VELOCITY
 from climb_env.flight.dynamics import QuadrotorParams
-from climb_env.geometry.queries import PARALLEL_MIN_QUERIES, cast_ray_inv, side_sign
-from climb_env.geometry.bank_queries import nearest_segment_pruned, ray_table
+from climb_env.geometry.bank_queries import ray_table
+from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
+from climb_env.sim.safety_kernels import (
+    N_FILTER_CONSTANTS,
+    S_ACCEL,
+    S_ALL_RAYS,
+    S_BRAKE,
+    S_CLIMBER,
+    S_DT,
+    S_K,
+    S_KI_XY,
+    S_KI_Z,
+    S_KZ,
+    S_LATENCY,
+    S_LEVEL,
+    S_PAIR,
+    S_RANGE,
+    S_RATIO,
+    S_RATIO_Z,
+    S_ROCK,
+    S_SPEED,
+    S_VERTICAL,
+    S_VERTICAL_UP,
+    filter_envs_parallel,
+    filter_envs_serial,
+    rows_of_uav,
+)
+from climb_env.sim.safety_polygon import OCTAGON_STRETCH
 
 #: The levels the filter acts on; `attitude` and `rotor` commands pass unfiltered.
 FILTERED_LEVELS = (LEVEL_POSITION, LEVEL_VELOCITY)
-#: Facets of the speed and acceleration octagons.
-OCTAGON = 8
-#: An octagon of apothem a lies inside the disc of radius a / cos(pi / 8).
-OCTAGON_STRETCH = 1.0 / math.cos(math.pi / OCTAGON)
-
-# Indices of the packed filter constants (`pack_filter`).
-(S_LEVEL, S_K, S_KZ, S_RATIO, S_RATIO_Z, S_KI_XY, S_KI_Z, S_BRAKE, S_LATENCY, S_ROCK, S_PAIR, S_SPEED,
- S_ACCEL, S_VERTICAL, S_RANGE, S_VERTICAL_UP) = range(16)
-N_FILTER_CONSTANTS = 16
-
-
 def latency(config: EnvConfig, params: QuadrotorParams) -> float:
     """L, s: the velocity loop's lag 1 / k, the attitude loop's ramp lag att_k2 / att_k1, the motor
     lag, one control period (the command is held) and `safety.latency_margin`."""
@@ -73,6 +101,12 @@ def latency(config: EnvConfig, params: QuadrotorParams) -> float:
     k = c.vel_k if config.action_type == "velocity" else c.xy_k2
     return (1.0 / k + c.att_k2 / c.att_k1 + params.motor_time_constant + config.control_dt
             + config.safety.latency_margin)
+
+
+def beta(h: float, config: EnvConfig, params: QuadrotorParams) -> float:
+    """beta(h), m/s: the largest approach speed at distance h beyond the kept distance."""
+    a = config.safety.brake_accel
+    return math.sqrt(2.0 * a * max(h, 0.0)) - a * latency(config, params)
 
 
 def hover_standoff(config: EnvConfig, params: QuadrotorParams) -> float:
@@ -93,8 +127,46 @@ def rock_distance(config: EnvConfig) -> float:
     return s.uav_radius + s.contact_margin + s.filter_margin
 
 
-def check_feasible(config: EnvConfig, params: QuadrotorParams) -> None:
-    """ValueError naming the keys of a safety configuration that cannot be met."""
+def climber_distance(config: EnvConfig, body_standoff: float) -> float:
+    """h_climber: the horizontal distance from the climber's wall point the barrier keeps, m: the
+    contact distance (uav_radius + climber_radius, to the body centre `body_standoff` into the air)
+    plus `safety.filter_margin`."""
+    s = config.safety
+    return s.uav_radius + s.climber_radius + body_standoff + s.filter_margin
+
+
+def nominal_climber_speed(config: EnvConfig) -> float:
+    """The climber's top speed the start check assumes, m/s: `climber.speed` (`constant`,
+    `stop_and_go`); for `random`, speed (1 + 2 random_variation) (two standard deviations)."""
+    c = config.climber
+    return c.speed * (1.0 + 2.0 * c.random_variation) if c.profile == "random" else c.speed
+
+
+def reserve_window(config: EnvConfig, params: QuadrotorParams) -> float:
+    """The loop's recovery time, s: the latency plus the time to brake from the top speed."""
+    s = config.safety
+    return latency(config, params) + s.max_speed * OCTAGON_STRETCH / s.brake_accel
+
+
+def climber_reserve(positions: np.ndarray, config: EnvConfig, params: QuadrotorParams) -> float:
+    """r_c, m/s: an upper bound of the change of the climber's velocity (its displacements over
+    the control periods, from `positions` (T + 1, 2)) within any `reserve_window`: the diameter of
+    the box the velocity spans in each window, and at most twice its top speed."""
+    dt = config.control_dt
+    velocity = np.diff(positions, axis=0) / dt
+    if len(velocity) < 2:
+        return 0.0
+    lags = math.ceil(reserve_window(config, params) / dt)
+    size = min(lags + 1 + lags % 2, 2 * (len(velocity) // 2) + 1)  # odd: a centred window holds any lag <= lags
+    span = [maximum_filter1d(velocity[:, a], size, mode="nearest") - minimum_filter1d(velocity[:, a], size,
+            mode="nearest") for a in range(2)]
+    top = float(np.sqrt((velocity**2).sum(axis=1)).max())
+    return min(float(np.sqrt(span[0] ** 2 + span[1] ** 2).max()), 2.0 * top)
+
+
+def check_feasible(config: EnvConfig, params: QuadrotorParams, body_standoff: float) -> None:
+    """ValueError naming the keys of a safety configuration that cannot be met (`body_standoff`:
+    the climber's body centre from its wall point, m)."""
     s, c = config.safety, config.control
     if config.action_type not in ("waypoint", "velocity") or not s.filter:
         return
@@ -126,15 +198,25 @@ def check_feasible(config: EnvConfig, params: QuadrotorParams) -> None:
             f"safety.filter_margin ({s.filter_margin} m) with safety.brake_accel and safety.latency_margin keeps "
             f"{rock_distance(config) + standoff:.3g} m from the rock, not below the start clearance "
             f"{start_clearance:.3g} m (2 (safety.uav_radius + safety.contact_margin) + 0.5): no start satisfies it")
+    # The starts lie >= geometry.dc + 0.5 from the climber: a UAV at rest there must meet the climber
+    # row with the climber at its top speed V towards it and the largest reserve, 2 V.
+    speed = nominal_climber_speed(config)
+    room = beta(config.geometry.dc + 0.5 - climber_distance(config, body_standoff), config, params)
+    if room < 3.0 * speed:
+        raise ValueError(
+            f"climber.speed ({config.climber.speed} m/s, a top speed of {speed:.3g}) needs 3 x {speed:.3g} m/s of "
+            f"braking room at the start distance geometry.dc + 0.5 = {config.geometry.dc + 0.5} m from the climber, "
+            f"which keeps safety.uav_radius + safety.climber_radius + safety.filter_margin (+ {body_standoff} m) "
+            f"and leaves {room:.3g} m/s: no start satisfies the climber row")
     pair = 2.0 * s.uav_radius + s.pair_margin + 2.0 * standoff
     if pair >= config.geometry.da + 0.5:
         raise ValueError(f"safety.pair_margin ({s.pair_margin} m) keeps UAVs {pair:.3g} m apart, not below the "
                          f"start spacing geometry.da + 0.5 = {config.geometry.da + 0.5} m: no start satisfies it")
 
 
-def pack_filter(config: EnvConfig, params: QuadrotorParams) -> np.ndarray:
+def pack_filter(config: EnvConfig, params: QuadrotorParams, body_standoff: float) -> np.ndarray:
     """The filter's scalars (S_* indices) for the config's level; checks feasibility first."""
-    check_feasible(config, params)
+    check_feasible(config, params, body_standoff)
     s, c = config.safety, config.control
     out = np.zeros(N_FILTER_CONSTANTS)
     velocity = config.action_type == "velocity"
@@ -158,6 +240,9 @@ def pack_filter(config: EnvConfig, params: QuadrotorParams) -> np.ndarray:
     # velocity level it is left open: limited there, random vertical commands sank UAVs out of the
     # altitude band (measured with scripts/random_contact_check.py), and vel_k (u - v) stays moderate.
     out[S_VERTICAL_UP] = np.inf if velocity else s.vertical_accel
+    out[S_CLIMBER] = climber_distance(config, body_standoff)
+    out[S_DT] = config.control_dt
+    out[S_ALL_RAYS] = 0.0
     return out
 
 
@@ -169,251 +254,30 @@ def filter_rays(config: EnvConfig) -> np.ndarray:
     return ray_table(np.c_[np.cos(ang), np.sin(ang)]) if k else np.zeros((0, 4))
 
 
-# ------------------------------------------------------------------ kernels
-@nb.njit(cache=True, inline="always")
-def _beta(h, brake, lag):
-    """The largest approach speed at distance h beyond h_safe (the braking curve, lowered by the lag)."""
-    return math.sqrt(2.0 * brake * max(h, 0.0)) - brake * lag
-
-
-@nb.njit(cache=True)
-def _desired(state, integral, cmd, k, S):
-    """u0 (3): the velocity the command asks for, A = k (u0 - v) at the step's start."""
-    if S[S_LEVEL] == LEVEL_VELOCITY:
-        return cmd[k, 0], cmd[k, 1], cmd[k, 2]
-    r, rz = S[S_RATIO], S[S_RATIO_Z]
-    ux = cmd[k, 3] + r * (cmd[k, 0] - state[k, 0]) + S[S_KI_XY] * integral[k, 0]
-    uy = cmd[k, 4] + r * (cmd[k, 1] - state[k, 1]) + S[S_KI_XY] * integral[k, 1]
-    uz = cmd[k, 5] + rz * (cmd[k, 2] - state[k, 2]) + S[S_KI_Z] * integral[k, 2]
-    return ux, uy, uz
-
-
-@nb.njit(cache=True)
-def _rows(bank, b, N, i, state, S, rays, G, H):
-    """The speed, rock and UAV rows of UAV i of environment b into G, H: (count, inside the rock)."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    k = b * N + i
-    x, y = state[k, 0], state[k, 1]
-    brake, lag, reach = S[S_BRAKE], S[S_LATENCY], S[S_RANGE]
-    m = 0
-    for f in range(OCTAGON):
-        a = 2.0 * math.pi * f / OCTAGON
-        G[m, 0], G[m, 1], H[m] = math.cos(a), math.sin(a), S[S_SPEED]
-        m += 1
-    s = slot_row[b]
-    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
-                                      s * np_, s * nc_, s * ni_, skip, s * nk_)
-    last = n_points[s] - 2
-    inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
-    d = math.sqrt(d2)
-    if d >= reach:  # no rock within the engagement range: no rock row can bind
-        pass
-    elif d > 0.0:
-        pb = s * np_ + j
-        qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
-        qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
-        G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], brake, lag)
-        m += 1
-    if d < reach and ((j == 0 and t <= 0.0) or (j == last and t >= 1.0)):
-        # Beyond a wall's end the rock is the end segment's half-plane (as `queries.signed_distance`).
-        pb = s * np_ + j
-        ex, ey = points[pb + 1, 0] - points[pb, 0], points[pb + 1, 1] - points[pb, 1]
-        length = math.sqrt(ex * ex + ey * ey)
-        nx, ny = -ey / length, ex / length  # into the air (left)
-        line = nx * (x - points[pb, 0]) + ny * (y - points[pb, 1])
-        G[m, 0], G[m, 1], H[m] = -nx, -ny, _beta(line - S[S_ROCK], brake, lag)
-        m += 1
-    for r in range(rays.shape[0] if d < reach else 0):
-        hit = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
-                        s * ni_, skip, s * nk_, x, y, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], reach, 0.0)
-        if hit < reach:
-            G[m, 0], G[m, 1], H[m] = rays[r, 0], rays[r, 1], _beta(hit - S[S_ROCK], brake, lag)
-            m += 1
-    fastest = S[S_SPEED] * OCTAGON_STRETCH
-    for o in range(N):
-        if o == i:
-            continue
-        q = b * N + o
-        dx, dy = state[q, 0] - x, state[q, 1] - y
-        dist = math.sqrt(dx * dx + dy * dy)
-        bound = _beta(0.5 * (dist - S[S_PAIR]), brake, lag)
-        if dist > 0.0 and bound < fastest:
-            G[m, 0], G[m, 1], H[m] = dx / dist, dy / dist, bound
-            m += 1
-    return m, inside
-
-
-@nb.njit(cache=True, inline="always")
-def _breaks(G, H, lo, hi, ux, uy):
-    """Some row in lo..hi-1 is broken by (ux, uy)."""
-    for r in range(lo, hi):
-        if G[r, 0] * ux + G[r, 1] * uy > H[r]:
-            return True
-    return False
-
-
-@nb.njit(cache=True, inline="always")
-def _binding(G, H, m, ux, uy, vx, vy, S):
-    """A rock or UAV row binds: the command breaks it, or the velocity is within a_b / k of it (the
-    speed band where the UAV relies on the loop's deceleration, which the tilt clamp could shrink)."""
-    if _breaks(G, H, OCTAGON, m, ux, uy):
-        return True
-    band = S[S_BRAKE] / S[S_K]
-    for r in range(OCTAGON, m):
-        if G[r, 0] * vx + G[r, 1] * vy > H[r] - band:
-            return True
-    return False
-
-
-@nb.njit(cache=True)
-def _add_accel_rows(G, H, m, vx, vy, S):
-    """The acceleration octagon around v: |k (u - v)| inside the tilt budget."""
-    reach = S[S_ACCEL] / S[S_K]
-    for f in range(OCTAGON):
-        a = 2.0 * math.pi * (f + 0.5) / OCTAGON
-        c, s = math.cos(a), math.sin(a)
-        G[m, 0], G[m, 1], H[m] = c, s, c * vx + s * vy + reach
-        m += 1
-    return m
-
-
-@nb.njit(cache=True)
-def _clip(px, py, n, gx, gy, h, qx, qy):
-    """The polygon (px, py)[:n] cut to g . u <= h into (qx, qy); returns its vertex count."""
-    m = 0
-    for e in range(n):
-        ax, ay = px[e], py[e]
-        f = e + 1 if e + 1 < n else 0
-        bx, by = px[f], py[f]
-        fa = gx * ax + gy * ay - h
-        fb = gx * bx + gy * by - h
-        if fa <= 0.0:
-            qx[m], qy[m] = ax, ay
-            m += 1
-        if (fa <= 0.0) != (fb <= 0.0):
-            w = fa / (fa - fb)
-            qx[m], qy[m] = ax + w * (bx - ax), ay + w * (by - ay)
-            m += 1
-    return m
-
-
-@nb.njit(cache=True)
-def project(G, H, m, ux, uy, px, py, qx, qy):
-    """The nearest point to (ux, uy), outside it, of {u : G u <= H} (rows :m, the first OCTAGON the
-    speed octagon, which bounds it): (x, y, feasible). Buffers px..qy hold >= m + OCTAGON vertices."""
-    n = OCTAGON
-    half = math.pi / OCTAGON
-    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-        a = 2.0 * math.pi * f / OCTAGON + half
-        px[f], py[f] = H[0] * math.cos(a) / math.cos(half), H[0] * math.sin(a) / math.cos(half)
-    for r in range(OCTAGON, m):
-        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
-        px, py, qx, qy = qx, qy, px, py
-        if n == 0:
-            return ux, uy, False
-    best, bx, by = np.inf, px[0], py[0]
-    for e in range(n):
-        ax, ay = px[e], py[e]
-        f = e + 1 if e + 1 < n else 0
-        ex, ey = px[f] - ax, py[f] - ay
-        ee = ex * ex + ey * ey
-        w = 0.0 if ee == 0.0 else min(max(((ux - ax) * ex + (uy - ay) * ey) / ee, 0.0), 1.0)
-        cx, cy = ax + w * ex, ay + w * ey
-        d2 = (cx - ux) ** 2 + (cy - uy) ** 2
-        if d2 < best:
-            best, bx, by = d2, cx, cy
-    return bx, by, True
-
-
-@nb.njit(cache=True)
-def _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy, active, braking):
-    """Filter the commands of environment b's UAVs in place; set their flags."""
-    for i in range(N):
-        k = b * N + i
-        active[b, i] = False
-        braking[b, i] = False
-        u0x, u0y, u0z = _desired(state, integral, cmd, k, S)
-        vx, vy, vz = state[k, 3], state[k, 4], state[k, 5]
-        m, inside = _rows(bank, b, N, i, state, S, rays, G, H)
-        binding = _binding(G, H, m, u0x, u0y, vx, vy, S)
-        kz_reach = S[S_VERTICAL] / S[S_KZ]
-        uz = u0z
-        if binding:
-            m = _add_accel_rows(G, H, m, vx, vy, S)
-            uz = min(max(u0z, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
-        if not inside and uz == u0z and not _breaks(G, H, 0, m, u0x, u0y):
-            continue
-        if _breaks(G, H, 0, m, u0x, u0y):
-            ux, uy, feasible = project(G, H, m, u0x, u0y, px, py, qx, qy)
-        else:  # only the vertical budget applies
-            ux, uy, feasible = u0x, u0y, True
-        if inside or not feasible:
-            # No command meets every row: brake to a hover within the tilt budget.
-            braking[b, i] = True
-            speed = math.sqrt(vx * vx + vy * vy)
-            cut = min(speed, S[S_ACCEL] / S[S_K])
-            ux, uy = (vx - cut * vx / speed, vy - cut * vy / speed) if speed > 0.0 else (0.0, 0.0)
-            uz = min(max(0.0, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
-        active[b, i] = True
-        if S[S_LEVEL] == LEVEL_VELOCITY:
-            cmd[k, 0], cmd[k, 1], cmd[k, 2] = ux, uy, uz
-        else:  # move the waypoint only: A = k1 (p* - p) + ..., so u moves by (k1 / k2) dp*
-            cmd[k, 0] += (ux - u0x) / S[S_RATIO]
-            cmd[k, 1] += (uy - u0y) / S[S_RATIO]
-            cmd[k, 2] += (uz - u0z) / S[S_RATIO_Z]
-
-
-@nb.njit(cache=True, parallel=True)
-def _filter_parallel(bank, state, integral, cmd, S, rays, N, active, braking):
-    rows = OCTAGON * 2 + 2 + rays.shape[0] + N
-    for b in nb.prange(active.shape[0]):
-        G, H = np.empty((rows, 2)), np.empty(rows)
-        px, py, qx, qy = np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(
-            rows + OCTAGON)
-        _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy, active, braking)
-
-
-@nb.njit(cache=True)
-def _filter_serial(bank, state, integral, cmd, S, rays, N, active, braking):
-    rows = OCTAGON * 2 + 2 + rays.shape[0] + N
-    G, H = np.empty((rows, 2)), np.empty(rows)
-    px, py, qx, qy = np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(rows + OCTAGON), np.empty(
-        rows + OCTAGON)
-    for b in range(active.shape[0]):
-        _filter_env(b, N, bank, state, integral, cmd, S, rays, G, H, px, py, qx, qy, active, braking)
-
-
 def filter_commands(
     bank: tuple, state: np.ndarray, integral: np.ndarray, command: np.ndarray, constants: np.ndarray,
-    rays: np.ndarray, num_envs: int, n_agents: int,
+    rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Filter the (B*N, width) commands in place, before the cascade; `bank` is WallBank.arrays(),
-    `constants` from `pack_filter`, `rays` from `filter_rays`. Returns (active, braking), (B, N)
-    bool: the command was changed; no command met every row and the UAV brakes to a hover."""
+    `constants` from `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
+    at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`. Returns (active, braking),
+    (B, N) bool: the command was changed; no command met every row and the UAV brakes to a hover."""
+    num_envs = climber.shape[0]
+    n_agents = state.shape[0] // num_envs
     active = np.empty((num_envs, n_agents), np.bool_)
     braking = np.empty((num_envs, n_agents), np.bool_)
-    kernel = _filter_parallel if num_envs * n_agents >= PARALLEL_MIN_QUERIES else _filter_serial
-    kernel(bank, state, integral, command, constants, rays, n_agents, active, braking)
+    kernel = filter_envs_parallel if num_envs * n_agents >= PARALLEL_MIN_QUERIES else filter_envs_serial
+    kernel(bank, state, integral, command, constants, rays, climber, step, reserve, n_agents, active, braking)
     return active, braking
 
 
-@nb.njit(cache=True)
-def _constraint_rows(bank, b, N, i, state, integral, cmd, S, rays):
-    rows = OCTAGON * 2 + 2 + rays.shape[0] + N
-    G, H = np.empty((rows, 2)), np.empty(rows)
-    k = b * N + i
-    u0x, u0y, _ = _desired(state, integral, cmd, k, S)
-    m, inside = _rows(bank, b, N, i, state, S, rays, G, H)
-    binding = _binding(G, H, m, u0x, u0y, state[k, 3], state[k, 4], S)
-    if binding:
-        m = _add_accel_rows(G, H, m, state[k, 3], state[k, 4], S)
-    return G[:m].copy(), H[:m].copy(), np.array([u0x, u0y]), inside
-
-
 def constraint_rows(
-    bank: tuple, env: int, uav: int, n_agents: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
-    constants: np.ndarray, rays: np.ndarray,
+    bank: tuple, env: int, uav: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
+    constants: np.ndarray, rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """The horizontal rows (G, h) the filter imposes on one UAV's command, its u0 (2,) and whether
-    it is inside the rock: for tests and diagnostics (the filter projects u0 onto G u <= h)."""
-    return _constraint_rows(bank, env, n_agents, uav, state, integral, command, constants, rays)
+    """The horizontal rows (G, h) the filter imposes on one UAV's command (the rays it casts), its u0
+    (2,) and whether it is inside the rock: for tests and diagnostics (the filter projects u0 onto
+    G u <= h). Arguments as `filter_commands`."""
+    n_agents = state.shape[0] // climber.shape[0]
+    return rows_of_uav(bank, env, n_agents, uav, state, integral, command, constants, rays, climber, step,
+                            reserve)

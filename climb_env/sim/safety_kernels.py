@@ -1,0 +1,256 @@
+"""The numba kernels of the safety filter (`climb_env.sim.safety`, which documents the rows)."""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from climb_env.flight.cascade import LEVEL_VELOCITY
+from climb_env.geometry.bank_queries import nearest_segment_pruned
+from climb_env.geometry.queries import cast_ray_inv, side_sign
+from climb_env.sim.safety_polygon import OCTAGON, OCTAGON_STRETCH, project
+
+#: Environments per parallel task (their scratch buffers are allocated once per task).
+CHUNK = 16
+#: Rounding slack of the lazy ray test (a ray hitting the nearest point has h = h_min up to rounding).
+RAY_SLACK = 1e-9
+
+# Indices of the packed filter constants (`pack_filter`).
+(S_LEVEL, S_K, S_KZ, S_RATIO, S_RATIO_Z, S_KI_XY, S_KI_Z, S_BRAKE, S_LATENCY, S_ROCK, S_PAIR, S_SPEED,
+ S_ACCEL, S_VERTICAL, S_RANGE, S_VERTICAL_UP, S_CLIMBER, S_DT, S_ALL_RAYS) = range(19)
+N_FILTER_CONSTANTS = 19
+
+
+@nb.njit(cache=True, inline="always")
+def _beta(h, brake, lag):
+    """The largest approach speed at distance h beyond h_safe (the braking curve, lowered by the lag)."""
+    return math.sqrt(2.0 * brake * max(h, 0.0)) - brake * lag
+
+
+@nb.njit(cache=True)
+def _desired(state, integral, cmd, k, S):
+    """u0 (3): the velocity the command asks for, A = k (u0 - v) at the step's start."""
+    if S[S_LEVEL] == LEVEL_VELOCITY:
+        return cmd[k, 0], cmd[k, 1], cmd[k, 2]
+    r, rz = S[S_RATIO], S[S_RATIO_Z]
+    ux = cmd[k, 3] + r * (cmd[k, 0] - state[k, 0]) + S[S_KI_XY] * integral[k, 0]
+    uy = cmd[k, 4] + r * (cmd[k, 1] - state[k, 1]) + S[S_KI_XY] * integral[k, 1]
+    uz = cmd[k, 5] + rz * (cmd[k, 2] - state[k, 2]) + S[S_KI_Z] * integral[k, 2]
+    return ux, uy, uz
+
+
+@nb.njit(cache=True)
+def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H):
+    """The speed, nearest-rock, wall-end, UAV and climber rows of UAV i of environment b into G, H:
+    (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range)."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    k = b * N + i
+    x, y = state[k, 0], state[k, 1]
+    brake, lag, reach = S[S_BRAKE], S[S_LATENCY], S[S_RANGE]
+    m = 0
+    for f in range(OCTAGON):
+        a = 2.0 * math.pi * f / OCTAGON
+        G[m, 0], G[m, 1], H[m] = math.cos(a), math.sin(a), S[S_SPEED]
+        m += 1
+    s = slot_row[b]
+    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
+                                      s * np_, s * nc_, s * ni_, skip, s * nk_)
+    last = n_points[s] - 2
+    inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
+    d = math.sqrt(d2)
+    h_min = np.inf
+    if d < reach:  # beyond the engagement range no rock row can bind
+        h_min = _beta(d - S[S_ROCK], brake, lag)
+        pb = s * np_ + j
+        if d > 0.0:
+            qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
+            qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
+            G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, h_min
+            m += 1
+        if (j == 0 and t <= 0.0) or (j == last and t >= 1.0):
+            # Beyond a wall's end the rock is the end segment's half-plane (as `queries.signed_distance`).
+            ex, ey = points[pb + 1, 0] - points[pb, 0], points[pb + 1, 1] - points[pb, 1]
+            length = math.sqrt(ex * ex + ey * ey)
+            nx, ny = -ey / length, ex / length  # into the air (left)
+            line = nx * (x - points[pb, 0]) + ny * (y - points[pb, 1])
+            G[m, 0], G[m, 1], H[m] = -nx, -ny, _beta(line - S[S_ROCK], brake, lag)
+            m += 1
+    fastest = S[S_SPEED] * OCTAGON_STRETCH
+    for o in range(N):
+        if o == i:
+            continue
+        q = b * N + o
+        dx, dy = state[q, 0] - x, state[q, 1] - y
+        dist = math.sqrt(dx * dx + dy * dy)
+        bound = _beta(0.5 * (dist - S[S_PAIR]), brake, lag)
+        if dist > 0.0 and bound < fastest:
+            G[m, 0], G[m, 1], H[m] = dx / dist, dy / dist, bound
+            m += 1
+    # The climber: its displacement over the coming control period is v_c dt.
+    now, end = step[b], climber.shape[1] - 1
+    later = min(now + 1, end)
+    cx, cy = climber[b, now, 0], climber[b, now, 1]
+    vcx, vcy = (climber[b, later, 0] - cx) / S[S_DT], (climber[b, later, 1] - cy) / S[S_DT]
+    dx, dy = cx - x, cy - y
+    dist = math.sqrt(dx * dx + dy * dy)
+    if dist > 0.0:
+        wx, wy = dx / dist, dy / dist
+        bound = _beta(dist - S[S_CLIMBER], brake, lag) - reserve[b] + wx * vcx + wy * vcy
+        if bound < fastest:
+            G[m, 0], G[m, 1], H[m] = wx, wy, bound
+            m += 1
+    return m, inside, h_min
+
+
+@nb.njit(cache=True)
+def _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min):
+    """Cast the rays not yet cast whose direction r has r . (rx, ry) + offset > h_min (all of them
+    with S_ALL_RAYS), appending the rows of those that hit within the range: the new row count."""
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[b]
+    reach = S[S_RANGE]
+    every = S[S_ALL_RAYS] != 0.0
+    for r in range(rays.shape[0]):
+        if cast[r] or not (every or rays[r, 0] * rx + rays[r, 1] * ry + offset > h_min - RAY_SLACK):
+            continue
+        cast[r] = True
+        hit = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
+                           s * ni_, skip, s * nk_, x, y, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], reach, 0.0)
+        if hit < reach:
+            G[m, 0], G[m, 1], H[m] = rays[r, 0], rays[r, 1], _beta(hit - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
+            m += 1
+    return m
+
+
+@nb.njit(cache=True, inline="always")
+def _breaks(G, H, lo, hi, ux, uy):
+    """Some row in lo..hi-1 is broken by (ux, uy)."""
+    for r in range(lo, hi):
+        if G[r, 0] * ux + G[r, 1] * uy > H[r]:
+            return True
+    return False
+
+
+@nb.njit(cache=True, inline="always")
+def _binding(G, H, m, ux, uy, vx, vy, S):
+    """A rock, UAV or climber row binds: the command breaks it, or the velocity is within a_b / k of
+    it (the speed band where the UAV relies on the loop's deceleration, which the tilt clamp could
+    shrink)."""
+    if _breaks(G, H, OCTAGON, m, ux, uy):
+        return True
+    band = S[S_BRAKE] / S[S_K]
+    for r in range(OCTAGON, m):
+        if G[r, 0] * vx + G[r, 1] * vy > H[r] - band:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _add_accel_rows(G, H, m, vx, vy, S):
+    """The acceleration octagon around v: |k (u - v)| inside the tilt budget."""
+    reach = S[S_ACCEL] / S[S_K]
+    for f in range(OCTAGON):
+        a = 2.0 * math.pi * (f + 0.5) / OCTAGON
+        c, s = math.cos(a), math.sin(a)
+        G[m, 0], G[m, 1], H[m] = c, s, c * vx + s * vy + reach
+        m += 1
+    return m
+
+
+@nb.njit(cache=True)
+def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, reserve, G, H, poly, cast):
+    """Filter UAV i of environment b's command in place: (active, braking, the rows used in G, H)."""
+    k = b * N + i
+    u0x, u0y, u0z = _desired(state, integral, cmd, k, S)
+    x, y = state[k, 0], state[k, 1]
+    vx, vy, vz = state[k, 3], state[k, 4], state[k, 5]
+    m, inside, h_min = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H)
+    cast[:] = False
+    band = S[S_BRAKE] / S[S_K]
+    if h_min < np.inf and not inside:  # the rays that could break the command or flag the band
+        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, u0x, u0y, 0.0, h_min)
+        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min)
+    binding = _binding(G, H, m, u0x, u0y, vx, vy, S)
+    kz_reach = S[S_VERTICAL] / S[S_KZ]
+    uz = u0z
+    if binding:
+        if h_min < np.inf and not inside:  # the rays that can cut the acceleration octagon
+            m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH,
+                           h_min)
+        m = _add_accel_rows(G, H, m, vx, vy, S)
+        uz = min(max(u0z, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
+    broken = _breaks(G, H, 0, m, u0x, u0y)
+    if not inside and uz == u0z and not broken:
+        return False, False, m
+    ux, uy, feasible = u0x, u0y, True  # only the vertical budget applies unless a row is broken
+    if broken:
+        ux, uy, feasible = project(G, H, m, u0x, u0y, poly)
+        while feasible and not binding and h_min < np.inf and not inside:
+            # u0 left the speed octagon only: recast until no uncast ray can cut the projection.
+            more = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, ux, uy, 0.0, h_min)
+            if more == m:
+                break
+            m = more
+            ux, uy, feasible = project(G, H, m, u0x, u0y, poly)
+    braking = inside or not feasible
+    if braking:
+        # No command meets every row: brake to a hover within the tilt budget.
+        speed = math.sqrt(vx * vx + vy * vy)
+        cut = min(speed, S[S_ACCEL] / S[S_K])
+        ux, uy = (vx - cut * vx / speed, vy - cut * vy / speed) if speed > 0.0 else (0.0, 0.0)
+        uz = min(max(0.0, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
+    if S[S_LEVEL] == LEVEL_VELOCITY:
+        cmd[k, 0], cmd[k, 1], cmd[k, 2] = ux, uy, uz
+    else:  # move the waypoint only: A = k1 (p* - p) + ..., so u moves by (k1 / k2) dp*
+        cmd[k, 0] += (ux - u0x) / S[S_RATIO]
+        cmd[k, 1] += (uy - u0y) / S[S_RATIO]
+        cmd[k, 2] += (uz - u0z) / S[S_RATIO_Z]
+    return True, braking, m
+
+
+@nb.njit(cache=True, inline="always")
+def _capacity(rays, N):
+    """Rows: the speed octagon, nearest rock, wall end, the rays, N - 1 UAVs, the climber, the accel octagon."""
+    return 2 * OCTAGON + 2 + rays.shape[0] + N
+
+
+@nb.njit(cache=True)
+def _filter_envs(lo, hi, bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking):
+    """Environments lo..hi-1, with one set of scratch buffers."""
+    rows = _capacity(rays, N)
+    G, H = np.empty((rows, 2)), np.empty(rows)
+    poly = np.empty((4, rows + OCTAGON))
+    cast = np.empty(rays.shape[0], np.bool_)
+    for b in range(lo, hi):
+        for i in range(N):
+            active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber,
+                                                         step, reserve, G, H, poly, cast)
+
+
+@nb.njit(cache=True, parallel=True)
+def filter_envs_parallel(bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking):
+    B = active.shape[0]
+    for c in nb.prange((B + CHUNK - 1) // CHUNK):
+        _filter_envs(c * CHUNK, min(B, (c + 1) * CHUNK), bank, state, integral, cmd, S, rays, climber, step, reserve,
+                     N, active, braking)
+
+
+@nb.njit(cache=True)
+def filter_envs_serial(bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking):
+    _filter_envs(0, active.shape[0], bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking)
+
+
+@nb.njit(cache=True)
+def rows_of_uav(bank, b, N, i, state, integral, cmd, S, rays, climber, step, reserve):
+    rows = _capacity(rays, N)
+    G, H = np.empty((rows, 2)), np.empty(rows)
+    poly = np.empty((4, rows + OCTAGON))
+    cast = np.empty(rays.shape[0], np.bool_)
+    k = b * N + i
+    u0x, u0y, _ = _desired(state, integral, cmd, k, S)
+    _, inside, _ = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H)
+    _, _, m = _filter_uav(b, i, N, bank, state, integral, cmd.copy(), S, rays, climber, step, reserve, G, H, poly,
+                          cast)
+    return G[:m].copy(), H[:m].copy(), np.array([u0x, u0y]), inside

@@ -1,0 +1,68 @@
+"""The safety filter's projection (`climb_env.sim.safety`): the nearest point of a convex polygon
+{u : G u <= h} in the plane, bounded by a regular octagon, in closed form.
+
+The polygon is built by clipping the octagon with every other row (Sutherland-Hodgman), and the
+projection is the nearest point of its boundary: exact, in a bounded number of operations, with no
+iteration to converge.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+#: Facets of the speed and acceleration octagons.
+OCTAGON = 8
+#: An octagon of apothem a lies inside the disc of radius a / cos(pi / 8).
+OCTAGON_STRETCH = 1.0 / math.cos(math.pi / OCTAGON)
+
+
+@nb.njit(cache=True)
+def _clip(px, py, n, gx, gy, h, qx, qy):
+    """The polygon (px, py)[:n] cut to g . u <= h into (qx, qy); returns its vertex count."""
+    m = 0
+    for e in range(n):
+        ax, ay = px[e], py[e]
+        f = e + 1 if e + 1 < n else 0
+        bx, by = px[f], py[f]
+        fa = gx * ax + gy * ay - h
+        fb = gx * bx + gy * by - h
+        if fa <= 0.0:
+            qx[m], qy[m] = ax, ay
+            m += 1
+        if (fa <= 0.0) != (fb <= 0.0):
+            w = fa / (fa - fb)
+            qx[m], qy[m] = ax + w * (bx - ax), ay + w * (by - ay)
+            m += 1
+    return m
+
+
+@nb.njit(cache=True)
+def project(G, H, m, ux, uy, poly):
+    """The nearest point to (ux, uy), outside it, of {u : G u <= H} (rows :m, the first OCTAGON the
+    speed octagon, which bounds it): (x, y, feasible). `poly` (4, >= m + OCTAGON) is scratch space."""
+    px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
+    n = OCTAGON
+    half = math.pi / OCTAGON
+    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
+        a = 2.0 * math.pi * f / OCTAGON + half
+        px[f], py[f] = H[0] * math.cos(a) / math.cos(half), H[0] * math.sin(a) / math.cos(half)
+    for r in range(OCTAGON, m):
+        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
+        px, py, qx, qy = qx, qy, px, py
+        if n == 0:
+            return ux, uy, False
+    best, bx, by = np.inf, px[0], py[0]
+    for e in range(n):
+        ax, ay = px[e], py[e]
+        f = e + 1 if e + 1 < n else 0
+        ex, ey = px[f] - ax, py[f] - ay
+        ee = ex * ex + ey * ey
+        w = 0.0 if ee == 0.0 else min(max(((ux - ax) * ex + (uy - ay) * ey) / ee, 0.0), 1.0)
+        cx, cy = ax + w * ex, ay + w * ey
+        d2 = (cx - ux) ** 2 + (cy - uy) ** 2
+        if d2 < best:
+            best, bx, by = d2, cx, cy
+    return bx, by, True
