@@ -6,8 +6,9 @@ Run: `PYTHONPATH=$PWD .venv/bin/python benchmarks/safety.py [--envs 1024] [--ste
 `ClimbCore` as in benchmarks/env.py (a pool of 64 walls, random actions, ended environments
 reset in place); each repeat times the filtered core then the unfiltered one (interleaved, so a
 change in the machine's load hits both), and the filter kernel alone on the filtered core's
-commands. Prints the median seconds per step and the median of the per-repeat ratios. Figures
-are only meaningful on an idle machine.
+commands, lazily casting its rays (the default) and casting all of them (`S_ALL_RAYS`, the
+reference the lazy casting equals). Prints the median seconds per step and the median of the
+per-repeat ratios. Figures are only meaningful on an idle machine.
 """
 
 from __future__ import annotations
@@ -47,10 +48,13 @@ def seconds_per_step(core, steps: int, rng: np.random.Generator) -> float:
     return spent / steps
 
 
-def filter_seconds(core, steps: int, rng: np.random.Generator) -> float:
-    """Mean seconds of the filter kernel alone, on the commands of random actions at the core's state."""
+def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = False) -> float:
+    """Mean seconds of the filter kernel alone, on the commands of random actions at the core's state
+    (`all_rays`: every ray cast, not only those that can bind)."""
     from climb_env.sim import kernels, safety
 
+    constants = core._filter_constants.copy()
+    constants[safety.S_ALL_RAYS] = float(all_rays)
     shape = (core.num_envs, core.n_agents, 4)
     spent = 0.0
     for _ in range(steps):
@@ -58,8 +62,8 @@ def filter_seconds(core, steps: int, rng: np.random.Generator) -> float:
                                             core.climber_velocity, core.step_count, core.max_steps, core.level,
                                             core._command_scales)
         t = time.perf_counter()
-        safety.filter_commands(core.bank.arrays(), core.state, core.integral, command, core._filter_constants,
-                               core._filter_rays, core.num_envs, core.n_agents)
+        safety.filter_commands(core.bank.arrays(), core.state, core.integral, command, constants, core._filter_rays,
+                               core.climber_xy, core.step_count, core.climber_reserve)
         spent += time.perf_counter() - t
     return spent / steps
 
@@ -77,7 +81,8 @@ def main() -> None:
     rng = np.random.default_rng(0)
     for core in (on, off):  # warm-up: JIT compilation, caches
         seconds_per_step(core, 3, rng)
-    t_on, t_off, t_filter, ratios = [], [], [], []
+    filter_seconds(on, 3, rng, all_rays=True)
+    t_on, t_off, t_filter, t_all, ratios = [], [], [], [], []
     for _ in range(args.repeats):
         a = seconds_per_step(on, args.steps, rng)
         b = seconds_per_step(off, args.steps, rng)
@@ -85,12 +90,14 @@ def main() -> None:
         t_off.append(b)
         ratios.append(a / b)
         t_filter.append(filter_seconds(on, args.steps, rng))
+        t_all.append(filter_seconds(on, args.steps, rng, all_rays=True))
     med = statistics.median
     print(f"{args.config.name}, {args.level}, B = {args.envs}, {args.steps} steps x {args.repeats} repeats")
     print(f"step, filter on : {1e3 * med(t_on):8.2f} ms")
     print(f"step, filter off: {1e3 * med(t_off):8.2f} ms")
     print(f"filter kernel   : {1e3 * med(t_filter):8.2f} ms ({100 * med(t_filter) / med(t_off):.1f} % of the "
           f"unfiltered step)")
+    print(f"  all rays cast : {1e3 * med(t_all):8.2f} ms")
     print(f"on / off        : {med(ratios):8.3f} (median of per-repeat ratios)")
 
 

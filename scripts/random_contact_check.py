@@ -6,8 +6,9 @@
 Runs B environments with uniform random actions in [-1, 1] (the `random` policy), resets each
 environment when its episode ends, and prints: env-steps, episodes (finished, and those still
 running at the end; a seed whose rugged wall the generator cannot build is skipped), UAV-steps with a rock contact (clearance below radius + margin, or the wall
-crossed during the step), UAV-steps with a UAV-UAV contact (centres closer than two radii), the
-episodes with any contact, the filter's activity and braking shares.
+crossed during the step), UAV-steps with a UAV-UAV contact (centres closer than two radii),
+UAV-steps with a climber contact (closer to the climber's body centre than `uav_radius +
+climber_radius`), the episodes with any contact, the filter's activity and braking shares.
 """
 
 from __future__ import annotations
@@ -46,8 +47,9 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
     next_seed = reset_skipping_bad_walls(core, np.arange(envs), next_seed)
     episode_contact = np.zeros(envs, dtype=bool)
     counts = dict(env_steps=0, episodes_finished=0, episodes_with_contact=0, rock_contact_uav_steps=0,
-                  uav_contact_uav_steps=0, filter_active_uav_steps=0, filter_braking_uav_steps=0,
-                  terminated_episodes=0, min_clearance=float("inf"), min_uav_distance=float("inf"))
+                  uav_contact_uav_steps=0, climber_contact_uav_steps=0, filter_active_uav_steps=0, filter_braking_uav_steps=0,
+                  terminated_episodes=0, min_clearance=float("inf"), min_uav_distance=float("inf"),
+                  min_climber_distance=float("inf"))
     pair = 2.0 * cfg.safety.uav_radius
     steps = -(-env_steps // envs)
     for _ in range(steps):
@@ -60,9 +62,11 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
         counts["min_uav_distance"] = min(counts["min_uav_distance"], float(q.nearest_uav.min()))
         counts["rock_contact_uav_steps"] += int(rock.sum())
         counts["uav_contact_uav_steps"] += int(uav.sum())
+        counts["climber_contact_uav_steps"] += int(q.climber_contact.sum())
+        counts["min_climber_distance"] = min(counts["min_climber_distance"], float(q.distance_to_climber.min()))
         counts["filter_active_uav_steps"] += int(res.filter_active.sum())
         counts["filter_braking_uav_steps"] += int(res.filter_braking.sum())
-        episode_contact |= (rock | uav).any(axis=1)
+        episode_contact |= (rock | uav | q.climber_contact).any(axis=1)
         ended = np.flatnonzero(core.needs_reset)
         if len(ended):
             counts["episodes_finished"] += len(ended)

@@ -1,6 +1,7 @@
-"""The safety filter (climb_env/sim/safety.py): no contact whatever the policy asks, on random rugged
-walls; a safe command passes bit for bit; an unsafe one moves to the projection scipy finds; no NaN;
-an unmeetable safety configuration fails at construction naming its keys."""
+"""The safety filter (climb_env/sim/safety.py): no contact (rock, UAV, climber) whatever the policy
+asks, on random rugged walls; the climber row follows a moving climber; a safe command passes bit
+for bit; an unsafe one moves to the projection scipy finds; casting only the rays that can bind
+changes nothing; no NaN; an unmeetable safety configuration fails at construction naming its keys."""
 
 from __future__ import annotations
 
@@ -14,12 +15,14 @@ from scipy.optimize import LinearConstraint, minimize, nnls
 
 from climb_env.config.schema import load_config
 from climb_env.flight import dynamics
+from climb_env.geometry.queries import signed_distance
 from climb_env.sim import kernels, safety
 from climb_env.sim.core import ClimbCore
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
 STEPS = 60  #: 2.4 s: long enough to cross 10 m at full speed
+CLIMBER_STEPS = 250  #: 10 s: a whole stop-and-go cycle of rugged.yaml's climber (6 s moving, 2 s stopped)
 
 
 @pytest.fixture(scope="module", params=["waypoint", "velocity"])
@@ -53,7 +56,8 @@ def reset(core: ClimbCore, envs: np.ndarray, seed: int) -> None:
 
 
 def adversarial_actions(core: ClimbCore, mode: str, rng: np.random.Generator) -> np.ndarray:
-    """Actions (B, N, 4): full speed at the nearest rock, UAVs 0 and 1 at each other, or random."""
+    """Actions (B, N, 4): full speed at the nearest rock, UAVs 0 and 1 at each other, every UAV at the
+    climber, or random."""
     cfg = core.config
     N = core.n_agents
     pos = core.state[:, dynamics.POS].reshape(B, N, 3)
@@ -66,6 +70,10 @@ def adversarial_actions(core: ClimbCore, mode: str, rng: np.random.Generator) ->
             # Aim 3 m past the surface, into the rock.
             away = q - pos[b, :, :2]
             target[b] = q + 3.0 * away / np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
+    elif mode == "climber":  # every UAV aims 3 m past the climber, through it
+        c, _ = core.climber_now()
+        towards = c[:, None, :] - pos[..., :2]
+        target = c[:, None, :] + 3.0 * towards / np.maximum(np.linalg.norm(towards, axis=2, keepdims=True), 1e-9)
     else:  # "pair": UAVs 0 and 1 aim 3 m past each other
         gap = pos[:, 1, :2] - pos[:, 0, :2]
         unit = gap / np.linalg.norm(gap, axis=1, keepdims=True)
@@ -107,6 +115,137 @@ def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: s
             reset(core, ended, seed + 1000)
 
 
+def filter_now(core: ClimbCore, command: np.ndarray, state: np.ndarray | None = None,
+               constants: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The core's filter on `command` (in place) at its state (or `state`), as the step calls it."""
+    return safety.filter_commands(core.bank.arrays(), core.state if state is None else state, core.integral, command,
+                                  core._filter_constants if constants is None else constants, core._filter_rays,
+                                  core.climber_xy, core.step_count, core.climber_reserve)
+
+
+def climber_gap(core: ClimbCore) -> np.ndarray:
+    """(B, N) 3-D distances from the UAVs to the climber's body centre (at z_c), by numpy."""
+    eye = np.column_stack([core.climber_eye(), np.full(B, core.config.geometry.climber_height)])
+    pos = core.state[:, dynamics.POS].reshape(B, core.n_agents, 3)
+    return np.linalg.norm(pos - eye[:, None, :], axis=2)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_no_contact_when_every_uav_is_driven_at_the_climber(core: ClimbCore, seed: int) -> None:
+    """On random rugged walls, the stop-and-go climber, every UAV commanded at full speed through the
+    climber for a whole stop-and-go cycle: no UAV comes within uav_radius + climber_radius of its body
+    centre (numpy distances), and no rock or UAV contact either."""
+    cfg = core.config
+    touch = cfg.safety.uav_radius + cfg.safety.climber_radius
+    reset(core, np.arange(B), seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(CLIMBER_STEPS):
+        res = core.step(adversarial_actions(core, "climber", rng))
+        assert np.isfinite(core.state).all()
+        gap = climber_gap(core)
+        assert (gap >= touch).all(), f"climber contact: {gap.min():.3f} m (seed {seed})"
+        q = res.quantities
+        assert not (q.climber_contact | q.contact | q.uav_contact).any(), f"contact, seed {seed}"
+        if core.needs_reset.any():  # lost or flipped (not a contact, asserted above): start again
+            reset(core, np.flatnonzero(core.needs_reset), seed + 1000)
+
+
+def open_air_origin(core: ClimbCore, b: int, extent: float) -> np.ndarray:
+    """A point whose square of half-side `extent` around it is all air, > 20 m from the rock of env b."""
+    pts = core.walls[b].points
+    for y in (pts[:, 1].max() + extent + 25.0, pts[:, 1].min() - extent - 25.0):
+        origin = np.array([pts[:, 0].mean(), y])
+        grid = origin + np.stack(np.meshgrid(*[np.linspace(-extent, extent, 9)] * 2), axis=-1).reshape(-1, 2)
+        if (signed_distance(core.bank, np.full(len(grid), b), grid, 100.0) > 20.0).all():
+            return origin
+    raise AssertionError("no open air beside the wall")
+
+
+def test_the_climber_row_follows_a_moving_climber(core: ClimbCore) -> None:
+    """A climber walking at 3 m/s in open air straight at a UAV whose command holds it in place: the
+    UAV backs away and is never touched. A row without v_c, w . u <= beta(d - h), cannot ask for a
+    retreat faster than a_b L (beta >= -a_b L), slower than the climber: so the test fails without it."""
+    cfg = core.config
+    N = core.n_agents
+    speed = 3.0
+    assert speed > cfg.safety.brake_accel * safety.latency(cfg, core.params) + 1.0
+    reset(core, np.arange(B), 11)
+    seconds = 5.0
+    steps = int(seconds / cfg.control_dt)
+    start = 6.0  #: m ahead of the climber
+    for b in range(B):
+        origin = open_air_origin(core, b, speed * seconds + 30.0)
+        walk = origin + np.outer(core._times, [speed, 0.0])
+        core.climber_xy[b] = walk
+        core.climber_velocity[b] = [speed, 0.0]
+        core.climber_reserve[b] = safety.climber_reserve(walk, cfg, core.params)
+        xy = origin + np.array([[start, 0.0]] + [[-20.0, 8.0 * k] for k in range(N - 1)])
+        rows = slice(b * N, (b + 1) * N)
+        z = np.full((N, 1), cfg.geometry.climber_height)
+        core.state[rows] = dynamics.hover_state(np.hstack([xy, z]), np.full(N, np.pi), core.params)
+        core.integral[rows] = 0.0
+    assert (core.climber_reserve == 0.0).all()  # a constant velocity: no reserve, the row alone keeps it off
+    held = core.state[:, :2].reshape(B, N, 2).copy()
+    touch = cfg.safety.uav_radius + cfg.safety.climber_radius
+    for _ in range(steps):
+        actions = np.zeros((B, N, 4))
+        if cfg.action_type == "waypoint":  # the waypoint stays at the start (with the climber's feed-forward)
+            c, _ = core.climber_now()
+            actions[..., :2] = (held - c[:, None, :]) / cfg.action.waypoint_range
+        res = core.step(actions)
+        assert not res.quantities.climber_contact.any()
+        assert (climber_gap(core) >= touch).all(), f"climber contact: {climber_gap(core).min():.3f} m"
+    retreat = core.state[::N, 0] - held[:, 0, 0]
+    assert (retreat > speed * seconds - start).all()  # it moved off faster than a_b L on average
+
+
+def test_lazy_rays_equal_casting_every_ray(core: ClimbCore) -> None:
+    """Casting only the rays whose rows can bind gives the commands of casting all of them (within
+    the projection's rounding), the same changed and braking flags."""
+    for seed in (5, 6):
+        near_rock_state(core, seed)
+        N = core.n_agents
+        rng = np.random.default_rng(seed)
+        for _ in range(20):
+            command = commands_at(core, rng.uniform(-1.0, 1.0, (B, N, 4)))
+            every = core._filter_constants.copy()
+            every[safety.S_ALL_RAYS] = 1.0
+            lazy, eager = command.copy(), command.copy()
+            active, braking = filter_now(core, lazy)
+            active_all, braking_all = filter_now(core, eager, constants=every)
+            np.testing.assert_array_equal(active, active_all)
+            np.testing.assert_array_equal(braking, braking_all)
+            np.testing.assert_allclose(lazy, eager, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("steps, turn, expected", [
+    ("stop", None, 1.0),  # walking at 1 m/s, then stopped: a change of 1 m/s
+    ("walk", None, 0.0),  # a constant velocity: no change to absorb
+    ("walk", np.pi / 2, np.sqrt(2.0)),  # a right-angle turn at 1 m/s: |(1, 0) - (0, 1)|
+])
+def test_climber_reserve_known_answers(steps: str, turn: float | None, expected: float) -> None:
+    cfg = load_config(RUGGED)
+    params = dynamics.load_quadrotor_params(cfg.quadrotor)
+    dt = cfg.control_dt
+    velocity = np.tile([1.0, 0.0], (400, 1))
+    if steps == "stop":
+        velocity[200:] = 0.0
+    if turn is not None:
+        velocity[200:] = [np.cos(turn), np.sin(turn)]
+    positions = np.vstack([[0.0, 0.0], np.cumsum(velocity * dt, axis=0)])
+    assert safety.climber_reserve(positions, cfg, params) == pytest.approx(expected, abs=1e-9)
+
+
+def test_climber_start_condition_names_the_keys() -> None:
+    """A climber too fast for the start distance dc + 0.5 fails at construction naming climber.speed."""
+    with pytest.raises(ValueError, match=r"climber\.speed"):
+        ClimbCore(load_config(RUGGED, climber={"speed": 2.0}), num_envs=1)
+    with pytest.raises(ValueError, match=r"geometry\.dc"):
+        ClimbCore(load_config(RUGGED, geometry={"dc": 2.5}), num_envs=1)
+    ClimbCore(load_config(RUGGED, climber={"speed": 2.0}, safety={"filter": False}), num_envs=1)
+
+
 def commands_at(core: ClimbCore, actions: np.ndarray) -> np.ndarray:
     return kernels.pre_step(actions, core.state, core.climber_xy, core.climber_velocity, core.step_count,
                             core.max_steps, core.level, core._command_scales)[3]
@@ -132,8 +271,7 @@ def test_zero_command_at_the_start_passes_bit_for_bit(core: ClimbCore) -> None:
         actions[..., 2] = 0.0
     command = commands_at(core, actions)
     before = command.copy()
-    active, braking = safety.filter_commands(core.bank.arrays(), core.state, core.integral, command,
-                                             core._filter_constants, core._filter_rays, B, N)
+    active, braking = filter_now(core, command)
     assert not active.any() and not braking.any()
     assert np.array_equal(command.view(np.uint64), before.view(np.uint64))
 
@@ -160,15 +298,15 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
     command = commands_at(core, rng.uniform(-1.0, 1.0, (B, N, 4)))
     before = command.copy()
     u0_all = desired_velocity(core, before)
-    active, braking = safety.filter_commands(core.bank.arrays(), core.state, core.integral, command,
-                                             core._filter_constants, core._filter_rays, B, N)
+    active, braking = filter_now(core, command)
     u_all = desired_velocity(core, command)
     moved = 0
     for b in range(B):
         for i in range(N):
             k = b * N + i
-            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), b, i, N, core.state, core.integral,
-                                                      before, core._filter_constants, core._filter_rays)
+            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), b, i, core.state, core.integral, before,
+                                                      core._filter_constants, core._filter_rays, core.climber_xy,
+                                                      core.step_count, core.climber_reserve)
             np.testing.assert_allclose(u0, u0_all[k], rtol=0, atol=1e-12)
             meets = bool((G @ u0 <= h).all())
             if not active[b, i]:
@@ -185,10 +323,10 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
             assert (G @ u <= h + 1e-7).all()
             # Optimality (KKT): u0 - u is a non-negative combination of the rows active at u.
             act = np.abs(G @ u - h) <= 1e-7 * (1.0 + np.abs(h))
-            lam, residual = nnls(G[act].T, u0 - u)
+            _, residual = nnls(G[act].T, u0 - u)
             assert residual <= 1e-6 * (1.0 + np.linalg.norm(u0 - u))
             # And scipy's trust-constr, on the same rows, finds the same point.
-            res = minimize(lambda x: 0.5 * np.sum((x - u0) ** 2), u0, jac=lambda x: x - u0,
+            res = minimize(lambda x, u0=u0: 0.5 * np.sum((x - u0) ** 2), u0, jac=lambda x, u0=u0: x - u0,
                            hess=lambda x: np.eye(2), method="trust-constr",
                            constraints=[LinearConstraint(G, -np.inf, h)], options={"gtol": 1e-10, "xtol": 1e-12})
             assert (G @ res.x <= h + 1e-6).all()
@@ -211,8 +349,7 @@ def test_degenerate_states_give_finite_commands(core: ClimbCore) -> None:
     state[3, :3] = state[2, :3]  # two UAVs at one point
     state[4, 3:5] = [300.0, -300.0]
     command = commands_at(core, np.random.default_rng(0).uniform(-1.0, 1.0, (B, N, 4)))
-    active, braking = safety.filter_commands(core.bank.arrays(), state, core.integral, command,
-                                             core._filter_constants, core._filter_rays, B, N)
+    active, braking = filter_now(core, command, state)
     assert np.isfinite(command).all()
     assert braking[0, 1] and active[0, 1]  # inside the rock: no safe command
 
