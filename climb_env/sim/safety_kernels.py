@@ -10,7 +10,13 @@ import numpy as np
 from climb_env.flight.cascade import LEVEL_VELOCITY
 from climb_env.geometry.bank_queries import nearest_segment_pruned
 from climb_env.geometry.queries import cast_ray_inv, side_sign
-from climb_env.sim.safety_polygon import OCTAGON, OCTAGON_STRETCH, project
+from climb_env.sim.safety_polygon import (
+    FACETS,
+    HALF_FACETS,
+    OCTAGON,
+    OCTAGON_STRETCH,
+    project,
+)
 
 #: Environments per parallel task (their scratch buffers are allocated once per task).
 CHUNK = 16
@@ -41,26 +47,44 @@ def _desired(state, integral, cmd, k, S):
     return ux, uy, uz
 
 
+@nb.njit(cache=True, inline="always")
+def _rock_beyond(origin, cell, nx, ny, skip, kb, x, y, reach):
+    """No rock within `reach` of (x, y), by a lower bound of its distance: the empty rings of cells
+    around its grid cell (`skip`, the chessboard distance to the nearest listed cell: at least
+    (skip - 1) cells away), or its distance to the grid's box (which holds every segment)."""
+    ox, oy = origin[0], origin[1]
+    ci = min(max(int((x - ox) / cell), 0), nx - 1)
+    cj = min(max(int((y - oy) / cell), 0), ny - 1)
+    gx = max(ox - x, x - (ox + nx * cell), 0.0)
+    gy = max(oy - y, y - (oy + ny * cell), 0.0)
+    return max((skip[kb + ci * ny + cj] - 1) * cell, math.sqrt(gx * gx + gy * gy)) >= reach
+
+
 @nb.njit(cache=True)
 def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H):
     """The speed, nearest-rock, wall-end, UAV and climber rows of UAV i of environment b into G, H:
-    (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range)."""
+    (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range).
+    A UAV beyond the engagement range from every rock (on either side) is taken to be in the air:
+    one that deep in the rock was terminated at its contact."""
     points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
     k = b * N + i
     x, y = state[k, 0], state[k, 1]
     brake, lag, reach = S[S_BRAKE], S[S_LATENCY], S[S_RANGE]
     m = 0
     for f in range(OCTAGON):
-        a = 2.0 * math.pi * f / OCTAGON
-        G[m, 0], G[m, 1], H[m] = math.cos(a), math.sin(a), S[S_SPEED]
+        G[m, 0], G[m, 1], H[m] = FACETS[f, 0], FACETS[f, 1], S[S_SPEED]
         m += 1
     s = slot_row[b]
-    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
-                                      s * np_, s * nc_, s * ni_, skip, s * nk_)
-    last = n_points[s] - 2
-    inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
-    d = math.sqrt(d2)
     h_min = np.inf
+    inside = False
+    d = np.inf
+    j, t, last = 0, 0.0, 0
+    if not _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
+        j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
+                                          s * np_, s * nc_, s * ni_, skip, s * nk_)
+        last = n_points[s] - 2
+        inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
+        d = math.sqrt(d2)
     if d < reach:  # beyond the engagement range no rock row can bind
         h_min = _beta(d - S[S_ROCK], brake, lag)
         pb = s * np_ + j
@@ -152,8 +176,7 @@ def _add_accel_rows(G, H, m, vx, vy, S):
     """The acceleration octagon around v: |k (u - v)| inside the tilt budget."""
     reach = S[S_ACCEL] / S[S_K]
     for f in range(OCTAGON):
-        a = 2.0 * math.pi * (f + 0.5) / OCTAGON
-        c, s = math.cos(a), math.sin(a)
+        c, s = HALF_FACETS[f, 0], HALF_FACETS[f, 1]
         G[m, 0], G[m, 1], H[m] = c, s, c * vx + s * vy + reach
         m += 1
     return m

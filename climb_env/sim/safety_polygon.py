@@ -17,6 +17,13 @@ import numpy as np
 OCTAGON = 8
 #: An octagon of apothem a lies inside the disc of radius a / cos(pi / 8).
 OCTAGON_STRETCH = 1.0 / math.cos(math.pi / OCTAGON)
+#: The outward normals of the speed octagon's facets, at angles 2 pi f / 8 (tables: numba reads them
+#: as constants, so no row costs a cosine).
+FACETS = np.array([[math.cos(2.0 * math.pi * f / OCTAGON), math.sin(2.0 * math.pi * f / OCTAGON)]
+                   for f in range(OCTAGON)])
+#: The acceleration octagon's, at 2 pi (f + 1/2) / 8 (its vertices point where the speed octagon's facets do).
+HALF_FACETS = np.array([[math.cos(2.0 * math.pi * (f + 0.5) / OCTAGON), math.sin(2.0 * math.pi * (f + 0.5) / OCTAGON)]
+                        for f in range(OCTAGON)])
 
 
 @nb.njit(cache=True)
@@ -45,10 +52,9 @@ def project(G, H, m, ux, uy, poly):
     speed octagon, which bounds it): (x, y, feasible). `poly` (4, >= m + OCTAGON) is scratch space."""
     px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
     n = OCTAGON
-    half = math.pi / OCTAGON
+    corner = H[0] * OCTAGON_STRETCH
     for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-        a = 2.0 * math.pi * f / OCTAGON + half
-        px[f], py[f] = H[0] * math.cos(a) / math.cos(half), H[0] * math.sin(a) / math.cos(half)
+        px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
     for r in range(OCTAGON, m):
         n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
         px, py, qx, qy = qx, qy, px, py

@@ -16,7 +16,7 @@ from scipy.optimize import LinearConstraint, minimize, nnls
 from climb_env.config.schema import load_config
 from climb_env.flight import dynamics
 from climb_env.geometry.queries import signed_distance
-from climb_env.sim import kernels, safety
+from climb_env.sim import kernels, safety, safety_kernels
 from climb_env.sim.core import ClimbCore
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
@@ -94,7 +94,7 @@ def adversarial_actions(core: ClimbCore, mode: str, rng: np.random.Generator) ->
 def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: str) -> None:
     """On random rugged walls from random starts, adversarial actions make no contact: the clearance
     (brute force over the wall's segments) stays above radius + margin, no UAV crosses the wall, no
-    two centres come within two radii, the state stays finite."""
+    two centres come within two radii, none touches the climber, the state stays finite."""
     cfg = core.config
     N = core.n_agents
     touch = cfg.safety.uav_radius + cfg.safety.contact_margin
@@ -108,6 +108,7 @@ def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: s
             d, _ = nearest_rock(core.walls[b].points, pos[b, :, :2])
             assert (d >= touch).all(), f"rock contact, env {b}: clearance {d.min():.3f} m ({mode}, seed {seed})"
         assert not res.quantities.contact.any(), f"contact (or the wall crossed), {mode}, seed {seed}"
+        assert not res.quantities.climber_contact.any(), f"climber contact, {mode}, seed {seed}"
         pair = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=3) + np.eye(N) * 1e9
         assert (pair >= 2 * cfg.safety.uav_radius).all(), f"UAV contact {pair.min():.3f} m ({mode}, seed {seed})"
         if core.needs_reset.any():  # lost or flipped (not a contact, asserted above): start again
@@ -217,6 +218,28 @@ def test_lazy_rays_equal_casting_every_ray(core: ClimbCore) -> None:
             np.testing.assert_array_equal(active, active_all)
             np.testing.assert_array_equal(braking, braking_all)
             np.testing.assert_allclose(lazy, eager, rtol=0, atol=1e-9)
+
+
+def test_far_from_rock_bound_is_a_lower_bound(core: ClimbCore) -> None:
+    """The grid bound that skips the nearest-rock query (`_rock_beyond`) never says "beyond" for a
+    point within the engagement range of the rock (brute force over the segments), and does say it
+    for some points (near and far from the wall's box)."""
+    reset(core, np.arange(B), 21)
+    reach = core._filter_constants[safety.S_RANGE]
+    _, _, origin, cells, shape, _, _, skip, _, _, _, nk_, slot_row = core.bank.arrays()
+    rng = np.random.default_rng(0)
+    said = 0
+    for b in range(B):
+        wall = core.walls[b].points
+        lo, hi = wall.min(axis=0) - 40.0, wall.max(axis=0) + 40.0
+        xy = rng.uniform(lo, hi, (2000, 2))
+        d, _ = nearest_rock(wall, xy)
+        s = slot_row[b]
+        beyond = np.array([safety_kernels._rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_,
+                                                       x, y, reach) for x, y in xy])
+        assert (d[beyond] >= reach).all()
+        said += beyond.sum()
+    assert said > 0
 
 
 @pytest.mark.parametrize("steps, turn, expected", [
