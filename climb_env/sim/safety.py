@@ -13,9 +13,11 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
 - rock: for a rock point q at distance d in direction w (unit, from the UAV), the approach speed
   w . u <= beta(d - h_safe), where beta(h) = sqrt(2 a_b max(h, 0)) - a_b L (the braking curve of
   deceleration a_b, lowered by a_b times the loop's latency L). The points: the exact nearest
-  one (the signed distance's gradient, so this row is the barrier of the clearance itself) and
-  the first hit of `safety.filter_rays` rays within the engagement range (the rock that can
-  become the nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
+  one (the signed distance's gradient, so this row is the barrier of the clearance itself), the
+  first hit of a ray along the velocity and one along the command (the rock the UAV flies at: a
+  ridge's tip between the fixed rays becomes the nearest point only once it is close), and of
+  `safety.filter_rays` fixed rays within the engagement range (the rock that can become the
+  nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
 - UAVs: each UAV treats another as rock at half their horizontal gap beyond the pair's contact
   distance (reciprocal: if both obey, each stops before the midpoint);

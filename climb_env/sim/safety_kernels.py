@@ -148,6 +148,27 @@ def _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min):
     return m
 
 
+@nb.njit(cache=True)
+def _cast_along(bank, b, x, y, S, G, H, m, ax, ay):
+    """The ray along (ax, ay) (the velocity or the command: the rock the UAV flies at, which can lie
+    between the fixed rays, at a ridge's tip): its row if it hits within the range."""
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    norm = math.sqrt(ax * ax + ay * ay)
+    if not norm > 0.0:
+        return m
+    dx, dy = ax / norm, ay / norm
+    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
+    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
+    s = slot_row[b]
+    reach = S[S_RANGE]
+    hit = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
+                       s * ni_, skip, s * nk_, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
+    if hit < reach:
+        G[m, 0], G[m, 1], H[m] = dx, dy, _beta(hit - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
+        m += 1
+    return m
+
+
 @nb.njit(cache=True, inline="always")
 def _breaks(G, H, lo, hi, ux, uy):
     """Some row in lo..hi-1 is broken by (ux, uy)."""
@@ -193,6 +214,8 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     cast[:] = False
     band = S[S_BRAKE] / S[S_K]
     if h_min < np.inf and not inside:  # the rays that could break the command or flag the band
+        m = _cast_along(bank, b, x, y, S, G, H, m, vx, vy)
+        m = _cast_along(bank, b, x, y, S, G, H, m, u0x, u0y)
         m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, u0x, u0y, 0.0, h_min)
         m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min)
     binding = _binding(G, H, m, u0x, u0y, vx, vy, S)
@@ -235,8 +258,9 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
 
 @nb.njit(cache=True, inline="always")
 def _capacity(rays, N):
-    """Rows: the speed octagon, nearest rock, wall end, the rays, N - 1 UAVs, the climber, the accel octagon."""
-    return 2 * OCTAGON + 2 + rays.shape[0] + N
+    """Rows: the speed octagon, nearest rock, wall end, the rays along v and u0, the fixed rays, N - 1
+    UAVs, the climber, the accel octagon."""
+    return 2 * OCTAGON + 4 + rays.shape[0] + N
 
 
 @nb.njit(cache=True)

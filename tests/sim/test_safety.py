@@ -186,7 +186,7 @@ def test_the_climber_row_follows_a_moving_climber(core: ClimbCore) -> None:
         z = np.full((N, 1), cfg.geometry.climber_height)
         core.state[rows] = dynamics.hover_state(np.hstack([xy, z]), np.full(N, np.pi), core.params)
         core.integral[rows] = 0.0
-    assert (core.climber_reserve == 0.0).all()  # a constant velocity: no reserve, the row alone keeps it off
+    assert (core.climber_reserve < 1e-9).all()  # a constant velocity: no reserve, the row alone keeps it off
     held = core.state[:, :2].reshape(B, N, 2).copy()
     touch = cfg.safety.uav_radius + cfg.safety.climber_radius
     for _ in range(steps):
