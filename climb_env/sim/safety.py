@@ -14,8 +14,8 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   w . u <= beta(d - h_safe), where beta(h) = sqrt(2 a_b max(h, 0)) - a_b L (the braking curve of
   deceleration a_b, lowered by a_b times the loop's latency L). The points: the exact nearest
   one (the signed distance's gradient, so this row is the barrier of the clearance itself), the
-  first hit of a ray along the velocity and one along the command (the rock the UAV flies at: a
-  ridge's tip between the fixed rays becomes the nearest point only once it is close), and of
+  first hit of a ray along the velocity (the rock the UAV flies at: a ridge's tip between the
+  fixed rays becomes the nearest point only once it is close), and of
   `safety.filter_rays` fixed rays within the engagement range (the rock that can become the
   nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
@@ -31,8 +31,8 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   change no larger than r_c leaves the relative approach speed on the braking curve;
 - speed: an octagon of apothem `safety.max_speed` (so the braking distance stays within the
   sensing range `sensors.ray_range`);
-- acceleration, while a rock, UAV or climber row binds (the command breaks it, or the current
-  velocity comes within a_b / k of breaking it):
+- acceleration, while a rock, UAV or climber row binds (p0, the command's projection onto the
+  speed octagon, breaks it, or the current velocity comes within a_b / k of breaking it):
   an octagon inscribed in |A| <= a_h = (g - a_z) tan(max_tilt) around v, with the vertical
   command's downward acceleration limited to a_z (a descent lowers the tilt budget) and, at the
   waypoint level, its upward one too (thrust kept for the tilt; see `pack_filter`), so that the
@@ -49,10 +49,9 @@ velocity) and `braking` says so. A command in C passes unchanged, bit for bit.
 
 Rays are cast lazily, with the same result as casting all of them: every ray's row has
 h >= beta(d - h_safe) = h_min (its hit is no nearer than the nearest rock, d), so a ray is cast
-only when its direction r can bind: r . u0 > h_min or r . v > h_min - a_b / k (it could break the
-command or flag the band); then, while a row binds, r . v + the acceleration octagon's reach >
-h_min (the polygon lies in that octagon); else, when u0 leaves the speed octagon, r . u > h_min
-at the projection u (recast and reprojected until no uncast ray can cut it).
+only when its direction r can bind: r . p0 > h_min or r . v > h_min - a_b / k (it could break p0
+or flag the band); then, while a row binds, r . v + the acceleration octagon's reach > h_min (the
+polygon lies in that octagon). When no row binds, p0 meets every row and is the projection.
 """
 
 from __future__ import annotations

@@ -150,8 +150,8 @@ def _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min):
 
 @nb.njit(cache=True)
 def _cast_along(bank, b, x, y, S, G, H, m, ax, ay):
-    """The ray along (ax, ay) (the velocity or the command: the rock the UAV flies at, which can lie
-    between the fixed rays, at a ridge's tip): its row if it hits within the range."""
+    """The ray along (ax, ay) (the velocity: the rock the UAV flies at, which can lie between the
+    fixed rays, at a ridge's tip): its row if it hits within the range."""
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
     norm = math.sqrt(ax * ax + ay * ay)
     if not norm > 0.0:
@@ -211,14 +211,17 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     x, y = state[k, 0], state[k, 1]
     vx, vy, vz = state[k, 3], state[k, 4], state[k, 5]
     m, inside, h_min = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H)
+    # The command within the speed limit: u0's projection p0 onto the speed octagon.
+    p0x, p0y = u0x, u0y
+    if _breaks(G, H, 0, OCTAGON, u0x, u0y):
+        p0x, p0y, _ = project(G, H, OCTAGON, u0x, u0y, poly)
     cast[:] = False
     band = S[S_BRAKE] / S[S_K]
-    if h_min < np.inf and not inside:  # the rays that could break the command or flag the band
+    if h_min < np.inf and not inside:  # the rays that could break p0 or flag the band
         m = _cast_along(bank, b, x, y, S, G, H, m, vx, vy)
-        m = _cast_along(bank, b, x, y, S, G, H, m, u0x, u0y)
-        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, u0x, u0y, 0.0, h_min)
+        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min)
         m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min)
-    binding = _binding(G, H, m, u0x, u0y, vx, vy, S)
+    binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     kz_reach = S[S_VERTICAL] / S[S_KZ]
     uz = u0z
     if binding:
@@ -231,15 +234,10 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     if not inside and uz == u0z and not broken:
         return False, False, m
     ux, uy, feasible = u0x, u0y, True  # only the vertical budget applies unless a row is broken
-    if broken:
+    if broken and binding:
         ux, uy, feasible = project(G, H, m, u0x, u0y, poly)
-        while feasible and not binding and h_min < np.inf and not inside:
-            # u0 left the speed octagon only: recast until no uncast ray can cut the projection.
-            more = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, ux, uy, 0.0, h_min)
-            if more == m:
-                break
-            m = more
-            ux, uy, feasible = project(G, H, m, u0x, u0y, poly)
+    elif broken:  # u0 left the speed octagon only: p0 meets every row, so it is the projection onto C
+        ux, uy = p0x, p0y
     braking = inside or not feasible
     if braking:
         # No command meets every row: brake to a hover within the tilt budget.
@@ -258,9 +256,9 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
 
 @nb.njit(cache=True, inline="always")
 def _capacity(rays, N):
-    """Rows: the speed octagon, nearest rock, wall end, the rays along v and u0, the fixed rays, N - 1
-    UAVs, the climber, the accel octagon."""
-    return 2 * OCTAGON + 4 + rays.shape[0] + N
+    """Rows: the speed octagon, nearest rock, wall end, the ray along v, the fixed rays, N - 1 UAVs,
+    the climber, the accel octagon."""
+    return 2 * OCTAGON + 3 + rays.shape[0] + N
 
 
 @nb.njit(cache=True)
