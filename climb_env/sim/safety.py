@@ -14,8 +14,9 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   w . u <= beta(d - h_safe), where beta(h) = sqrt(2 a_b max(h, 0)) - a_b L (the braking curve of
   deceleration a_b, lowered by a_b times the loop's latency L). The points: the exact nearest
   one (the signed distance's gradient, so this row is the barrier of the clearance itself), the
-  first hit of a ray along the velocity (the rock the UAV flies at: a ridge's tip between the
-  fixed rays becomes the nearest point only once it is close), and of
+  first hit of a ray along the velocity, the rock nearest to the look-ahead point p + v tau
+  (tau = L + |v| / (2 a_b); a ridge's tip beside the path, between the rays, becomes the nearest
+  point only once it is too close to brake for: rugged seed 9, the baseline at 4.7 m/s), and of
   `safety.filter_rays` fixed rays within the engagement range (the rock that can become the
   nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);

@@ -169,6 +169,29 @@ def _cast_along(bank, b, x, y, S, G, H, m, ax, ay):
     return m
 
 
+@nb.njit(cache=True)
+def _look_ahead(bank, b, x, y, vx, vy, S, G, H, m):
+    """The rock nearest to where the UAV will be, p + v tau (tau = L + |v| / (2 a_b): mid-way through a
+    stop): its row, seen from p. A ridge's tip beside the path, missed by every ray, becomes the
+    nearest point only once it is too close to brake for; seen from ahead it is found in time."""
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    speed = math.sqrt(vx * vx + vy * vy)
+    if not speed > 0.0:
+        return m
+    tau = S[S_LATENCY] + 0.5 * speed / S[S_BRAKE]
+    s = slot_row[b]
+    j, t, _ = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
+                                     x + vx * tau, y + vy * tau, s * np_, s * nc_, s * ni_, skip, s * nk_)
+    pb = s * np_ + j
+    qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
+    qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
+    d = math.sqrt((qx - x) ** 2 + (qy - y) ** 2)
+    if 0.0 < d < S[S_RANGE]:
+        G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
+        m += 1
+    return m
+
+
 @nb.njit(cache=True, inline="always")
 def _breaks(G, H, lo, hi, ux, uy):
     """Some row in lo..hi-1 is broken by (ux, uy)."""
@@ -219,6 +242,7 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     band = S[S_BRAKE] / S[S_K]
     if h_min < np.inf and not inside:  # the rays that could break p0 or flag the band
         m = _cast_along(bank, b, x, y, S, G, H, m, vx, vy)
+        m = _look_ahead(bank, b, x, y, vx, vy, S, G, H, m)
         m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min)
         m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min)
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
@@ -256,9 +280,9 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
 
 @nb.njit(cache=True, inline="always")
 def _capacity(rays, N):
-    """Rows: the speed octagon, nearest rock, wall end, the ray along v, the fixed rays, N - 1 UAVs,
-    the climber, the accel octagon."""
-    return 2 * OCTAGON + 3 + rays.shape[0] + N
+    """Rows: the speed octagon, nearest rock, wall end, the ray along v, the look-ahead rock, the fixed
+    rays, N - 1 UAVs, the climber, the accel octagon."""
+    return 2 * OCTAGON + 4 + rays.shape[0] + N
 
 
 @nb.njit(cache=True)
