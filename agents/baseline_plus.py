@@ -4,19 +4,28 @@ Per control step, for the climber c of the known map (the same inputs as
 `agents.baseline.FormationBaseline`):
 
 1. the SHS at c (eqs. 1-4);
-2. the slots (`agents.set_points.plan_layers`): the paper's heuristic (eqs.
-   6-16) planned with a buffer on dc, da, the edge margin and l, and, when
-   the SHS is too small for the formation, split into altitude layers;
-3. the slots matched to the UAVs' references (minimum total squared 3-D
+2. the sector to plan in: the part of the SHS that the SHS `horizon` s ahead
+   along the climber's velocity also covers (`set_points.sector_intersection`),
+   so a corner about to cut the sector has its UAVs already out of the cut;
+3. the slots (`agents.set_points.plan_views`): the paper's heuristic (eqs.
+   6-16) planned with a buffer on dc, da, the edge margin and l, on the
+   number of altitude layers (1-3) whose views triangulate the climber best
+   (`plan_layers`, the fewest that fit, with `spread` off);
+4. the slots matched to the UAVs' references (minimum total squared 3-D
    distance, as the baseline does with its positions);
-4. a goal per UAV: along the arc round the climber when its reference is in
-   the sector (`set_points.arc_goal`); otherwise straight to the slot when
-   that segment is free of the inflated rock and of the climber's disc, else
-   along a shortest path through the free space (`agents.entry_paths`);
-5. a jerk-limited reference moving towards the goal at the goal's velocity
-   (`agents.jerk_limited`), fed to the cascade with its velocity and
-   acceleration fed forward (see `feedforward_target`);
-6. the camera looks at the climber from where the UAV is (yaw action 0).
+5. a goal per UAV: along the arc round the climber when its reference is in
+   the sector (`set_points.arc_goal`); otherwise the nearest point of the
+   planning sector's core (angle and radius clipped) when the segment there
+   is free of the inflated rock and of the climber's disc, so the UAV is back
+   in the sector soonest, then along the arc; else straight to the slot when
+   that segment is free, else along a shortest path through the free space
+   (`agents.entry_paths`);
+6. a jerk-limited reference moving towards the goal at the goal's velocity
+   (`agents.jerk_limited`), with faster bounds while it is outside the
+   sector (`PlusParams.fast_limits`, within the filter's speed cap), fed to
+   the cascade with its velocity and acceleration fed forward (see
+   `feedforward_target`);
+7. the camera looks at the climber from where the UAV is (yaw action 0).
 
 With the SHS empty the goals are held fixed in the world (as the baseline).
 Every part can be switched off (`PlusParams`) for the ablation table; all off
@@ -33,7 +42,15 @@ from scipy.optimize import linear_sum_assignment
 from agents.baseline import act_per_agent, reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
-from agents.set_points import arc_goal, plan_layers, sector_core, sector_polar
+from agents.set_points import (
+    SlotPlan,
+    arc_goal,
+    plan_layers,
+    plan_views,
+    sector_core,
+    sector_intersection,
+    sector_polar,
+)
 from climb_env.env import ClimbParallelEnv
 from climb_env.flight import dynamics
 from climb_env.geometry.shs import SHS, compute_shs
@@ -44,8 +61,12 @@ REPLAN_STEPS = 25
 REPLAN_SLOT_MOVE = 2.0
 #: m inside da + buffer over which the push between two references grows to full (`separation_push`).
 SEPARATION_BAND = 1.0
+#: A layer count in use is kept while its predicted triangulation error is within this of the best.
+LAYER_KEEP = 0.05
 #: The switches (`--policy-option key=on|off`) of `PlusParams`.
-SWITCHES = ("buffer", "smooth", "entry", "layers")
+SWITCHES = ("buffer", "smooth", "entry", "layers", "spread", "hurry", "nearest_entry")
+#: The fields of `PlusParams` that are not `--policy-option`s.
+NESTED = ("limits", "fast_limits", "entry_params")
 
 
 @dataclass(frozen=True)
@@ -56,16 +77,23 @@ class PlusParams:
     smooth: bool = True  #: jerk-limited set points with feed-forward (False: the slots themselves)
     entry: bool = True  #: free paths (straight when free, else shortest) from outside the sector
     layers: bool = True  #: altitude layers for an SHS too small (False: clip to l, as the baseline)
+    spread: bool = True  #: the layer count that triangulates best (False: the fewest that fit)
+    hurry: bool = True  #: `fast_limits` for a reference outside the sector
+    nearest_entry: bool = True  #: from outside, to the sector's nearest core point first (False: to the slot)
     buffer_m: float = 1.0  #: m added to dc, da and the edge margin, and taken from l
     lookahead: float = 3.0  #: m, how far along the arc or path the reference's goal runs ahead
+    horizon: float = 1.5  #: s ahead along the climber's velocity of the SHS the plan also fits (0: now only)
     limits: JerkLimits = field(default_factory=JerkLimits)
+    #: Per axis; 3.5 m/s keeps the planar speed (<= 3.5 sqrt 2) under the filter's 5 m/s cap.
+    fast_limits: JerkLimits = field(default_factory=lambda: JerkLimits(max_velocity=3.5, max_acceleration=4.0,
+                                                                       max_jerk=12.0))
     entry_params: EntryParams = field(default_factory=EntryParams)
 
     def __post_init__(self) -> None:
         for name in SWITCHES:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"PlusParams.{name} must be on or off (a bool), got {getattr(self, name)!r}")
-        for name in ("buffer_m", "lookahead"):
+        for name in ("buffer_m", "lookahead", "horizon"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise ValueError(f"PlusParams.{name} must be a finite number >= 0, got {v!r}")
@@ -75,7 +103,7 @@ class PlusParams:
     @classmethod
     def option_names(cls) -> list[str]:
         """The keys accepted by `--policy-option` (the scalar fields)."""
-        return [f.name for f in fields(cls) if f.name not in ("limits", "entry_params")]
+        return [f.name for f in fields(cls) if f.name not in NESTED]
 
 
 def feedforward_target(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
@@ -151,13 +179,16 @@ class BaselinePlus:
 
     def reset(self) -> None:
         """Forget the reference, the plan and the paths (call after `env.reset`)."""
-        self.reference = JerkLimitedReference(self.params.limits, self.config.control_dt)
+        fast = self.params.fast_limits if self.params.hurry else None
+        self.reference = JerkLimitedReference(self.params.limits, self.config.control_dt, fast)
         self.offsets: np.ndarray | None = None
         self.plan = None
         self.shs: SHS | None = None
         self.paths: list[np.ndarray | None] = [None] * self.n
         self._path_age = np.zeros(self.n, dtype=np.int64)
         self._goals: np.ndarray | None = None  #: (N, 3) world goals of the last non-empty SHS
+        self._layers: int | None = None  #: the layer count in use
+        self.planning_sector: SHS | None = None  #: the sector the slots were planned in
 
     def free_space(self) -> FreeSpace:
         """The inflated free space of the current wall (rebuilt when the env draws a new wall)."""
@@ -182,10 +213,10 @@ class BaselinePlus:
         if self.reference.position is None:
             self.reference.start(pos, vel)
         here = self.reference.position if self.params.smooth else pos
-        goals, goal_vel = self._goals_for(c, vc, z_c, here)
+        goals, goal_vel, outside = self._goals_for(c, vc, z_c, here)
         vc3 = np.r_[vc, 0.0]
         if self.params.smooth:
-            self.reference.step(goals, goal_vel)
+            self.reference.step(goals, goal_vel, hurry=outside)
             ref = self.reference
             set_points = ref.position
             target = feedforward_target(ref.position, ref.velocity, ref.acceleration, vc3, self.k1, self.k2)
@@ -201,18 +232,19 @@ class BaselinePlus:
 
     # ------------------------------------------------------------ internals
     def _goals_for(self, c: np.ndarray, vc: np.ndarray, z_c: float, here: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) world goals and (N, 3) their velocities for references at `here` (N, 3)."""
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 3) world goals, (N, 3) their velocities and (N,) which references should hurry."""
         g = self.config.geometry
         shs = compute_shs(self.env.known_map().wall, c, g.shs_radius)
         self.shs = shs
+        outside = np.zeros(self.n, dtype=bool)
         if shs.empty or not shs.alpha > 0:
             # Hold the last goals fixed in the world (the rock closing the sector moves with the climber).
             if self._goals is None:
                 self._goals = here.copy()
-            return self._goals, np.zeros((self.n, 3))
-        plan = plan_layers(shs, self.n, g.dc, g.da, self.margin, self.buffer, 3 if self.params.layers else 1)
-        self.plan = plan
+            return self._goals, np.zeros((self.n, 3)), outside
+        sector = self._planning_sector(shs, c, vc)
+        plan = self._plan(sector)
         slots = np.c_[plan.positions, z_c + plan.altitudes]
         cost = ((here[:, None, :] - slots[None, :, :]) ** 2).sum(axis=-1)
         rows, cols = linear_sum_assignment(cost)
@@ -222,17 +254,22 @@ class BaselinePlus:
         self._goals = slots
         vel = np.tile(np.r_[vc, 0.0], (self.n, 1))
         if not self.params.smooth:
-            return slots, vel
+            return slots, vel, outside
         goals = slots.copy()
         ang, rad = sector_polar(shs, here[:, :2])
         in_sector = (ang >= 0.0) & (ang <= shs.alpha) & (rad <= shs.radius) & (rad >= g.dc)
+        # Hurried: outside the planning sector (outside the SHS, or in the part a corner is about to cut).
+        plan_ang, _ = sector_polar(sector, here[:, :2])
+        outside = ~in_sector | (plan_ang < 0.0) | (plan_ang > sector.alpha)
         if in_sector.any():
             idx = np.flatnonzero(in_sector)
-            goals[idx, :2] = arc_goal(shs, here[idx, :2], plan.angles[perm[idx]], plan.distances[perm[idx]],
-                                      self.params.lookahead, g.dc + self.buffer)
+            # Slots in the SHS's own frame: the planning sector is a part of it, so the arcs stay inside.
+            slot_ang, slot_rad = sector_polar(shs, slots[idx, :2])
+            goals[idx, :2] = arc_goal(shs, here[idx, :2], slot_ang, slot_rad, self.params.lookahead,
+                                      g.dc + self.buffer)
         out = np.flatnonzero(~in_sector)
         if self.params.entry and out.size:
-            goals[out, :2] = self._entry_goals(out, c, here[out, :2], slots[out, :2])
+            goals[out, :2] = self._entry_goals(out, c, here[out, :2], slots[out, :2], sector)
         pushed = goals + separation_push(here, g.da + self.buffer, self.params.lookahead)
         # A push must not lead towards the rock: inside the sector it is projected back into the
         # sector's core (the edge margin kept); outside, it is kept only if its segment is free.
@@ -242,16 +279,52 @@ class BaselinePlus:
         if out.size:
             ok = self.free_space().segments_free(here[out, :2], pushed[out, :2])
             pushed[out[~ok], :2] = goals[out[~ok], :2]
-        return pushed, vel
+        return pushed, vel, outside
 
-    def _entry_goals(self, agents: np.ndarray, c: np.ndarray, here: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        """Goals for references outside the sector: straight when free, else along a shortest path."""
+    def _planning_sector(self, shs: SHS, c: np.ndarray, vc: np.ndarray) -> SHS:
+        """The part of the SHS that the SHS `horizon` s ahead along the climber's path also covers.
+
+        The climber climbs along the wall, so its point ahead is taken along the wall's arc length
+        (its velocity's tangential part times the horizon), not along the straight line.
+        """
+        wall = self.env.known_map().wall
+        s = wall.locate(c).s
+        advance = float(np.dot(vc, wall.tangent_at(s))) * self.params.horizon
+        if not abs(advance) > 1e-6:
+            sector = shs
+        else:
+            ahead = compute_shs(wall, wall.point_at(s + advance), self.config.geometry.shs_radius)
+            sector = sector_intersection(shs, ahead)
+        self.planning_sector = sector
+        return sector
+
+    def _plan(self, sector: SHS) -> SlotPlan:
+        """The slots in `sector`: the best-triangulating layer count (`spread`), else the fewest that fit."""
+        g, p = self.config.geometry, self.params
+        if p.layers and p.spread:
+            plan = plan_views(sector, self.n, g.dc, g.da, self.margin, self.buffer, 3,
+                              keep=self._layers, keep_within=LAYER_KEEP)
+        else:
+            plan = plan_layers(sector, self.n, g.dc, g.da, self.margin, self.buffer, 3 if p.layers else 1)
+        self.plan, self._layers = plan, plan.layers
+        return plan
+
+    def _entry_goals(self, agents: np.ndarray, c: np.ndarray, here: np.ndarray, slots: np.ndarray,
+                     sector: SHS) -> np.ndarray:
+        """Goals for references outside the sector (module docstring, step 5)."""
         free = self.free_space()
-        radius = self.config.geometry.dc + self.buffer
-        straight = free.segments_free(here, slots) & _segment_clear_of_disc(here, slots, c, radius)
+        g = self.config.geometry
+        radius = g.dc + self.buffer
         goals = slots.copy()
+        near = np.zeros(len(agents), dtype=bool)
+        if self.params.nearest_entry:
+            # Angle and radius clipped into the core: the sector's nearest safe point, where the arc takes over.
+            entry = sector_core(sector, here, self.margin + self.buffer, radius, sector.radius - self.buffer)
+            near = free.segments_free(here, entry) & _segment_clear_of_disc(here, entry, c, radius)
+            goals[near] = entry[near]
+        straight = free.segments_free(here, slots) & _segment_clear_of_disc(here, slots, c, radius)
         for k, agent in enumerate(agents):
-            if straight[k]:
+            if near[k] or straight[k]:
                 self.paths[agent] = None
                 continue
             path = self.paths[agent]

@@ -21,6 +21,14 @@ Both constraints are monotone in j, so the admissible jerks form an interval,
 found by bisection. It is never empty: the braking jerk clip(-a/dt, -J, J)
 keeps v_peak where it was (the invariant), so an admissible state stays
 admissible whatever the goal does.
+
+A reference may carry a second, faster set of bounds (`fast`) used row by row
+(a UAV outside the sector hurries in). A row that stops hurrying aims with
+the slow bounds (v_d within V, a_d within A) but keeps the fast box as its
+admissible set until its state fits the slow one (|a| <= A and the braking
+peak within V (1 + `SLOW_FIT`)): the fast bounds hold every step, and the
+slow ones from then on (within the fit's tolerance; a state that fits only
+within it can only brake, by the invariant above, so it never speeds up).
 """
 
 from __future__ import annotations
@@ -31,6 +39,9 @@ import numpy as np
 
 #: Bisection steps for the ends of the admissible jerk interval (the bracket shrinks 2^-40).
 BISECTION_STEPS = 40
+#: Relative slack on V with which a state leaving the fast bounds counts as inside the slow box
+#: (it approaches V from above exponentially, so it would never get there exactly).
+SLOW_FIT = 1e-3
 
 
 @dataclass(frozen=True)
@@ -51,7 +62,7 @@ class JerkLimits:
                 raise ValueError(f"JerkLimits.{name} must be finite and > 0, got {v!r}")
 
 
-def _peak_velocity(v: np.ndarray, a: np.ndarray, j: np.ndarray, dt: float, J: float) -> np.ndarray:
+def _peak_velocity(v: np.ndarray, a: np.ndarray, j: np.ndarray, dt: float, J: np.ndarray | float) -> np.ndarray:
     """The velocity reached after this step's jerk j and a full-jerk braking of the acceleration."""
     v1 = v + a * dt + 0.5 * j * dt * dt
     a1 = a + j * dt
@@ -62,7 +73,12 @@ def admissible_jerk(
     v: np.ndarray, a: np.ndarray, wanted: np.ndarray, dt: float, limits: JerkLimits
 ) -> np.ndarray:
     """The jerk nearest `wanted` (elementwise) that keeps |a| <= A and v_peak in [-V, V] (module docstring)."""
-    V, A, J = limits.max_velocity, limits.max_acceleration, limits.max_jerk
+    return _admissible(v, a, wanted, dt, limits.max_velocity, limits.max_acceleration, limits.max_jerk)
+
+
+def _admissible(v: np.ndarray, a: np.ndarray, wanted: np.ndarray, dt: float,
+                V: np.ndarray | float, A: np.ndarray | float, J: np.ndarray | float) -> np.ndarray:
+    """`admissible_jerk` with bounds that may differ per element (broadcast against v)."""
     lo = np.maximum(-J, (-A - a) / dt)
     hi = np.minimum(J, (A - a) / dt)
     brake = np.clip(-a / dt, -J, J)
@@ -88,10 +104,16 @@ def admissible_jerk(
 class JerkLimitedReference:
     """K independent 3-D references (p, v, a), each axis bounded by `limits` (module docstring)."""
 
-    def __init__(self, limits: JerkLimits, dt: float) -> None:
+    def __init__(self, limits: JerkLimits, dt: float, fast: JerkLimits | None = None) -> None:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+        if fast is not None:
+            for name in ("max_velocity", "max_acceleration", "max_jerk"):
+                if getattr(fast, name) < getattr(limits, name):
+                    raise ValueError(f"the fast bounds must contain the slow ones: fast {name} = "
+                                     f"{getattr(fast, name)} < {getattr(limits, name)}")
         self.limits = limits
+        self.fast = fast
         self.dt = float(dt)
         self.position: np.ndarray | None = None
         self.velocity: np.ndarray | None = None
@@ -99,7 +121,7 @@ class JerkLimitedReference:
         self.jerk: np.ndarray | None = None
 
     def start(self, position: np.ndarray, velocity: np.ndarray) -> None:
-        """Start at the UAVs' state; the velocity is clipped into the box, the acceleration is 0."""
+        """Start at the UAVs' state; the velocity is clipped into the (slow) box, the acceleration is 0."""
         p = np.array(position, dtype=np.float64)
         if p.ndim != 2 or not np.isfinite(p).all():
             raise ValueError(f"position must be a finite (K, D) array, got shape {p.shape}")
@@ -109,18 +131,45 @@ class JerkLimitedReference:
         self.acceleration = np.zeros_like(p)
         self.jerk = np.zeros_like(p)
 
-    def step(self, goal: np.ndarray, goal_velocity: np.ndarray) -> None:
-        """Advance one control period towards `goal` (K, D) moving at `goal_velocity` (K, D) or (D,)."""
+    def step(self, goal: np.ndarray, goal_velocity: np.ndarray, hurry: np.ndarray | None = None) -> None:
+        """Advance one control period towards `goal` (K, D) moving at `goal_velocity` (K, D) or (D,).
+
+        `hurry` (K,) bool: the rows that use the `fast` bounds this step (ignored without them).
+        """
         if self.position is None:
             raise RuntimeError("JerkLimitedReference.step before start")
-        lim, dt = self.limits, self.dt
+        dt = self.dt
         p, v, a = self.position, self.velocity, self.acceleration
+        (V, A, kp, kv, ka), (V_ok, A_ok, J_ok) = self._bounds(v, a, hurry)
         vg = np.broadcast_to(np.asarray(goal_velocity, dtype=np.float64), p.shape)
-        v_d = np.clip(vg + np.clip(lim.kp * (goal - p), -lim.max_velocity, lim.max_velocity),
-                      -lim.max_velocity, lim.max_velocity)
-        a_d = np.clip(lim.kv * (v_d - v), -lim.max_acceleration, lim.max_acceleration)
-        j = admissible_jerk(v, a, lim.ka * (a_d - a), dt, lim)
+        v_d = np.clip(vg + np.clip(kp * (goal - p), -V, V), -V, V)
+        a_d = np.clip(kv * (v_d - v), -A, A)
+        j = _admissible(v, a, ka * (a_d - a), dt, V_ok, A_ok, J_ok)
         self.position = p + v * dt + 0.5 * a * dt**2 + j * dt**3 / 6.0
         self.velocity = v + a * dt + 0.5 * j * dt**2
         self.acceleration = a + j * dt
         self.jerk = j
+
+    def _bounds(self, v: np.ndarray, a: np.ndarray, hurry: np.ndarray | None
+                ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """((V, A, kp, kv, ka) to aim with, (V, A, J) of the admissible box), broadcastable to v.
+
+        Hurried rows aim and stay with the fast bounds; a row that is not hurried
+        aims with the slow ones and keeps the fast box until it fits the slow one.
+        """
+        lim = self.limits
+        slow_aim = tuple(np.float64(x) for x in (lim.max_velocity, lim.max_acceleration, lim.kp, lim.kv, lim.ka))
+        slow_box = tuple(np.float64(x) for x in (lim.max_velocity, lim.max_acceleration, lim.max_jerk))
+        if self.fast is None or hurry is None:
+            return slow_aim, slow_box
+        fast = self.fast
+        rows = np.asarray(hurry, dtype=bool).reshape((-1,) + (1,) * (v.ndim - 1))
+        J = lim.max_jerk
+        peak = _peak_velocity(v, a, np.clip(-a / self.dt, -J, J), self.dt, J)
+        fits = (np.abs(a) <= lim.max_acceleration) & (np.abs(peak) <= lim.max_velocity * (1.0 + SLOW_FIT))
+        wide = rows | ~fits.reshape(fits.shape[0], -1).all(axis=1).reshape(rows.shape)
+        fast_aim = (fast.max_velocity, fast.max_acceleration, fast.kp, fast.kv, fast.ka)
+        fast_box = (fast.max_velocity, fast.max_acceleration, fast.max_jerk)
+        aim = tuple(np.where(rows, f, s) for f, s in zip(fast_aim, slow_aim))
+        box = tuple(np.where(wide, f, s) for f, s in zip(fast_box, slow_box))
+        return aim, box

@@ -10,10 +10,24 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString
 
-from agents.baseline_plus import PlusParams, feedforward_target, make_params, separation_push
+from agents.baseline_plus import (
+    PlusParams,
+    feedforward_target,
+    make_params,
+    separation_push,
+)
 from agents.entry_paths import EntryParams, FreeSpace, carrot
 from agents.jerk_limited import JerkLimitedReference, JerkLimits, admissible_jerk
-from agents.set_points import layer_sizes, plan_layers, sector_core, sector_polar
+from agents.set_points import (
+    layer_sizes,
+    plan_layers,
+    plan_views,
+    plan_with_layers,
+    sector_core,
+    sector_intersection,
+    sector_polar,
+    view_error,
+)
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.shs import SHS
 from climb_env.geometry.wall import Wall, resample_polyline, segments_intersect
@@ -122,6 +136,49 @@ def test_reference_reaches_a_moving_goal() -> None:
     np.testing.assert_allclose(ref.velocity, np.tile(gv, (2, 1)), atol=1e-3)
 
 
+@settings(max_examples=30, deadline=None)
+@given(hurry=st.lists(st.booleans(), min_size=2, max_size=16), goal=st.tuples(st.floats(-30, 30), st.floats(-30, 30)))
+def test_hurried_rows_keep_the_fast_bounds_and_fall_back_without_speeding_up(hurry, goal) -> None:
+    slow, fast = JerkLimits(), JerkLimits(max_velocity=3.5, max_acceleration=4.0, max_jerk=12.0)
+    dt, tol = 0.04, 1e-9
+    ref = JerkLimitedReference(slow, dt, fast)
+    ref.start(np.zeros((2, 2)), np.zeros((2, 2)))
+    goals = np.array([goal, goal])
+    calm = 0  # steps since row 0 last hurried
+    for flag in hurry:  # row 0 follows the hurry pattern, 25 steps per entry; row 1 never hurries
+        for _ in range(25):
+            ref.step(goals, np.zeros(2), hurry=np.array([flag, False]))
+            calm = 0 if flag else calm + 1
+            assert np.abs(ref.velocity).max() <= fast.max_velocity + tol
+            assert np.abs(ref.acceleration).max() <= fast.max_acceleration + tol
+            assert np.abs(ref.jerk).max() <= fast.max_jerk + tol
+            assert np.abs(ref.velocity[1]).max() <= slow.max_velocity + tol
+            assert np.abs(ref.acceleration[1]).max() <= slow.max_acceleration + tol
+            assert np.abs(ref.jerk[1]).max() <= slow.max_jerk + tol
+            if calm >= 75:  # 3 s after its hurry, row 0 is back inside the slow box
+                assert np.abs(ref.velocity[0]).max() <= slow.max_velocity * 1.002 + tol
+                assert np.abs(ref.acceleration[0]).max() <= slow.max_acceleration + tol
+
+
+def test_fast_bounds_narrower_than_the_slow_ones_are_refused() -> None:
+    with pytest.raises(ValueError, match="max_acceleration"):
+        JerkLimitedReference(JerkLimits(), 0.04, JerkLimits(max_velocity=4.0, max_acceleration=1.0))
+
+
+def test_a_hurried_reference_arrives_sooner() -> None:
+    slow, fast = JerkLimits(), JerkLimits(max_velocity=3.5, max_acceleration=4.0, max_jerk=12.0)
+    ref = JerkLimitedReference(slow, 0.04, fast)
+    ref.start(np.zeros((2, 2)), np.zeros((2, 2)))
+    goal = np.array([[15.0, 0.0], [15.0, 0.0]])
+    arrived = [None, None]
+    for step in range(1000):
+        ref.step(goal, np.zeros(2), hurry=np.array([True, False]))
+        for row in (0, 1):
+            if arrived[row] is None and np.hypot(*(ref.position[row] - goal[row])) < 0.5:
+                arrived[row] = step
+    assert arrived[0] is not None and arrived[1] is not None and arrived[0] < arrived[1]
+
+
 def test_admissible_jerk_brakes_at_the_velocity_limit() -> None:
     lim = JerkLimits()
     # At full speed with full acceleration outwards, any admissible jerk must be braking.
@@ -194,6 +251,95 @@ def test_small_sector_keeps_da_in_3d_where_the_paper_clip_loses_it() -> None:
     assert gaps.min() >= 4.0 - 1e-9
 
 
+def _sector_at(start: float, alpha: float, radius: float = 20.0) -> SHS:
+    """An SHS at the origin whose a0 edge is `start` rad clockwise from +x."""
+    base = _sector(alpha, radius)
+    a0 = radius * np.array([np.cos(-start), np.sin(-start)])
+    a_end = radius * np.array([np.cos(-start - alpha), np.sin(-start - alpha)])
+    return SHS(climber=base.climber, radius=radius, alpha=alpha, a0=a0, a_end=a_end, v_r=a0, v_l=a_end, empty=False)
+
+
+def _cw_angle(points: np.ndarray, start: float) -> np.ndarray:
+    """Clockwise angle in [0, 2 pi) of points about the origin from the ray at `start` (independent of sector_polar)."""
+    return np.mod(-np.arctan2(points[:, 1], points[:, 0]) - start, 2 * np.pi)
+
+
+@settings(max_examples=60, deadline=None)
+@given(s1=st.floats(0, 2 * np.pi), a1=st.floats(0.1, 2 * np.pi - 0.1), s2=st.floats(0, 2 * np.pi),
+       a2=st.floats(0.1, 2 * np.pi - 0.1))
+def test_sector_intersection_lies_in_both_sectors(s1: float, a1: float, s2: float, a2: float) -> None:
+    now, ahead = _sector_at(s1, a1), _sector_at(s2, a2)
+    both = sector_intersection(now, ahead)
+    # an independent measure of the overlap: now's directions, sampled, that ahead also holds
+    ray = s1 + np.linspace(1e-6, a1 - 1e-6, 2001)
+    samples = 10.0 * np.stack([np.cos(-ray), np.sin(-ray)], axis=1)
+    shared = (_cw_angle(samples, s2) < a2 - 1e-6).mean() * a1
+    if both is now:  # no shared arc
+        assert shared < 1e-2
+        return
+    assert 0 < both.alpha <= min(a1, a2) + 1e-9
+    # two arcs meet in at most two arcs: the widest, kept, is at least half of the overlap
+    assert both.alpha >= 0.5 * shared - 1e-2
+    ang0 = _cw_angle(both.a0[None], 0.0)[0]
+    inner = ang0 + 0.5 * both.alpha + np.linspace(-0.499, 0.499, 41) * both.alpha
+    pts = 10.0 * np.stack([np.cos(-inner), np.sin(-inner)], axis=1)
+    assert (_cw_angle(pts, s1) <= a1 + 1e-9).all()
+    assert (_cw_angle(pts, s2) <= a2 + 1e-9).all()
+
+
+def test_sector_intersection_of_a_sector_with_itself_is_the_sector() -> None:
+    now = _sector_at(0.7, 2.0)
+    both = sector_intersection(now, now)
+    assert both.alpha == pytest.approx(2.0)
+    np.testing.assert_allclose(both.a0, now.a0, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(2, 6))
+def test_view_error_is_the_metrics_triangulation_error_without_its_scale(seed: int, k: int) -> None:
+    from evaluation.metrics import triangulation_error
+
+    rng = np.random.default_rng(seed)
+    cams = rng.uniform(-15, 15, size=(k, 3))
+    target = rng.uniform(-2, 2, size=3)
+    ref = triangulation_error(cams[None], target[None], np.ones((1, k), dtype=bool), 800.0, 2.0)[0]
+    ours = view_error(cams, target)
+    if np.isfinite(ref):
+        assert ours * 2.0 / 800.0 == pytest.approx(ref, rel=1e-6)
+
+
+def test_views_from_two_heights_pin_the_depth_a_flat_fan_leaves_loose() -> None:
+    # three cameras in a narrow fan at the climber's height: depth is poorly seen; raising one helps
+    cams = 8.0 * np.array([[np.cos(t), np.sin(t), 0.0] for t in (-0.1, 0.0, 0.1)])
+    raised = cams.copy()
+    raised[1, 2] = 4.0
+    assert view_error(raised, np.zeros(3)) < view_error(cams, np.zeros(3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(alpha=st.floats(0.1, 2 * np.pi - 0.1), n=st.integers(2, 7), buffer=st.floats(0.0, 1.5),
+       keep=st.sampled_from([None, 1, 2, 3]))
+def test_plan_views_takes_the_best_triangulating_plan_that_fits(alpha, n, buffer, keep) -> None:
+    shs = _sector(alpha, 20.0)
+    plans = [plan_with_layers(shs, n, 5.0, 3.0, 1.5, buffer, k) for k in (1, 2, 3)]
+    usable = [p for p in plans if p.feasible] or plans
+
+    def score(p):
+        return view_error(np.c_[p.positions, p.altitudes], np.zeros(3))
+
+    best = min(score(p) for p in usable)
+    plan = plan_views(shs, n, 5.0, 3.0, 1.5, buffer, keep=keep, keep_within=0.1)
+    assert plan.feasible == usable[0].feasible
+    assert plan.layers in [p.layers for p in usable]
+    assert score(plan) <= 1.1 * best + 1e-12
+    if keep is None or keep not in [p.layers for p in usable]:
+        assert score(plan) == pytest.approx(best)
+    xyz = np.c_[plan.positions, plan.altitudes]
+    gaps = np.linalg.norm(xyz[:, None] - xyz[None], axis=-1)[np.triu_indices(n, 1)]
+    assert gaps.min() >= plan.spacing - 1e-9
+    assert plan.distances.min() >= 5.0 + buffer - 1e-9
+
+
 def test_sector_core_keeps_the_edge_margin() -> None:
     shs = _sector(1.0, 20.0)
     pts = np.array([[10.0, 0.1], [3.0, -0.5], [30.0, -30.0]])
@@ -217,6 +363,10 @@ def test_bad_policy_option_is_named() -> None:
     with pytest.raises(ValueError, match="PlusParams.smooth"):
         make_params({"smooth": "sometimes"})
     assert make_params({"entry": False}) == PlusParams(entry=False)
+    assert make_params({"spread": False, "hurry": False, "nearest_entry": False, "horizon": 0.0}) == \
+        PlusParams(spread=False, hurry=False, nearest_entry=False, horizon=0.0)
+    with pytest.raises(ValueError, match="PlusParams.horizon"):
+        make_params({"horizon": -1.0})
 
 
 def test_climb_eval_runs_baseline_plus_end_to_end(tmp_path, capsys) -> None:
@@ -248,4 +398,8 @@ def test_entry_on_the_env_never_plans_through_rock() -> None:
             if path is not None:
                 assert not _crosses_wall(wall, path)
         assert policy.shs is not None
+        shs, sector = policy.shs, policy.planning_sector
+        if not shs.empty:  # the planning sector (the SHS now and ahead) is a part of the SHS now
+            ang, _ = sector_polar(shs, np.array([sector.a0, sector.a_end]))
+            assert ang[0] >= -1e-9 and ang[1] <= shs.alpha + 1e-9 and sector.alpha <= shs.alpha + 1e-9
     assert free is policy.free_space()  # built once per wall
