@@ -34,6 +34,8 @@ import numpy as np
 from agents.formation import heuristic_distances
 from climb_env.geometry.shs import SHS
 
+#: rad: two sectors sharing a narrower arc only touch (`sector_intersection` keeps the SHS now).
+MIN_SHARED_ARC = 1e-6
 #: The layers' altitudes (multiples of h) per layer count, the fuller layers first: centred on the
 #: climber's height, so that no camera is farther above or below it than the layers' spacing needs.
 LAYER_LEVELS = {1: (0.0,), 2: (0.5, -0.5), 3: (0.0, 1.0, -1.0)}
@@ -199,8 +201,8 @@ def sector_intersection(now: SHS, ahead: SHS) -> SHS:
     in the intersection are already clear of the cut when it happens. Both
     sectors are read as angle intervals about now's climber (the apexes differ
     by the climber's short advance, small against the radius); of the arcs the
-    two intervals share, the widest is kept. `now` itself when they share none
-    or `ahead` is empty.
+    two intervals share, the widest is kept. `now` itself when they share no
+    arc wider than `MIN_SHARED_ARC` (sectors that only touch) or `ahead` is empty.
     """
     if ahead.empty or not ahead.alpha > 0:
         return now
@@ -211,7 +213,7 @@ def sector_intersection(now: SHS, ahead: SHS) -> SHS:
         lo, hi = max(0.0, start + turn), min(now.alpha, start + turn + ahead.alpha)
         if hi - lo > best_hi - best_lo:
             best_lo, best_hi = lo, hi
-    if not best_hi > best_lo:
+    if not best_hi - best_lo > MIN_SHARED_ARC:
         return now
     radius = min(now.radius, ahead.radius)
     edges = now.climber + radius * sector_directions(now, np.array([best_lo, best_hi]))
