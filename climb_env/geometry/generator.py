@@ -199,6 +199,9 @@ def _overhang(rng: np.random.Generator, p: WallParams) -> np.ndarray:
     return np.array([[0.0, 0.0], [a, h], [a - o, h + t], [a + _uniform(rng, 0.3, 1.0), h + t]])
 
 
+#: Draws of the feature shapes before a wall too short for them is an error.
+FEATURE_DRAWS = 64
+
 _FEATURES = {
     "n_ridges": _ridge,
     "n_dihedrals": _dihedral,
@@ -211,15 +214,20 @@ _FEATURES = {
 def _feature_polyline(rng: np.random.Generator, p: WallParams) -> np.ndarray:
     """The feature skeleton, before roughness: simple by the band argument."""
     kinds = [name for name in _COUNT_FIELDS for _ in range(int(getattr(p, name)))]
-    order = rng.permutation(len(kinds))
-    shapes = [(kinds[k], _FEATURES[kinds[k]](rng, p)) for k in order]
-    widths = np.array([s[-1, 0] for _, s in shapes])
-    n = len(shapes)
-    slack = p.length - 2.0 * p.end_margin - widths.sum() - max(n - 1, 0) * p.min_gap
-    if slack < 0:
+    n = len(kinds)
+    # The features' widths are random: a draw too wide for the wall is drawn again from the same
+    # stream, so every seed gives a wall, and a seed whose first draw fits keeps the wall it had.
+    for _ in range(FEATURE_DRAWS):
+        order = rng.permutation(n)
+        shapes = [(kinds[k], _FEATURES[kinds[k]](rng, p)) for k in order]
+        widths = np.array([s[-1, 0] for _, s in shapes])
+        slack = p.length - 2.0 * p.end_margin - widths.sum() - max(n - 1, 0) * p.min_gap
+        if slack >= 0:
+            break
+    else:
         raise ValueError(
-            f"length={p.length} is too short for the requested features: they need "
-            f"{p.length - slack:.3g} m (features {widths.sum():.3g} m, gaps, end margins)"
+            f"length={p.length} is too short for the requested features: {FEATURE_DRAWS} draws all needed more "
+            f"(the last {p.length - slack:.3g} m: features {widths.sum():.3g} m, gaps, end margins)"
         )
     least = np.full(n + 1, p.min_gap, dtype=np.float64)  # the end margins, min_gap between features
     least[0] = least[n] = p.end_margin

@@ -315,3 +315,35 @@ def test_simplicity_checks_match_a_brute_force_pair_scan(seed, n, scale, snap):
         assert first == min(zip(i[hits].tolist(), j[hits].tolist()))
     else:
         assert first is None
+
+
+def test_a_feature_draw_too_wide_for_the_wall_is_drawn_again(monkeypatch):
+    from climb_env.config.schema import load_config
+    from climb_env.geometry import generator
+
+    config = load_config("rugged")
+    rugged = config.wall  # its random feature widths overflow 160 m now and then
+    # the wall seeds of episodes 200000-200039, drawn as ClimbCore draws them (two overflowed)
+    seeds = [config.wall_seed_offset + int(np.random.default_rng(e).integers(2**31 - 1))
+             for e in range(200_000, 200_040)]
+    walls = {s: generate_wall(s, rugged) for s in seeds}
+    monkeypatch.setattr(generator, "FEATURE_DRAWS", 1)
+    redrawn = []
+    for s in seeds:
+        try:
+            first = generate_wall(s, rugged)
+        except ValueError as err:
+            assert "length=160.0" in str(err)
+            redrawn.append(s)
+            continue
+        np.testing.assert_array_equal(first.points, walls[s].points)  # a first draw that fits is kept
+    assert redrawn, "no seed of the range needed a second draw: the test no longer exercises it"
+    for s in redrawn:
+        w = walls[s]
+        assert w.points[0, 0] == 0.0 and w.points[-1, 0] == pytest.approx(rugged.length)
+        assert brute_force_simple(w.points)
+
+
+def test_a_wall_too_short_for_any_draw_of_its_features_names_the_length():
+    with pytest.raises(ValueError, match=r"length=30.0 is too short .* 64 draws"):
+        generate_wall(0, length=30.0, n_chimneys=4)
