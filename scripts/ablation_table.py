@@ -1,0 +1,62 @@
+"""Markdown tables of paired `climb-eval` runs: one row per policy, crash counts first, and the ratios
+that the safety issue's targets are stated in.
+
+    python scripts/ablation_table.py LABEL=DIR [LABEL=DIR ...] [--ratio A/B ...]
+
+Each DIR is a paired run (`climb-eval --policy ... --policy ...`); a row is `LABEL: policy`. `--ratio
+'filter on: baseline-plus/filter on: baseline'` prints that row's means over the other's, per metric.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+#: The columns of the table, in the order the issue lists its targets.
+COLUMNS = ("crash_rate", "occlusion_rate", "separation_violation_rate", "target_violation_rate", "shs_containment",
+           "attitude_rate_rms", "reconstruction_error", "min_clearance", "filter_activity", "tracking_rmse")
+
+
+def rows_of(label: str, folder: Path) -> dict[str, dict]:
+    """`LABEL: policy` -> {"episodes": n, "crashed": k, metric: mean} for every policy of a run."""
+    doc = json.loads((folder / "metrics.json").read_text())
+    out = {}
+    for policy, own in doc["per_policy"].items():
+        episodes = [e for e in doc["episodes"] if e["policy"] == policy]
+        crashed = sum(1 for e in episodes if e["metrics"]["crash_rate"])
+        out[f"{label}: {policy}"] = {"episodes": own["episodes_done"], "crashed": crashed, **own["metrics"]}
+    return out
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+def table(rows: dict[str, dict]) -> str:
+    lines = ["| row | episodes | crashed | " + " | ".join(COLUMNS[1:]) + " |", "|---" * (len(COLUMNS) + 2) + "|"]
+    for name, r in rows.items():
+        lines.append(f"| {name} | {r['episodes']} | {r['crashed']} | "
+                     + " | ".join(_fmt(r.get(k)) for k in COLUMNS[1:]) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", help="LABEL=DIR")
+    p.add_argument("--ratio", action="append", default=[], help="'ROW A/ROW B'")
+    args = p.parse_args()
+    rows: dict[str, dict] = {}
+    for spec in args.runs:
+        label, folder = spec.split("=", 1)
+        rows.update(rows_of(label, Path(folder)))
+    print(table(rows))
+    for spec in args.ratio:
+        a, b = spec.split("/")
+        ratios = {k: rows[a][k] / rows[b][k] for k in COLUMNS[1:]
+                  if rows[a].get(k) is not None and rows[b].get(k)}
+        print(f"\n{a} over {b}: " + ", ".join(f"{k} {v:.3g}x" for k, v in ratios.items()))
+
+
+if __name__ == "__main__":
+    main()
