@@ -4,11 +4,16 @@ Run: `PYTHONPATH=$PWD .venv/bin/python benchmarks/safety.py [--envs 1024] [--ste
 [--config configs/paper.yaml] [--level waypoint]`.
 
 `ClimbCore` as in benchmarks/env.py (a pool of 64 walls, random actions, ended environments
-reset in place); each repeat times the filtered core then the unfiltered one (interleaved, so a
-change in the machine's load hits both), and the filter kernel alone on the filtered core's
-commands, lazily casting its rays (the default) and casting all of them (`S_ALL_RAYS`, the
-reference the lazy casting equals). Prints the median seconds per step and the median of the
-per-repeat ratios. Figures are only meaningful on an idle machine.
+reset in place, resets not timed). Like is compared with like: one core (the filter configured)
+runs the episodes, and each step is timed twice from the same state, with the filter switched off
+(then the state put back) and on (the step kept), in alternating order. Two separate cores would
+not compare like with like: without the filter random actions crash within seconds, so the
+unfiltered core's UAVs sit mostly at fresh starts, away from the rock, where the step's own
+queries (clearance, rays) are cheaper, and that core resets many more environments. Also timed:
+the filter kernel alone on the core's commands, lazily casting its rays (the default) and casting
+all of them (`S_ALL_RAYS`, the reference the lazy casting equals). Prints the medians over the
+repeats of the mean seconds per step and the median of the per-repeat ratios. Figures are only
+meaningful on an idle machine.
 """
 
 from __future__ import annotations
@@ -33,19 +38,39 @@ def make_core(config: Path, level: str, envs: int, filtered: bool):
     return core
 
 
-def seconds_per_step(core, steps: int, rng: np.random.Generator) -> float:
-    """Mean seconds of `core.step` over `steps` random-action steps (resets excluded)."""
+def _snapshot(core) -> dict:
+    """The core's mutable step state (what a step reads and writes), copied."""
+    names = ("state", "integral", "step_count", "last_action", "needs_reset", "_nearest_noted")
+    return {name: getattr(core, name).copy() for name in names}
+
+
+def _restore(core, snapshot: dict) -> None:
+    for name, value in snapshot.items():
+        getattr(core, name)[...] = value
+
+
+def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple[float, float]:
+    """Mean seconds of `core.step` with the filter on and off, both from the same states, over
+    `steps` random-action steps (resets excluded); the run continues from the filtered step."""
     shape = (core.num_envs, core.n_agents, 4)
-    spent = 0.0
-    for _ in range(steps):
+    spent = {True: 0.0, False: 0.0}
+    for n in range(steps):
         ended = np.flatnonzero(core.needs_reset)
         if len(ended):
             core.reset(ended, [None] * len(ended))
         actions = rng.uniform(-1.0, 1.0, shape)
-        t = time.perf_counter()
-        core.step(actions)
-        spent += time.perf_counter() - t
-    return spent / steps
+        before = _snapshot(core)
+        for filtered in ((False, True) if n % 2 else (True, False)):
+            _restore(core, before)
+            core._filter_on = filtered
+            t = time.perf_counter()
+            core.step(actions)
+            spent[filtered] += time.perf_counter() - t
+            if filtered:
+                after = _snapshot(core)
+        _restore(core, after)
+        core._filter_on = True  # a reset computes the climber's reserve only with the filter on
+    return spent[True] / steps, spent[False] / steps
 
 
 def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = False) -> float:
@@ -63,7 +88,7 @@ def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = 
                                             core._command_scales)
         t = time.perf_counter()
         safety.filter_commands(core.bank.arrays(), core.state, core.integral, command, constants, core._filter_rays,
-                               core.climber_xy, core.step_count, core.climber_reserve)
+                               core.climber_xy, core.step_count, core.climber_reserve, core._nearest_noted)
         spent += time.perf_counter() - t
     return spent / steps
 
@@ -76,21 +101,18 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    on = make_core(args.config, args.level, args.envs, True)
-    off = make_core(args.config, args.level, args.envs, False)
+    core = make_core(args.config, args.level, args.envs, True)
     rng = np.random.default_rng(0)
-    for core in (on, off):  # warm-up: JIT compilation, caches
-        seconds_per_step(core, 3, rng)
-    filter_seconds(on, 3, rng, all_rays=True)
+    paired_seconds_per_step(core, 3, rng)  # warm-up: JIT compilation, caches
+    filter_seconds(core, 3, rng, all_rays=True)
     t_on, t_off, t_filter, t_all, ratios = [], [], [], [], []
     for _ in range(args.repeats):
-        a = seconds_per_step(on, args.steps, rng)
-        b = seconds_per_step(off, args.steps, rng)
+        a, b = paired_seconds_per_step(core, args.steps, rng)
         t_on.append(a)
         t_off.append(b)
         ratios.append(a / b)
-        t_filter.append(filter_seconds(on, args.steps, rng))
-        t_all.append(filter_seconds(on, args.steps, rng, all_rays=True))
+        t_filter.append(filter_seconds(core, args.steps, rng))
+        t_all.append(filter_seconds(core, args.steps, rng, all_rays=True))
     med = statistics.median
     print(f"{args.config.name}, {args.level}, B = {args.envs}, {args.steps} steps x {args.repeats} repeats")
     print(f"step, filter on : {1e3 * med(t_on):8.2f} ms")

@@ -124,6 +124,9 @@ class ClimbCore:
         self._filter_constants = safety.pack_filter(config, self.params, CLIMBER_STANDOFF) if self._filter_on else None
         self.climber_reserve = np.zeros(B)  #: r_c of each environment's climber (`safety.climber_reserve`), m/s
         self._filter_rays = safety.filter_rays(config) if self._filter_on else None
+        #: Each UAV's nearest rock as the last step's measurement found it (kernels.NR_*): the filter reuses it
+        #: where the UAV is still at that point (a reset or a new bank forgets it).
+        self._nearest_noted = safety.no_nearest_noted(B * N)
         self._check_start_room()
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
@@ -189,7 +192,9 @@ class ClimbCore:
             for other, w in enumerate(self.walls):
                 if w is not None and other != b:
                     self.bank.set_wall(other, w)
+            self._nearest_noted[:] = np.nan
         self.bank.set_wall(b, wall)
+        self._nearest_noted[b * self.n_agents:(b + 1) * self.n_agents] = np.nan
 
     def _wall(self, wall_seed: int) -> Wall:
         if self.config.wall_file is not None:
@@ -271,7 +276,7 @@ class ClimbCore:
         if self._filter_on:
             filter_active, filter_braking = safety.filter_commands(
                 self.bank.arrays(), self.state, self.integral, command, self._filter_constants, self._filter_rays,
-                self.climber_xy, self.step_count, self.climber_reserve)
+                self.climber_xy, self.step_count, self.climber_reserve, self._nearest_noted)
         else:
             filter_active = filter_braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)
         cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
@@ -284,7 +289,7 @@ class ClimbCore:
             self.bank.arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
             self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
             self._uav_ray_table, self._climber_ray_table, self._obs_start, self._constants, self.obs_dim,
-            self.needs_reset,
+            self.needs_reset, self._nearest_noted,
         )
         self.last_action = a
         if self.config.observation.include_shs:

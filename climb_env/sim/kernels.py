@@ -24,8 +24,8 @@ import numba as nb
 import numpy as np
 
 from climb_env.flight.cascade import COMMAND_WIDTH, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_VELOCITY
-from climb_env.geometry.bank_queries import bank_blocked, bank_clearance, bank_ray
-from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
+from climb_env.geometry.bank_queries import bank_blocked, bank_ray, nearest_segment_pruned
+from climb_env.geometry.queries import PARALLEL_MIN_QUERIES, side_sign
 from climb_env.sim.task import (
     E_CLIMBER_CONTACT, E_FLIPPED, E_LOST, E_MATE_ENDED, E_NONE, E_ROCK_CONTACT, E_TIME_LIMIT, E_UAV_CONTACT,
     O_ACTION, O_CLIMBER_RANGES, O_CV, O_LOOK, O_OTHERS, O_REL, O_RATES, O_RP, O_UAV_RANGES, O_VEL, O_YAW,
@@ -161,15 +161,33 @@ def _restore_diverged(b, N, state, integral, prev_state, flags):
                 integral[k, j] = 0.0
 
 
+#: Columns of the nearest-rock record `post_step` leaves for the next step's safety filter: the
+#: UAV's x, y and the answer there of `bank_queries.nearest_segment_pruned` (segment, t, squared distance).
+(NR_X, NR_Y, NR_SEGMENT, NR_T, NR_D2) = range(5)
+NEAREST_WIDTH = 5
+
+
 @nb.njit(cache=True, inline="always")
-def _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags):
+def _clearance_noted(bank, b, k, x, y, reach, noted):
+    """`bank_queries.bank_clearance` at (x, y), noting the nearest segment in noted[k] (NR_*)."""
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    s = slot_row[b]
+    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
+                                      x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
+    noted[k, NR_X], noted[k, NR_Y], noted[k, NR_SEGMENT], noted[k, NR_T], noted[k, NR_D2] = x, y, j, t, d2
+    sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
+    return sign * min(np.sqrt(d2), reach)
+
+
+@nb.njit(cache=True, inline="always")
+def _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags, noted):
     """reference.measure for UAV i of environment b: writes its rows of f and flags."""
     k = b * N + i
     x, y, z = state[k, 0], state[k, 1], state[k, 2]
     occluded = bank_blocked(bank, b, ex, ey, x, y)
     crossed = bank_blocked(bank, b, prev_state[k, 0], prev_state[k, 1], x, y)
     in_fov = abs(_wrap(math.atan2(ey - y, ex - x) - state[k, 8])) <= K[K_HALF_FOV]
-    clear = bank_clearance(bank, b, x, y, K[K_REACH])
+    clear = _clearance_noted(bank, b, k, x, y, K[K_REACH], noted)
     rx, ry, rz = x - ex, y - ey, z - K[K_ZC]
     dist = np.sqrt(rx * rx + ry * ry + rz * rz)
     nearest = np.inf
@@ -301,14 +319,15 @@ def _eye(b, t, climber, normal, K):
 
 @nb.njit(cache=True)
 def _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
-                   others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms, rewards, needs_reset):
+                   others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms, rewards, needs_reset,
+                   noted):
     """Environment b of `post_step` (one row of every output)."""
     N = action.shape[1]
     tb = t[b]
     _restore_diverged(b, N, state, integral, prev_state, flags)
     cx, cy, ex, ey = _eye(b, tb, climber, normal, K)
     for i in range(N):
-        _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags)
+        _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags, noted)
     for i in range(N):
         _terms(b, i, b * N + i, state, action, last_action, K, f, flags, terms, rewards)
     _ends(b, N, state, tb, max_steps, K, flags, cause, needs_reset)
@@ -321,21 +340,21 @@ def _post_step_env(b, bank, state, integral, prev_state, climber, normal, veloci
 @nb.njit(cache=True, parallel=True)
 def _post_step_parallel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                         last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                        rewards, needs_reset):
+                        rewards, needs_reset, noted):
     for b in nb.prange(action.shape[0]):
         _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                        last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                       rewards, needs_reset)
+                       rewards, needs_reset, noted)
 
 
 @nb.njit(cache=True)
 def _post_step_serial(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                       last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                      rewards, needs_reset):
+                      rewards, needs_reset, noted):
     for b in range(action.shape[0]):
         _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                        last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                       rewards, needs_reset)
+                       rewards, needs_reset, noted)
 
 
 def post_step(
@@ -343,6 +362,7 @@ def post_step(
     normal: np.ndarray, velocity: np.ndarray, t: np.ndarray, max_steps: int, action: np.ndarray,
     last_action: np.ndarray, others: np.ndarray, uav_dirs: np.ndarray, climber_dirs: np.ndarray,
     obs_start: np.ndarray, constants: np.ndarray, obs_dim: int, needs_reset: np.ndarray,
+    noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Measurements, reward terms, episode ends and observations of all B environments at step
     indices `t`, after the dynamics moved the UAVs from `prev_state` to `state` under the clipped
@@ -351,7 +371,9 @@ def post_step(
     `bank` is `WallBank.arrays()`; `uav_dirs` and `climber_dirs` are the sensors'
     `bank_queries.ray_table`s; `obs_start` the starts of `task.OBSERVED_BY_KERNEL`'s slices.
     Updates in place: `state` and `integral` (a diverged UAV's rows restored) and `needs_reset`
-    (set for the environments that ended). Returns observations (B, N, obs_dim) float32 (columns
+    (set for the environments that ended) and `noted` (B*N, NEAREST_WIDTH), if given: each UAV's
+    nearest rock segment (NR_*), which the next step's safety filter reuses. Returns observations
+    (B, N, obs_dim) float32 (columns
     past the kernel's slices are left for the caller: the SHS), floats (N_FLOATS, B, N) [F_*],
     flags (N_FLAGS, B, N) [B_*], end causes (B, N) int8 [task.E_*], terms (n_terms, B, N) in
     REWARD_TERMS order and rewards (B, N).
@@ -365,9 +387,12 @@ def post_step(
     terms = np.full((len(REWARD_TERMS), B, N), np.nan)
     rewards = np.empty((B, N))
     queries = B * (N * (len(uav_dirs) + 3) + len(climber_dirs))
+    if noted is None:
+        noted = np.empty((B * N, NEAREST_WIDTH))
     kernel = _post_step_parallel if queries >= PARALLEL_MIN_QUERIES else _post_step_serial
     kernel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
-           others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, cause, terms, rewards, needs_reset)
+           others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, cause, terms, rewards, needs_reset,
+           noted)
     return obs, f, flags, cause, terms, rewards
 
 

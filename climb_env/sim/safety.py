@@ -67,6 +67,7 @@ from climb_env.flight.cascade import LEVEL_POSITION, LEVEL_VELOCITY
 from climb_env.flight.dynamics import QuadrotorParams
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
+from climb_env.sim.kernels import NEAREST_WIDTH
 from climb_env.sim.safety_kernels import (
     N_FILTER_CONSTANTS,
     S_ACCEL,
@@ -256,30 +257,41 @@ def filter_rays(config: EnvConfig) -> np.ndarray:
     return ray_table(np.c_[np.cos(ang), np.sin(ang)]) if k else np.zeros((0, 4))
 
 
+def no_nearest_noted(rows: int) -> np.ndarray:
+    """A `noted` record (rows, kernels.NEAREST_WIDTH) with nothing noted: NaN positions match no UAV."""
+    return np.full((rows, NEAREST_WIDTH), np.nan)
+
+
 def filter_commands(
     bank: tuple, state: np.ndarray, integral: np.ndarray, command: np.ndarray, constants: np.ndarray,
-    rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
+    rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray, noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Filter the (B*N, width) commands in place, before the cascade; `bank` is WallBank.arrays(),
     `constants` from `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
-    at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`. Returns (active, braking),
+    at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`; `noted` (B*N,
+    kernels.NEAREST_WIDTH), the nearest rock `kernels.post_step` found for each UAV, reused where the
+    UAV is still at the point it was found for (None: search every one). Returns (active, braking),
     (B, N) bool: the command was changed; no command met every row and the UAV brakes to a hover."""
     num_envs = climber.shape[0]
     n_agents = state.shape[0] // num_envs
     active = np.empty((num_envs, n_agents), np.bool_)
     braking = np.empty((num_envs, n_agents), np.bool_)
+    if noted is None:
+        noted = no_nearest_noted(len(state))
     kernel = filter_envs_parallel if num_envs * n_agents >= PARALLEL_MIN_QUERIES else filter_envs_serial
-    kernel(bank, state, integral, command, constants, rays, climber, step, reserve, n_agents, active, braking)
+    kernel(bank, state, integral, command, constants, rays, climber, step, reserve, noted, n_agents, active, braking)
     return active, braking
 
 
 def constraint_rows(
     bank: tuple, env: int, uav: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
     constants: np.ndarray, rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
+    noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """The horizontal rows (G, h) the filter imposes on one UAV's command (the rays it casts), its u0
     (2,) and whether it is inside the rock: for tests and diagnostics (the filter projects u0 onto
     G u <= h). Arguments as `filter_commands`."""
     n_agents = state.shape[0] // climber.shape[0]
-    return rows_of_uav(bank, env, n_agents, uav, state, integral, command, constants, rays, climber, step,
-                            reserve)
+    noted = no_nearest_noted(len(state)) if noted is None else noted
+    return rows_of_uav(bank, env, n_agents, uav, state, integral, command, constants, rays, climber, step, reserve,
+                       noted)

@@ -10,6 +10,7 @@ import numpy as np
 from climb_env.flight.cascade import LEVEL_VELOCITY
 from climb_env.geometry.bank_queries import nearest_segment_pruned
 from climb_env.geometry.queries import cast_ray_inv, side_sign
+from climb_env.sim.kernels import NR_D2, NR_SEGMENT, NR_T, NR_X, NR_Y
 from climb_env.sim.safety_polygon import (
     FACETS,
     HALF_FACETS,
@@ -60,8 +61,19 @@ def _rock_beyond(origin, cell, nx, ny, skip, kb, x, y, reach):
     return max((skip[kb + ci * ny + cj] - 1) * cell, math.sqrt(gx * gx + gy * gy)) >= reach
 
 
+@nb.njit(cache=True, inline="always")
+def _nearest_segment(bank, s, k, x, y, noted):
+    """(segment, t, squared distance) of the rock nearest to UAV k at (x, y): the answer `post_step`
+    noted for it (`kernels.NR_*`) if noted at this very point, else the same search again."""
+    if noted[k, NR_X] == x and noted[k, NR_Y] == y:
+        return int(noted[k, NR_SEGMENT]), noted[k, NR_T], noted[k, NR_D2]
+    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, _ = bank
+    return nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y, s * np_,
+                                  s * nc_, s * ni_, skip, s * nk_)
+
+
 @nb.njit(cache=True)
-def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H):
+def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     """The speed, nearest-rock, wall-end, UAV and climber rows of UAV i of environment b into G, H:
     (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range).
     A UAV beyond the engagement range from every rock (on either side) is taken to be in the air:
@@ -80,8 +92,7 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H):
     d = np.inf
     j, t, last = 0, 0.0, 0
     if not _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
-        j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
-                                          s * np_, s * nc_, s * ni_, skip, s * nk_)
+        j, t, d2 = _nearest_segment(bank, s, k, x, y, noted)
         last = n_points[s] - 2
         inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
         d = math.sqrt(d2)
@@ -128,39 +139,25 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H):
     return m, inside, h_min
 
 
-@nb.njit(cache=True)
-def _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min):
-    """Cast the rays not yet cast whose direction r has r . (rx, ry) + offset > h_min (all of them
-    with S_ALL_RAYS), appending the rows of those that hit within the range: the new row count."""
-    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    s = slot_row[b]
-    reach = S[S_RANGE]
-    every = S[S_ALL_RAYS] != 0.0
-    for r in range(rays.shape[0]):
-        if cast[r] or not (every or rays[r, 0] * rx + rays[r, 1] * ry + offset > h_min - RAY_SLACK):
-            continue
-        cast[r] = True
-        hit = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
-                           s * ni_, skip, s * nk_, x, y, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], reach, 0.0)
-        if hit < reach:
-            G[m, 0], G[m, 1], H[m] = rays[r, 0], rays[r, 1], _beta(hit - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
-            m += 1
-    return m
+@nb.njit(cache=True, inline="always")
+def _relevant_reach(speed, S):
+    """The farthest rock hit whose row, h = beta(hit - h_safe), can fall below `speed` (rounding
+    slack included), within the range: a row beyond it is met by every u with g . u <= speed."""
+    if S[S_ALL_RAYS] != 0.0:
+        return S[S_RANGE]
+    lead = max(speed + S[S_BRAKE] * S[S_LATENCY], 0.0)
+    return min(S[S_ROCK] + lead * lead / (2.0 * S[S_BRAKE]) * (1.0 + 1e-9) + 1e-9, S[S_RANGE])
 
 
-@nb.njit(cache=True)
-def _cast_along(bank, b, x, y, S, G, H, m, ax, ay):
-    """The ray along (ax, ay) (the velocity: the rock the UAV flies at, which can lie between the
-    fixed rays, at a ridge's tip): its row if it hits within the range."""
+@nb.njit(cache=True, inline="always")
+def _ray_row(bank, b, x, y, S, G, H, m, dx, dy, inv_dx, inv_dy, p0x, p0y, vx, vy):
+    """The row of the ray along the unit (dx, dy), cast only as far as a hit can matter: its row
+    can bind only if d . p0 > h (p0 breaks it) or d . v + the acceleration disc's radius > h (it
+    can flag the band, a_b / k, or cut the acceleration octagon, within a_h / k cos(pi/8) of v)."""
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    norm = math.sqrt(ax * ax + ay * ay)
-    if not norm > 0.0:
-        return m
-    dx, dy = ax / norm, ay / norm
-    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
-    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
     s = slot_row[b]
-    reach = S[S_RANGE]
+    cut = S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH
+    reach = _relevant_reach(max(dx * p0x + dy * p0y, dx * vx + dy * vy + cut), S)
     hit = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
                        s * ni_, skip, s * nk_, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
     if hit < reach:
@@ -170,18 +167,51 @@ def _cast_along(bank, b, x, y, S, G, H, m, ax, ay):
 
 
 @nb.njit(cache=True)
-def _look_ahead(bank, b, x, y, vx, vy, S, G, H, m):
+def _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min, p0x, p0y, vx, vy):
+    """Cast the rays not yet cast whose direction r has r . (rx, ry) + offset > h_min (all of them
+    with S_ALL_RAYS), appending the rows of those that hit within the range: the new row count."""
+    every = S[S_ALL_RAYS] != 0.0
+    for r in range(rays.shape[0]):
+        if cast[r] or not (every or rays[r, 0] * rx + rays[r, 1] * ry + offset > h_min - RAY_SLACK):
+            continue
+        cast[r] = True
+        m = _ray_row(bank, b, x, y, S, G, H, m, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], p0x, p0y, vx, vy)
+    return m
+
+
+@nb.njit(cache=True)
+def _cast_along(bank, b, x, y, S, G, H, m, p0x, p0y, vx, vy):
+    """The ray along the velocity (the rock the UAV flies at, which can lie between the fixed rays,
+    at a ridge's tip): its row if it hits within the range."""
+    norm = math.sqrt(vx * vx + vy * vy)
+    if not norm > 0.0:
+        return m
+    dx, dy = vx / norm, vy / norm
+    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
+    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
+    return _ray_row(bank, b, x, y, S, G, H, m, dx, dy, inv_dx, inv_dy, p0x, p0y, vx, vy)
+
+
+@nb.njit(cache=True)
+def _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     """The rock nearest to where the UAV will be, p + v tau (tau = L + |v| / (2 a_b): mid-way through a
     stop): its row, seen from p. A ridge's tip beside the path, missed by every ray, becomes the
-    nearest point only once it is too close to brake for; seen from ahead it is found in time."""
+    nearest point only once it is too close to brake for; seen from ahead it is found in time.
+    Not searched where the grid shows no rock within `relevant` + |v| tau of p + v tau: then the
+    rock nearest to it is at least `relevant` from p, where its row (direction w, |w . p0| <= |p0|,
+    w . v <= |v|) can neither bind nor cut the acceleration octagon (`_ray_row`)."""
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
     speed = math.sqrt(vx * vx + vy * vy)
     if not speed > 0.0:
         return m
     tau = S[S_LATENCY] + 0.5 * speed / S[S_BRAKE]
     s = slot_row[b]
-    j, t, _ = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
-                                     x + vx * tau, y + vy * tau, s * np_, s * nc_, s * ni_, skip, s * nk_)
+    ax, ay = x + vx * tau, y + vy * tau
+    relevant = _relevant_reach(max(math.sqrt(p0x * p0x + p0y * p0y), speed + S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH), S)
+    if _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, ax, ay, relevant + speed * tau):
+        return m
+    j, t, _ = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, ax, ay,
+                                     s * np_, s * nc_, s * ni_, skip, s * nk_)
     pb = s * np_ + j
     qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
     qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
@@ -216,6 +246,40 @@ def _binding(G, H, m, ux, uy, vx, vy, S):
 
 
 @nb.njit(cache=True)
+def _lazy_rock_rows(bank, b, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding):
+    """Append the velocity ray's, the look-ahead's and the fixed rays' rows that can change the
+    result (all of them with S_ALL_RAYS): (row count, binding). Each has h >= h_min. While no row
+    binds, those that could break p0 or flag the band (direction r: r . p0 > h_min or r . v > h_min -
+    a_b / k; the look-ahead's direction is unknown before its search: |p0|, |v| bound it). Once one
+    binds, the result lies in the acceleration octagon, inside the disc of radius `cut` around v: a
+    row with r . v + cut <= h_min cannot cut it, whether or not it breaks p0. A ray cast while none
+    bound reaches as far as a hit can matter either way; one cast after, as far as it can cut."""
+    every = S[S_ALL_RAYS] != 0.0
+    speed = math.sqrt(vx * vx + vy * vy)
+    along = ahead = False  # the velocity ray and the look-ahead row cast
+    if not binding:
+        band = S[S_BRAKE] / S[S_K]
+        flags_band = speed + band > h_min - RAY_SLACK
+        if every or flags_band or (speed > 0.0 and (vx * p0x + vy * p0y) / speed > h_min - RAY_SLACK):
+            m, along = _cast_along(bank, b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
+        if every or flags_band or math.sqrt(p0x * p0x + p0y * p0y) > h_min - RAY_SLACK:
+            m, ahead = _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m), True
+        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min, p0x, p0y, vx, vy)
+        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min, p0x, p0y, vx, vy)
+        binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
+    if binding:
+        cut = S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH
+        can_cut = every or speed + cut > h_min - RAY_SLACK  # for the velocity ray: r . v = |v|
+        # p0 no longer matters: v stands in for it in the reach of a hit that can matter (d . v < d . v + cut).
+        if not along and can_cut:
+            m = _cast_along(bank, b, x, y, S, G, H, m, vx, vy, vx, vy)
+        if not ahead and can_cut:
+            m = _look_ahead(bank, b, x, y, vx, vy, vx, vy, S, G, H, m)
+        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, cut, h_min, vx, vy, vx, vy)
+    return m, binding
+
+
+@nb.njit(cache=True)
 def _add_accel_rows(G, H, m, vx, vy, S):
     """The acceleration octagon around v: |k (u - v)| inside the tilt budget."""
     reach = S[S_ACCEL] / S[S_K]
@@ -227,39 +291,34 @@ def _add_accel_rows(G, H, m, vx, vy, S):
 
 
 @nb.njit(cache=True)
-def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, reserve, G, H, poly, cast):
+def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, reserve, noted, G, H, poly, cast):
     """Filter UAV i of environment b's command in place: (active, braking, the rows used in G, H)."""
     k = b * N + i
     u0x, u0y, u0z = _desired(state, integral, cmd, k, S)
     x, y = state[k, 0], state[k, 1]
     vx, vy, vz = state[k, 3], state[k, 4], state[k, 5]
-    m, inside, h_min = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H)
+    m, inside, h_min = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)
     # The command within the speed limit: u0's projection p0 onto the speed octagon.
     p0x, p0y = u0x, u0y
     if _breaks(G, H, 0, OCTAGON, u0x, u0y):
         p0x, p0y, _ = project(G, H, OCTAGON, u0x, u0y, poly)
     cast[:] = False
-    band = S[S_BRAKE] / S[S_K]
-    if h_min < np.inf and not inside:  # the rays that could break p0 or flag the band
-        m = _cast_along(bank, b, x, y, S, G, H, m, vx, vy)
-        m = _look_ahead(bank, b, x, y, vx, vy, S, G, H, m)
-        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min)
-        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min)
+    rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
+    if rocky:
+        m, binding = _lazy_rock_rows(bank, b, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding)
     kz_reach = S[S_VERTICAL] / S[S_KZ]
     uz = u0z
     if binding:
-        if h_min < np.inf and not inside:  # the rays that can cut the acceleration octagon
-            m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH,
-                           h_min)
         m = _add_accel_rows(G, H, m, vx, vy, S)
         uz = min(max(u0z, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
     broken = _breaks(G, H, 0, m, u0x, u0y)
     if not inside and uz == u0z and not broken:
         return False, False, m
     ux, uy, feasible = u0x, u0y, True  # only the vertical budget applies unless a row is broken
-    if broken and binding:
-        ux, uy, feasible = project(G, H, m, u0x, u0y, poly)
+    if broken and binding:  # the acceleration octagon (rows m - OCTAGON..m - 1) first: rows outside it cut nothing
+        ux, uy, feasible = project(G, H, m, u0x, u0y, poly, m - OCTAGON, vx, vy,
+                                   S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH)
     elif broken:  # u0 left the speed octagon only: p0 meets every row, so it is the projection onto C
         ux, uy = p0x, p0y
     braking = inside or not feasible
@@ -286,7 +345,7 @@ def _capacity(rays, N):
 
 
 @nb.njit(cache=True)
-def _filter_envs(lo, hi, bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking):
+def _filter_envs(lo, hi, bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
     """Environments lo..hi-1, with one set of scratch buffers."""
     rows = _capacity(rays, N)
     G, H = np.empty((rows, 2)), np.empty(rows)
@@ -295,31 +354,32 @@ def _filter_envs(lo, hi, bank, state, integral, cmd, S, rays, climber, step, res
     for b in range(lo, hi):
         for i in range(N):
             active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber,
-                                                         step, reserve, G, H, poly, cast)
+                                                         step, reserve, noted, G, H, poly, cast)
 
 
 @nb.njit(cache=True, parallel=True)
-def filter_envs_parallel(bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking):
+def filter_envs_parallel(bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
     B = active.shape[0]
     for c in nb.prange((B + CHUNK - 1) // CHUNK):
         _filter_envs(c * CHUNK, min(B, (c + 1) * CHUNK), bank, state, integral, cmd, S, rays, climber, step, reserve,
-                     N, active, braking)
+                     noted, N, active, braking)
 
 
 @nb.njit(cache=True)
-def filter_envs_serial(bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking):
-    _filter_envs(0, active.shape[0], bank, state, integral, cmd, S, rays, climber, step, reserve, N, active, braking)
+def filter_envs_serial(bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
+    _filter_envs(0, active.shape[0], bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
+                 braking)
 
 
 @nb.njit(cache=True)
-def rows_of_uav(bank, b, N, i, state, integral, cmd, S, rays, climber, step, reserve):
+def rows_of_uav(bank, b, N, i, state, integral, cmd, S, rays, climber, step, reserve, noted):
     rows = _capacity(rays, N)
     G, H = np.empty((rows, 2)), np.empty(rows)
     poly = np.empty((4, rows + OCTAGON))
     cast = np.empty(rays.shape[0], np.bool_)
     k = b * N + i
     u0x, u0y, _ = _desired(state, integral, cmd, k, S)
-    _, inside, _ = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, G, H)
-    _, _, m = _filter_uav(b, i, N, bank, state, integral, cmd.copy(), S, rays, climber, step, reserve, G, H, poly,
-                          cast)
+    _, inside, _ = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)
+    _, _, m = _filter_uav(b, i, N, bank, state, integral, cmd.copy(), S, rays, climber, step, reserve, noted, G, H,
+                          poly, cast)
     return G[:m].copy(), H[:m].copy(), np.array([u0x, u0y]), inside

@@ -46,20 +46,9 @@ def _clip(px, py, n, gx, gy, h, qx, qy):
     return m
 
 
-@nb.njit(cache=True)
-def project(G, H, m, ux, uy, poly):
-    """The nearest point to (ux, uy), outside it, of {u : G u <= H} (rows :m, the first OCTAGON the
-    speed octagon, which bounds it): (x, y, feasible). `poly` (4, >= m + OCTAGON) is scratch space."""
-    px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
-    n = OCTAGON
-    corner = H[0] * OCTAGON_STRETCH
-    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-        px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
-    for r in range(OCTAGON, m):
-        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
-        px, py, qx, qy = qx, qy, px, py
-        if n == 0:
-            return ux, uy, False
+@nb.njit(cache=True, inline="always")
+def _nearest_on_boundary(px, py, n, ux, uy):
+    """The nearest point to (ux, uy) of the boundary of the polygon (px, py)[:n]."""
     best, bx, by = np.inf, px[0], py[0]
     for e in range(n):
         ax, ay = px[e], py[e]
@@ -71,4 +60,30 @@ def project(G, H, m, ux, uy, poly):
         d2 = (cx - ux) ** 2 + (cy - uy) ** 2
         if d2 < best:
             best, bx, by = d2, cx, cy
+    return bx, by
+
+
+@nb.njit(cache=True)
+def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf):
+    """The nearest point to (ux, uy), outside it, of {u : G u <= H} (rows :m, the first OCTAGON the
+    speed octagon, which bounds it): (x, y, feasible). `poly` (4, >= m + OCTAGON) is scratch space.
+
+    With `first`: rows first..m-1 are clipped first, and they bound a disc (cx, cy, radius) (the
+    acceleration octagon); a later row g . u <= h with g . c + radius <= h holds on all of the disc,
+    cuts nothing, and is skipped."""
+    px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
+    n = OCTAGON
+    corner = H[0] * OCTAGON_STRETCH
+    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
+        px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
+    lo = first if first > OCTAGON else OCTAGON
+    for a in range(lo, m + lo - OCTAGON):
+        r = a if a < m else a - m + OCTAGON  # rows lo..m-1, then OCTAGON..lo-1
+        if a >= m and G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
+            continue
+        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
+        px, py, qx, qy = qx, qy, px, py
+        if n == 0:
+            return ux, uy, False
+    bx, by = _nearest_on_boundary(px, py, n, ux, uy)
     return bx, by, True

@@ -128,8 +128,9 @@ def test_parallel_and_serial_kernels_agree(coarse_config) -> None:
         cause = np.empty((B, core.n_agents), np.int8)
         terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
         needs_reset = np.zeros(B, dtype=bool)
-        kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset)
-        outs.append((obs, f, flags, cause, terms, rewards, needs_reset, core.state.copy()))
+        noted = np.empty((B * core.n_agents, kernels.NEAREST_WIDTH))
+        kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset, noted)
+        outs.append((obs, f, flags, cause, terms, rewards, needs_reset, core.state.copy(), noted))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
 

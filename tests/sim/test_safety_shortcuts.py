@@ -1,0 +1,122 @@
+"""The safety filter's shortcuts change nothing: the nearest rock `post_step` noted equals a fresh
+search (bit for bit) and a brute-force distance; a reset forgets it, a moved UAV is searched again;
+the projection that clips the acceleration octagon first and skips the rows that cannot cut it
+equals the plain one. (Lazy rays, velocity ray and look-ahead: tests/sim/test_safety.py compares
+them with casting everything.)"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from climb_env.config.schema import load_config
+from climb_env.sim import kernels, safety
+from climb_env.sim.core import ClimbCore
+from climb_env.sim.safety_polygon import FACETS, HALF_FACETS, OCTAGON, OCTAGON_STRETCH, project
+
+RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
+B = 4
+
+
+@pytest.fixture(scope="module", params=["waypoint", "velocity"])
+def core(request) -> ClimbCore:
+    core = ClimbCore(load_config(RUGGED, action_type=request.param, wall_pool_size=8), num_envs=B)
+    core.reset(np.arange(B), list(range(B)))
+    return core
+
+
+def random_steps(core: ClimbCore, rng: np.random.Generator, steps: int) -> None:
+    for _ in range(steps):
+        core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
+        ended = np.flatnonzero(core.needs_reset)
+        if len(ended):
+            core.reset(ended, [None] * len(ended))
+
+
+def filtered(core: ClimbCore, command: np.ndarray, noted: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    command = command.copy()
+    active, braking = safety.filter_commands(core.bank.arrays(), core.state, core.integral, command,
+                                             core._filter_constants, core._filter_rays, core.climber_xy,
+                                             core.step_count, core.climber_reserve, noted)
+    return command, active, braking
+
+
+def brute_distance(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ksd,sd->ks", xy[:, None] - a[None], ab) / np.einsum("sd,sd->s", ab, ab), 0.0, 1.0)
+    return np.linalg.norm(xy[:, None] - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
+
+
+def test_noted_nearest_rock_equals_a_fresh_search(core: ClimbCore) -> None:
+    """After random steps the noted record matches every UAV's position and a brute-force distance,
+    and filtering with it gives the commands and flags of a fresh search, bit for bit."""
+    rng = np.random.default_rng(3)
+    N = core.n_agents
+    for _ in range(6):
+        random_steps(core, rng, 5)
+        noted = core._nearest_noted
+        live = np.repeat(core.step_count > 0, N)  # environments just reset have nothing noted
+        assert live.any()
+        np.testing.assert_array_equal(noted[live, kernels.NR_X], core.state[live, 0])
+        np.testing.assert_array_equal(noted[live, kernels.NR_Y], core.state[live, 1])
+        for b in np.flatnonzero(core.step_count > 0):
+            rows = slice(b * N, (b + 1) * N)
+            d = brute_distance(core.walls[b].points, core.state[rows, :2])
+            np.testing.assert_allclose(np.sqrt(noted[rows, kernels.NR_D2]), d, rtol=0, atol=1e-9)
+        command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
+                                   core.climber_velocity, core.step_count, core.max_steps, core.level,
+                                   core._command_scales)[3]
+        for a, b in zip(filtered(core, command, noted), filtered(core, command, None)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> None:
+    """A reset clears its environment's record; a record of another point (here: a wrong segment
+    noted for a point the UAV is not at) is not used: the result is a fresh search's."""
+    rng = np.random.default_rng(4)
+    random_steps(core, rng, 3)
+    core.reset(np.array([1]), [11])
+    N = core.n_agents
+    assert np.isnan(core._nearest_noted[N:2 * N, kernels.NR_X]).all()
+    stale = core._nearest_noted.copy()
+    stale[:, kernels.NR_X] += 0.5  # noted elsewhere ...
+    stale[:, kernels.NR_SEGMENT] = 0  # ... with an answer wrong here
+    command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
+                               core.climber_velocity, core.step_count, core.max_steps, core.level,
+                               core._command_scales)[3]
+    for a, b in zip(filtered(core, command, stale), filtered(core, command, None)):
+        np.testing.assert_array_equal(a, b)
+
+
+def polygon_rows(rng: np.random.Generator, speed: float, v: np.ndarray, accel: float, extra: int):
+    """Rows as the filter builds them: the speed octagon, `extra` random rows, the acceleration
+    octagon of apothem `accel` around v."""
+    angles = rng.uniform(0.0, 2.0 * np.pi, extra)
+    g = np.vstack([FACETS, np.c_[np.cos(angles), np.sin(angles)], HALF_FACETS])
+    h = np.concatenate([np.full(OCTAGON, speed), rng.uniform(-1.0, 1.5 * speed, extra),
+                        HALF_FACETS @ v + accel])
+    return g, h
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), extra=st.integers(0, 12))
+def test_projection_within_the_acceleration_octagon_equals_the_plain_one(seed: int, extra: int) -> None:
+    """Clipping the acceleration octagon first and skipping rows that cannot cut its disc gives the
+    plain projection's point (to rounding) and feasibility, for random rows and commands."""
+    rng = np.random.default_rng(seed)
+    speed, accel = 5.0, rng.uniform(0.2, 2.0)
+    v = rng.uniform(-1.2, 1.2, 2) * speed
+    g, h = polygon_rows(rng, speed, v, accel, extra)
+    m = len(h)
+    poly = np.empty((4, m + OCTAGON))
+    u = rng.uniform(-3.0, 3.0, 2) * speed
+    plain = project(g, h, m, u[0], u[1], poly)
+    disc = project(g, h, m, u[0], u[1], poly, m - OCTAGON, v[0], v[1], accel * OCTAGON_STRETCH)
+    assert plain[2] == disc[2]
+    if plain[2]:
+        np.testing.assert_allclose(disc[:2], plain[:2], rtol=0, atol=1e-9)
