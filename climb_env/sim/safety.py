@@ -48,11 +48,23 @@ C is a convex polygon (`safety_polygon.project`: exact, no iteration). An empty 
 command meets every row: the UAV brakes to a hover (deceleration a_h cos(pi/8) opposite its
 velocity) and `braking` says so. A command in C passes unchanged, bit for bit.
 
-Rays are cast lazily, with the same result as casting all of them: every ray's row has
-h >= beta(d - h_safe) = h_min (its hit is no nearer than the nearest rock, d), so a ray is cast
-only when its direction r can bind: r . p0 > h_min or r . v > h_min - a_b / k (it could break p0
-or flag the band); then, while a row binds, r . v + the acceleration octagon's reach > h_min (the
-polygon lies in that octagon). When no row binds, p0 meets every row and is the projection.
+Rays, the velocity ray and the look-ahead search run lazily, with the result of running all of
+them (`S_ALL_RAYS`; tests/sim/test_safety.py compares the two): every such row has
+h >= beta(d - h_safe) = h_min (its rock is no nearer than the nearest rock, d). While no row of
+the nearest rock, the UAVs or the climber binds, a row along r is needed only if it could break
+p0 or flag the band, r . p0 > h_min or r . v > h_min - a_b / k (for the look-ahead, whose
+direction is unknown before its search, |p0| and |v| bound r . p0 and r . v). Once a row binds
+the result lies in the acceleration octagon, inside the disc of radius a_h / (k cos(pi/8))
+around v: only rows with r . v + that radius > h_min can cut it. A ray is cast only as far as a
+hit can matter (beta(hit - h_safe) below the larger of those bounds), the look-ahead is not
+searched where the grid shows no rock that near, and the projection clips the acceleration
+octagon first and skips rows that cannot cut its disc. When no row binds, p0 meets every row
+and is the projection.
+
+The nearest rock (the most expensive query) is the one `kernels.post_step` found for the
+clearance at the end of the last step: ClimbCore keeps that record (`kernels.NR_*`) and the
+filter uses it only for a UAV still at the very point it was found for (compared bit for bit;
+a reset or a new wall bank forgets it), else searches again: the same search, the same answer.
 """
 
 from __future__ import annotations

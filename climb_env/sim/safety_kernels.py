@@ -36,7 +36,7 @@ def _beta(h, brake, lag):
     return math.sqrt(2.0 * brake * max(h, 0.0)) - brake * lag
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _desired(state, integral, cmd, k, S):
     """u0 (3): the velocity the command asks for, A = k (u0 - v) at the step's start."""
     if S[S_LEVEL] == LEVEL_VELOCITY:
@@ -72,7 +72,7 @@ def _nearest_segment(bank, s, k, x, y, noted):
                                   s * nc_, s * ni_, skip, s * nk_)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     """The speed, nearest-rock, wall-end, UAV and climber rows of UAV i of environment b into G, H:
     (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range).
@@ -279,7 +279,7 @@ def _lazy_rock_rows(bank, b, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_m
     return m, binding
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _add_accel_rows(G, H, m, vx, vy, S):
     """The acceleration octagon around v: |k (u - v)| inside the tilt budget."""
     reach = S[S_ACCEL] / S[S_K]
@@ -290,7 +290,7 @@ def _add_accel_rows(G, H, m, vx, vy, S):
     return m
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, reserve, noted, G, H, poly, cast):
     """Filter UAV i of environment b's command in place: (active, braking, the rows used in G, H)."""
     k = b * N + i

@@ -202,8 +202,9 @@ def test_the_climber_row_follows_a_moving_climber(core: ClimbCore) -> None:
 
 
 def test_lazy_rays_equal_casting_every_ray(core: ClimbCore) -> None:
-    """Casting only the rays whose rows can bind gives the commands of casting all of them (within
-    the projection's rounding), the same changed and braking flags."""
+    """Casting only the rays that can matter, as far as a hit can matter, and the velocity ray and
+    the look-ahead search only where their rows can matter, gives the commands of running all of
+    them to the full range (within the projection's rounding), the same changed and braking flags."""
     for seed in (5, 6):
         near_rock_state(core, seed)
         N = core.n_agents
