@@ -12,7 +12,9 @@ unfiltered core's UAVs sit mostly at fresh starts, away from the rock, where the
 queries (clearance, rays) are cheaper, and that core resets many more environments. Also timed:
 the filter kernel alone on the core's commands, lazily casting its rays (the default) and casting
 all of them (`S_ALL_RAYS`, the reference the lazy casting equals). Prints the medians over the
-repeats of the mean seconds per step and the median of the per-repeat ratios. Figures are only
+repeats of the mean seconds per step and of the kernel's per-call median, the median of the
+per-repeat ratios, and the median over all steps of each pair's ratio (the two halves of a pair
+run back to back, so it is the figure least moved by the machine's load). Figures are only
 meaningful on an idle machine.
 """
 
@@ -49,11 +51,11 @@ def _restore(core, snapshot: dict) -> None:
         getattr(core, name)[...] = value
 
 
-def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple[float, float]:
-    """Mean seconds of `core.step` with the filter on and off, both from the same states, over
-    `steps` random-action steps (resets excluded); the run continues from the filtered step."""
+def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple[list[float], list[float]]:
+    """Seconds of each of `steps` random-action `core.step`s with the filter on and off, both from the
+    same state (resets excluded); the run continues from the filtered step."""
     shape = (core.num_envs, core.n_agents, 4)
-    spent = {True: 0.0, False: 0.0}
+    spent: dict[bool, list[float]] = {True: [], False: []}
     for n in range(steps):
         ended = np.flatnonzero(core.needs_reset)
         if len(ended):
@@ -65,23 +67,23 @@ def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple
             core._filter_on = filtered
             t = time.perf_counter()
             core.step(actions)
-            spent[filtered] += time.perf_counter() - t
+            spent[filtered].append(time.perf_counter() - t)
             if filtered:
                 after = _snapshot(core)
         _restore(core, after)
         core._filter_on = True  # a reset computes the climber's reserve only with the filter on
-    return spent[True] / steps, spent[False] / steps
+    return spent[True], spent[False]
 
 
-def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = False) -> float:
-    """Mean seconds of the filter kernel alone, on the commands of random actions at the core's state
-    (`all_rays`: every ray cast, not only those that can bind)."""
+def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = False) -> list[float]:
+    """Seconds of each of `steps` calls of the filter kernel alone, on the commands of random actions
+    at the core's state (`all_rays`: every ray cast, not only those that can bind)."""
     from climb_env.sim import kernels, safety
 
     constants = core._filter_constants.copy()
     constants[safety.S_ALL_RAYS] = float(all_rays)
     shape = (core.num_envs, core.n_agents, 4)
-    spent = 0.0
+    spent = []
     for _ in range(steps):
         _, _, _, command = kernels.pre_step(rng.uniform(-1.0, 1.0, shape), core.state, core.climber_xy,
                                             core.climber_velocity, core.step_count, core.max_steps, core.level,
@@ -89,8 +91,8 @@ def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = 
         t = time.perf_counter()
         safety.filter_commands(core.bank.arrays(), core.state, core.integral, command, constants, core._filter_rays,
                                core.climber_xy, core.step_count, core.climber_reserve, core._nearest_noted)
-        spent += time.perf_counter() - t
-    return spent / steps
+        spent.append(time.perf_counter() - t)
+    return spent
 
 
 def main() -> None:
@@ -105,22 +107,24 @@ def main() -> None:
     rng = np.random.default_rng(0)
     paired_seconds_per_step(core, 3, rng)  # warm-up: JIT compilation, caches
     filter_seconds(core, 3, rng, all_rays=True)
-    t_on, t_off, t_filter, t_all, ratios = [], [], [], [], []
+    t_on, t_off, t_filter, t_all, ratios, step_ratios = [], [], [], [], [], []
+    mean, med = statistics.mean, statistics.median
     for _ in range(args.repeats):
         a, b = paired_seconds_per_step(core, args.steps, rng)
-        t_on.append(a)
-        t_off.append(b)
-        ratios.append(a / b)
-        t_filter.append(filter_seconds(core, args.steps, rng))
-        t_all.append(filter_seconds(core, args.steps, rng, all_rays=True))
-    med = statistics.median
+        t_on.append(mean(a))
+        t_off.append(mean(b))
+        ratios.append(mean(a) / mean(b))
+        step_ratios += [x / y for x, y in zip(a, b)]
+        t_filter.append(med(filter_seconds(core, args.steps, rng)))
+        t_all.append(med(filter_seconds(core, args.steps, rng, all_rays=True)))
     print(f"{args.config.name}, {args.level}, B = {args.envs}, {args.steps} steps x {args.repeats} repeats")
     print(f"step, filter on : {1e3 * med(t_on):8.2f} ms")
     print(f"step, filter off: {1e3 * med(t_off):8.2f} ms")
     print(f"filter kernel   : {1e3 * med(t_filter):8.2f} ms ({100 * med(t_filter) / med(t_off):.1f} % of the "
           f"unfiltered step)")
     print(f"  all rays cast : {1e3 * med(t_all):8.2f} ms")
-    print(f"on / off        : {med(ratios):8.3f} (median of per-repeat ratios)")
+    print(f"on / off        : {med(ratios):8.3f} (median of per-repeat ratios of the mean step)")
+    print(f"on / off, paired: {med(step_ratios):8.3f} (median over the steps of on / off from the same state)")
 
 
 if __name__ == "__main__":
