@@ -78,7 +78,7 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range).
     A UAV beyond the engagement range from every rock (on either side) is taken to be in the air:
     one that deep in the rock was terminated at its contact."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    points, n_points, origin, cells, shape, _, _, skip, np_, _, _, nk_, slot_row = bank
     k = b * N + i
     x, y = state[k, 0], state[k, 1]
     brake, lag, reach = S[S_BRAKE], S[S_LATENCY], S[S_RANGE]

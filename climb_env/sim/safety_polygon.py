@@ -76,7 +76,7 @@ def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf):
     corner = H[0] * OCTAGON_STRETCH
     for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
         px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
-    lo = first if first > OCTAGON else OCTAGON
+    lo = max(OCTAGON, first)
     for a in range(lo, m + lo - OCTAGON):
         r = a if a < m else a - m + OCTAGON  # rows lo..m-1, then OCTAGON..lo-1
         if a >= m and G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:

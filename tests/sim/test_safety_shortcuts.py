@@ -16,7 +16,13 @@ from hypothesis import strategies as st
 from climb_env.config.schema import load_config
 from climb_env.sim import kernels, safety
 from climb_env.sim.core import ClimbCore
-from climb_env.sim.safety_polygon import FACETS, HALF_FACETS, OCTAGON, OCTAGON_STRETCH, project
+from climb_env.sim.safety_polygon import (
+    FACETS,
+    HALF_FACETS,
+    OCTAGON,
+    OCTAGON_STRETCH,
+    project,
+)
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
