@@ -4,11 +4,18 @@ Run: `PYTHONPATH=$PWD .venv/bin/python benchmarks/safety.py [--envs 1024] [--ste
 [--config configs/paper.yaml] [--level waypoint]`.
 
 `ClimbCore` as in benchmarks/env.py (a pool of 64 walls, random actions, ended environments
-reset in place); each repeat times the filtered core then the unfiltered one (interleaved, so a
-change in the machine's load hits both), and the filter kernel alone on the filtered core's
-commands, lazily casting its rays (the default) and casting all of them (`S_ALL_RAYS`, the
-reference the lazy casting equals). Prints the median seconds per step and the median of the
-per-repeat ratios. Figures are only meaningful on an idle machine.
+reset in place, resets not timed). Like is compared with like: one core (the filter configured)
+runs the episodes, and each step is timed twice from the same state, with the filter switched off
+(then the state put back) and on (the step kept), in alternating order. Two separate cores would
+not compare like with like: without the filter random actions crash within seconds, so the
+unfiltered core's UAVs sit mostly at fresh starts, away from the rock, where the step's own
+queries (clearance, rays) are cheaper, and that core resets many more environments. Also timed:
+the filter kernel alone on the core's commands, lazily casting its rays (the default) and casting
+all of them (`S_ALL_RAYS`, the reference the lazy casting equals). Prints the medians over the
+repeats of the mean seconds per step and of the kernel's per-call median, the median of the
+per-repeat ratios, and the median over all steps of each pair's ratio (the two halves of a pair
+run back to back, so it is the figure least moved by the machine's load). Figures are only
+meaningful on an idle machine.
 """
 
 from __future__ import annotations
@@ -33,39 +40,59 @@ def make_core(config: Path, level: str, envs: int, filtered: bool):
     return core
 
 
-def seconds_per_step(core, steps: int, rng: np.random.Generator) -> float:
-    """Mean seconds of `core.step` over `steps` random-action steps (resets excluded)."""
+def _snapshot(core) -> dict:
+    """The core's mutable step state (what a step reads and writes), copied."""
+    names = ("state", "integral", "step_count", "last_action", "needs_reset", "_nearest_noted")
+    return {name: getattr(core, name).copy() for name in names}
+
+
+def _restore(core, snapshot: dict) -> None:
+    for name, value in snapshot.items():
+        getattr(core, name)[...] = value
+
+
+def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple[list[float], list[float]]:
+    """Seconds of each of `steps` random-action `core.step`s with the filter on and off, both from the
+    same state (resets excluded); the run continues from the filtered step."""
     shape = (core.num_envs, core.n_agents, 4)
-    spent = 0.0
-    for _ in range(steps):
+    spent: dict[bool, list[float]] = {True: [], False: []}
+    for n in range(steps):
         ended = np.flatnonzero(core.needs_reset)
         if len(ended):
             core.reset(ended, [None] * len(ended))
         actions = rng.uniform(-1.0, 1.0, shape)
-        t = time.perf_counter()
-        core.step(actions)
-        spent += time.perf_counter() - t
-    return spent / steps
+        before = _snapshot(core)
+        for filtered in ((False, True) if n % 2 else (True, False)):
+            _restore(core, before)
+            core._filter_on = filtered
+            t = time.perf_counter()
+            core.step(actions)
+            spent[filtered].append(time.perf_counter() - t)
+            if filtered:
+                after = _snapshot(core)
+        _restore(core, after)
+        core._filter_on = True  # a reset computes the climber's reserve only with the filter on
+    return spent[True], spent[False]
 
 
-def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = False) -> float:
-    """Mean seconds of the filter kernel alone, on the commands of random actions at the core's state
-    (`all_rays`: every ray cast, not only those that can bind)."""
+def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = False) -> list[float]:
+    """Seconds of each of `steps` calls of the filter kernel alone, on the commands of random actions
+    at the core's state (`all_rays`: every ray cast, not only those that can bind)."""
     from climb_env.sim import kernels, safety
 
     constants = core._filter_constants.copy()
     constants[safety.S_ALL_RAYS] = float(all_rays)
     shape = (core.num_envs, core.n_agents, 4)
-    spent = 0.0
+    spent = []
     for _ in range(steps):
         _, _, _, command = kernels.pre_step(rng.uniform(-1.0, 1.0, shape), core.state, core.climber_xy,
                                             core.climber_velocity, core.step_count, core.max_steps, core.level,
                                             core._command_scales)
         t = time.perf_counter()
         safety.filter_commands(core.bank.arrays(), core.state, core.integral, command, constants, core._filter_rays,
-                               core.climber_xy, core.step_count, core.climber_reserve)
-        spent += time.perf_counter() - t
-    return spent / steps
+                               core.climber_xy, core.step_count, core.climber_reserve, core._nearest_noted)
+        spent.append(time.perf_counter() - t)
+    return spent
 
 
 def main() -> None:
@@ -76,29 +103,28 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    on = make_core(args.config, args.level, args.envs, True)
-    off = make_core(args.config, args.level, args.envs, False)
+    core = make_core(args.config, args.level, args.envs, True)
     rng = np.random.default_rng(0)
-    for core in (on, off):  # warm-up: JIT compilation, caches
-        seconds_per_step(core, 3, rng)
-    filter_seconds(on, 3, rng, all_rays=True)
-    t_on, t_off, t_filter, t_all, ratios = [], [], [], [], []
+    paired_seconds_per_step(core, 3, rng)  # warm-up: JIT compilation, caches
+    filter_seconds(core, 3, rng, all_rays=True)
+    t_on, t_off, t_filter, t_all, ratios, step_ratios = [], [], [], [], [], []
+    mean, med = statistics.mean, statistics.median
     for _ in range(args.repeats):
-        a = seconds_per_step(on, args.steps, rng)
-        b = seconds_per_step(off, args.steps, rng)
-        t_on.append(a)
-        t_off.append(b)
-        ratios.append(a / b)
-        t_filter.append(filter_seconds(on, args.steps, rng))
-        t_all.append(filter_seconds(on, args.steps, rng, all_rays=True))
-    med = statistics.median
+        a, b = paired_seconds_per_step(core, args.steps, rng)
+        t_on.append(mean(a))
+        t_off.append(mean(b))
+        ratios.append(mean(a) / mean(b))
+        step_ratios += [x / y for x, y in zip(a, b)]
+        t_filter.append(med(filter_seconds(core, args.steps, rng)))
+        t_all.append(med(filter_seconds(core, args.steps, rng, all_rays=True)))
     print(f"{args.config.name}, {args.level}, B = {args.envs}, {args.steps} steps x {args.repeats} repeats")
     print(f"step, filter on : {1e3 * med(t_on):8.2f} ms")
     print(f"step, filter off: {1e3 * med(t_off):8.2f} ms")
     print(f"filter kernel   : {1e3 * med(t_filter):8.2f} ms ({100 * med(t_filter) / med(t_off):.1f} % of the "
           f"unfiltered step)")
     print(f"  all rays cast : {1e3 * med(t_all):8.2f} ms")
-    print(f"on / off        : {med(ratios):8.3f} (median of per-repeat ratios)")
+    print(f"on / off        : {med(ratios):8.3f} (median of per-repeat ratios of the mean step)")
+    print(f"on / off, paired: {med(step_ratios):8.3f} (median over the steps of on / off from the same state)")
 
 
 if __name__ == "__main__":

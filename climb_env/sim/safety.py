@@ -48,11 +48,23 @@ C is a convex polygon (`safety_polygon.project`: exact, no iteration). An empty 
 command meets every row: the UAV brakes to a hover (deceleration a_h cos(pi/8) opposite its
 velocity) and `braking` says so. A command in C passes unchanged, bit for bit.
 
-Rays are cast lazily, with the same result as casting all of them: every ray's row has
-h >= beta(d - h_safe) = h_min (its hit is no nearer than the nearest rock, d), so a ray is cast
-only when its direction r can bind: r . p0 > h_min or r . v > h_min - a_b / k (it could break p0
-or flag the band); then, while a row binds, r . v + the acceleration octagon's reach > h_min (the
-polygon lies in that octagon). When no row binds, p0 meets every row and is the projection.
+Rays, the velocity ray and the look-ahead search run lazily, with the result of running all of
+them (`S_ALL_RAYS`; tests/sim/test_safety.py compares the two): every such row has
+h >= beta(d - h_safe) = h_min (its rock is no nearer than the nearest rock, d). While no row of
+the nearest rock, the UAVs or the climber binds, a row along r is needed only if it could break
+p0 or flag the band, r . p0 > h_min or r . v > h_min - a_b / k (for the look-ahead, whose
+direction is unknown before its search, |p0| and |v| bound r . p0 and r . v). Once a row binds
+the result lies in the acceleration octagon, inside the disc of radius a_h / (k cos(pi/8))
+around v: only rows with r . v + that radius > h_min can cut it. A ray is cast only as far as a
+hit can matter (beta(hit - h_safe) below the larger of those bounds), the look-ahead is not
+searched where the grid shows no rock that near, and the projection clips the acceleration
+octagon first and skips rows that cannot cut its disc. When no row binds, p0 meets every row
+and is the projection.
+
+The nearest rock (the most expensive query) is the one `kernels.post_step` found for the
+clearance at the end of the last step: ClimbCore keeps that record (`kernels.NR_*`) and the
+filter uses it only for a UAV still at the very point it was found for (compared bit for bit;
+a reset or a new wall bank forgets it), else searches again: the same search, the same answer.
 """
 
 from __future__ import annotations
@@ -67,6 +79,7 @@ from climb_env.flight.cascade import LEVEL_POSITION, LEVEL_VELOCITY
 from climb_env.flight.dynamics import QuadrotorParams
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
+from climb_env.sim.kernels import NEAREST_WIDTH
 from climb_env.sim.safety_kernels import (
     N_FILTER_CONSTANTS,
     S_ACCEL,
@@ -256,30 +269,41 @@ def filter_rays(config: EnvConfig) -> np.ndarray:
     return ray_table(np.c_[np.cos(ang), np.sin(ang)]) if k else np.zeros((0, 4))
 
 
+def no_nearest_noted(rows: int) -> np.ndarray:
+    """A `noted` record (rows, kernels.NEAREST_WIDTH) with nothing noted: NaN positions match no UAV."""
+    return np.full((rows, NEAREST_WIDTH), np.nan)
+
+
 def filter_commands(
     bank: tuple, state: np.ndarray, integral: np.ndarray, command: np.ndarray, constants: np.ndarray,
-    rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
+    rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray, noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Filter the (B*N, width) commands in place, before the cascade; `bank` is WallBank.arrays(),
     `constants` from `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
-    at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`. Returns (active, braking),
+    at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`; `noted` (B*N,
+    kernels.NEAREST_WIDTH), the nearest rock `kernels.post_step` found for each UAV, reused where the
+    UAV is still at the point it was found for (None: search every one). Returns (active, braking),
     (B, N) bool: the command was changed; no command met every row and the UAV brakes to a hover."""
     num_envs = climber.shape[0]
     n_agents = state.shape[0] // num_envs
     active = np.empty((num_envs, n_agents), np.bool_)
     braking = np.empty((num_envs, n_agents), np.bool_)
+    if noted is None:
+        noted = no_nearest_noted(len(state))
     kernel = filter_envs_parallel if num_envs * n_agents >= PARALLEL_MIN_QUERIES else filter_envs_serial
-    kernel(bank, state, integral, command, constants, rays, climber, step, reserve, n_agents, active, braking)
+    kernel(bank, state, integral, command, constants, rays, climber, step, reserve, noted, n_agents, active, braking)
     return active, braking
 
 
 def constraint_rows(
     bank: tuple, env: int, uav: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
     constants: np.ndarray, rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
+    noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """The horizontal rows (G, h) the filter imposes on one UAV's command (the rays it casts), its u0
     (2,) and whether it is inside the rock: for tests and diagnostics (the filter projects u0 onto
     G u <= h). Arguments as `filter_commands`."""
     n_agents = state.shape[0] // climber.shape[0]
-    return rows_of_uav(bank, env, n_agents, uav, state, integral, command, constants, rays, climber, step,
-                            reserve)
+    noted = no_nearest_noted(len(state)) if noted is None else noted
+    return rows_of_uav(bank, env, n_agents, uav, state, integral, command, constants, rays, climber, step, reserve,
+                       noted)
