@@ -1,7 +1,7 @@
 """Markdown tables of paired `climb-eval` runs: one row per policy, crash counts first, and the ratios
 that the safety issue's targets are stated in.
 
-    python scripts/ablation_table.py LABEL=DIR [LABEL=DIR ...] [--ratio A/B ...]
+    python scripts/ablation_table.py LABEL=DIR [LABEL=DIR ...] [--ratio A/B ...] [--paired]
 
 Each DIR is a paired run (`climb-eval --policy ... --policy ...`); a row is `LABEL: policy`. `--ratio
 'filter on: baseline-plus/filter on: baseline'` prints that row's means over the other's, per metric.
@@ -41,16 +41,36 @@ def table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def paired_table(label: str, folder: Path) -> str:
+    """The run's paired differences to its first policy: difference [95 % interval] verdict, per column."""
+    doc = json.loads((folder / "metrics.json").read_text())
+    paired = doc["paired"]
+    lines = [f"| {label}: vs {paired['reference']} | pairs | " + " | ".join(COLUMNS) + " |",
+             "|---" * (len(COLUMNS) + 2) + "|"]
+    for policy, metrics in paired["comparisons"].items():
+        cells = []
+        for key in COLUMNS:
+            m = metrics.get(key)
+            cells.append("-" if m is None or m["difference"] is None else
+                         f"{m['difference']:+.3g} [{m['low']:+.3g}, {m['high']:+.3g}] {m['verdict']}")
+        lines.append(f"| {policy} | {paired['pairs'][policy]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", help="LABEL=DIR")
     p.add_argument("--ratio", action="append", default=[], help="'ROW A/ROW B'")
+    p.add_argument("--paired", action="store_true", help="also each run's paired differences to its first policy")
     args = p.parse_args()
     rows: dict[str, dict] = {}
     for spec in args.runs:
         label, folder = spec.split("=", 1)
         rows.update(rows_of(label, Path(folder)))
     print(table(rows))
+    for spec in args.runs if args.paired else []:
+        label, folder = spec.split("=", 1)
+        print("\n" + paired_table(label, Path(folder)))
     for spec in args.ratio:
         a, b = spec.split("/")
         ratios = {k: rows[a][k] / rows[b][k] for k in COLUMNS[1:]
