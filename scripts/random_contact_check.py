@@ -5,7 +5,7 @@
 
 Runs B environments with uniform random actions in [-1, 1] (the `random` policy), resets each
 environment when its episode ends, and prints: env-steps, episodes (finished, and those still
-running at the end; a seed whose rugged wall the generator cannot build is skipped), UAV-steps with a rock contact (clearance below radius + margin, or the wall
+running at the end), UAV-steps with a rock contact (clearance below radius + margin, or the wall
 crossed during the step), UAV-steps with a UAV-UAV contact (centres closer than two radii),
 UAV-steps with a climber contact (closer to the climber's body centre than `uav_radius +
 climber_radius`), the episodes with any contact, the filter's activity and braking shares.
@@ -23,19 +23,10 @@ from climb_env.config.schema import load_config
 from climb_env.sim.core import ClimbCore
 
 
-def reset_skipping_bad_walls(core: ClimbCore, envs: np.ndarray, first_seed: int) -> int:
-    """Reset `envs` from seeds first_seed, first_seed + 1, ...; a seed whose wall the generator
-    cannot build (its features do not fit the length: a ValueError) is skipped. Returns the next seed."""
-    seed = first_seed
-    for b in envs:
-        while True:
-            try:
-                core.reset(np.array([b]), [seed])
-                seed += 1
-                break
-            except ValueError:
-                seed += 1
-    return seed
+def reset_from(core: ClimbCore, envs: np.ndarray, first_seed: int) -> int:
+    """Reset `envs` from seeds first_seed, first_seed + 1, ...; returns the next seed."""
+    core.reset(envs, list(range(first_seed, first_seed + len(envs))))
+    return first_seed + len(envs)
 
 
 def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, overrides: dict) -> dict:
@@ -44,7 +35,7 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
     core = ClimbCore(cfg, envs)
     rng = np.random.default_rng(seed)
     next_seed = seed * 1_000_003
-    next_seed = reset_skipping_bad_walls(core, np.arange(envs), next_seed)
+    next_seed = reset_from(core, np.arange(envs), next_seed)
     episode_contact = np.zeros(envs, dtype=bool)
     counts = dict(env_steps=0, episodes_finished=0, episodes_with_contact=0, rock_contact_uav_steps=0,
                   uav_contact_uav_steps=0, climber_contact_uav_steps=0, filter_active_uav_steps=0, filter_braking_uav_steps=0,
@@ -73,7 +64,7 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
             counts["terminated_episodes"] += int(res.terminated[ended].any(axis=1).sum())
             counts["episodes_with_contact"] += int(episode_contact[ended].sum())
             episode_contact[ended] = False
-            next_seed = reset_skipping_bad_walls(core, ended, next_seed)
+            next_seed = reset_from(core, ended, next_seed)
     counts["episodes_running"] = envs
     counts["episodes_with_contact"] += int(episode_contact.sum())
     counts["crashes_per_episode"] = counts["episodes_with_contact"] / (counts["episodes_finished"] + envs)
