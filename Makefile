@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	# torch's CPU build first: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e ".[dev]"
-	# numba compiles the kernels on first use (about a minute): do it here, once, with a message.
+	# numba compiles the kernels on first use (one to four minutes): do it here, once, with a message.
 	$(PY) -m evaluation.warmup
 	touch $(STAMP)
 
