@@ -34,6 +34,8 @@ from typing import Any
 MAX_AGENTS = 1024
 #: Largest sensors.uav_rays / sensors.climber_rays accepted.
 MAX_RAYS = 4096
+#: Relative slack of the count bounds against floating-point rounding (they stay upper bounds).
+BOUND_ROUNDING = 1e-9
 #: The start sampler's slack (ClimbCore._start_positions): radii from dc + START_SLACK,
 #: spacing da + START_SLACK, outer radius at least dc + 2 * START_SLACK.
 START_SLACK = 0.5
@@ -50,7 +52,7 @@ def max_points_in_half_annulus(radius_in: float, radius_out: float, gap: float) 
         return 0
     area = 0.5 * math.pi * radius_out**2
     perimeter = (math.pi + 2.0) * radius_out
-    oler = math.floor(2.0 * area / (math.sqrt(3.0) * gap**2) + perimeter / (2.0 * gap) + 1.0)
+    oler = _floor_up(2.0 * area / (math.sqrt(3.0) * gap**2) + perimeter / (2.0 * gap) + 1.0)
     return min(oler, _angular_bound(radius_in, radius_out, gap))
 
 
@@ -66,7 +68,14 @@ def _angular_bound(r: float, R: float, gap: float) -> int | float:
     if not reachable:
         return 1
     phi_min = math.acos(min(1.0, max(reachable)))
-    return math.floor(math.pi / phi_min) + 1 if phi_min > 0 else math.inf
+    return _floor_up(math.pi / phi_min) + 1 if phi_min > 0 else math.inf
+
+
+def _floor_up(x: float) -> int:
+    """floor(x) for an upper bound: a quotient that is an integer in exact arithmetic (pi over
+    pi/3: a placement with chords exactly `gap`) may round to just below it, which would refuse a
+    count that fits."""
+    return math.floor(x * (1.0 + BOUND_ROUNDING))
 
 
 def check_scenario_limits(config: Any) -> None:

@@ -185,3 +185,9 @@ def test_a_crowded_start_is_refused_when_the_env_is_built(overrides: dict, fits:
         return
     with pytest.raises(ConfigError, match=r"n_agents=\d+ UAVs do not fit .*geometry\.da=.*geometry\.shs_radius"):
         climb_env.parallel_env("paper", **overrides)
+
+
+def test_fit_bound_counts_a_placement_whose_chords_are_exactly_the_gap():
+    # four points on the unit half-circle at 0, 60, 120, 180 degrees: chords exactly 1; pi / (pi / 3)
+    # rounds to just below 3 in floating point, which once gave a bound of 3 (found by hypothesis)
+    assert max_points_in_half_annulus(0.5, 1.0, 1.0) >= 4
