@@ -11,8 +11,7 @@ Per control step, for the climber c of the known map (the same inputs as
    6-16) planned with a buffer on dc, da, the edge margin and l, on the
    fewest altitude layers (1-3) that fit; with `spread` on, on the number of
    layers whose views triangulate the climber best (`plan_views`; off by
-   default: the safety filter's UAV-UAV rows are horizontal and push apart
-   layers that overlap in plan, docs/baseline_plus.md);
+   default, docs/baseline_plus.md);
 4. the slots matched to the UAVs' references (minimum total squared 3-D
    distance, as the baseline does with its positions);
 5. a goal per UAV: along the arc round the climber when its reference is in
@@ -26,7 +25,8 @@ Per control step, for the climber c of the known map (the same inputs as
    (`agents.jerk_limited`), with faster bounds while it is outside the
    sector (`PlusParams.fast_limits`, within the filter's speed cap), fed to
    the cascade with its velocity and acceleration fed forward (see
-   `feedforward_target`);
+   `feedforward_target`; the climber's velocity the env feeds forward is
+   predicted one step ahead along the wall, `_climber_next`);
 7. the camera looks at the climber from where the UAV is (yaw action 0).
 
 With the SHS empty the goals are held fixed in the world (as the baseline).
@@ -84,7 +84,7 @@ class PlusParams:
     nearest_entry: bool = True  #: from outside, to the sector's nearest core point first (False: to the slot)
     buffer_m: float = 1.0  #: m added to dc, da and the edge margin, and taken from l
     lookahead: float = 3.0  #: m, how far along the arc or path the reference's goal runs ahead
-    horizon: float = 1.5  #: s ahead along the climber's velocity of the SHS the plan also fits (0: now only)
+    horizon: float = 3.0  #: s ahead along the climber's velocity of the SHS the plan also fits (0: now only)
     limits: JerkLimits = field(default_factory=JerkLimits)
     #: Per axis; 3.5 m/s keeps the planar speed (<= 3.5 sqrt 2) under the filter's 5 m/s cap.
     fast_limits: JerkLimits = field(default_factory=lambda: JerkLimits(max_velocity=3.5, max_acceleration=4.0,
@@ -208,7 +208,8 @@ class BaselinePlus:
         cfg, g, act = self.config, self.config.geometry, self.config.action
         km = self.env.known_map()
         c, vc, z_c = km.climber, km.climber_velocity, km.climber_height
-        c_next3 = np.r_[c + vc * cfg.control_dt, z_c]
+        c_next, vc_next = self._climber_next(c, vc)
+        c_next3 = np.r_[c_next, z_c]
         state = reconstruct_state(obs, np.r_[c, z_c], g.shs_radius, act.max_speed, self.quad.w_max,
                                   self.obs_slices, False)
         pos, vel = state[:, dynamics.POS], state[:, dynamics.VEL]
@@ -216,12 +217,12 @@ class BaselinePlus:
             self.reference.start(pos, vel)
         here = self.reference.position if self.params.smooth else pos
         goals, goal_vel, outside = self._goals_for(c, vc, z_c, here)
-        vc3 = np.r_[vc, 0.0]
         if self.params.smooth:
             self.reference.step(goals, goal_vel, hurry=outside)
             ref = self.reference
             set_points = ref.position
-            target = feedforward_target(ref.position, ref.velocity, ref.acceleration, vc3, self.k1, self.k2)
+            target = feedforward_target(ref.position, ref.velocity, ref.acceleration, np.r_[vc_next, 0.0],
+                                        self.k1, self.k2)
         else:
             set_points = target = goals
         self.offsets = set_points - c_next3
@@ -233,6 +234,24 @@ class BaselinePlus:
         return out  # yaw action 0: each camera looks at the climber from where its UAV is
 
     # ------------------------------------------------------------ internals
+    def _climber_next(self, c: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The climber's position and velocity one control period ahead, along the wall at its speed now.
+
+        The waypoint level commands relative to the climber at the next step and feeds that step's
+        velocity forward (sim/kernels `_pre_step`); the climber moves along the wall (SPEC §2,
+        velocity = speed x unit tangent), so its velocity turns at each wall vertex. Predicting the
+        turn keeps the feed-forward compensation (`feedforward_target`) exact through it; with
+        v_c(t) instead, each vertex is a one-step jump of k2 dv_c in the commanded acceleration.
+        """
+        speed = float(np.hypot(*vc))
+        if not speed > 0.0:
+            return c, vc
+        wall = self.env.known_map().wall
+        s = wall.locate(c).s
+        sign = 1.0 if float(np.dot(vc, wall.tangent_at(s))) >= 0.0 else -1.0
+        s_next = s + sign * speed * self.config.control_dt
+        return wall.point_at(s_next), sign * speed * wall.tangent_at(s_next)
+
     def _goals_for(self, c: np.ndarray, vc: np.ndarray, z_c: float, here: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, 3) world goals, (N, 3) their velocities and (N,) which references should hurry."""

@@ -20,8 +20,14 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   `safety.filter_rays` fixed rays within the engagement range (the rock that can become the
   nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
-- UAVs: each UAV treats another as rock at half their horizontal gap beyond the pair's contact
-  distance (reciprocal: if both obey, each stops before the midpoint);
+- UAVs, in 3-D: for another UAV at horizontal distance d_h (direction w) and height difference dz,
+  3-D gap d3, the bound b = beta((d3 - pair) / 2) d3 / (d_h + |dz|) holds both the horizontal
+  approach w . u <= b (a row) and the vertical one, sign(dz) u_z <= b (a clamp of the vertical
+  command, `_pair_vertical`). Weighted by the direction's components the two add up to at most
+  beta((d3 - pair) / 2) along the 3-D direction: each UAV treats the other as rock at half their
+  3-D gap (reciprocal: if both obey, each stops before the midpoint). At one altitude this is the
+  row on the horizontal gap; a pair stacked in altitude layers keeps its horizontal freedom, which a
+  row on the horizontal gap alone took away (and it left the vertical approach unchecked);
 - the climber: at horizontal distance d in direction w, moving at v_c (its displacement over the
   coming control period, so the row is exact for a climber at constant velocity),
   w . (u - v_c) <= beta(d - h_climber) - r_c: the same braking curve on the relative velocity,

@@ -37,6 +37,41 @@ def _beta(h, brake, lag):
 
 
 @nb.njit(cache=True, inline="always")
+def _pair_bound(dist, dz, S):
+    """The bound on the approach speed towards another UAV at horizontal distance `dist` and height
+    difference `dz`, horizontally and vertically alike: beta(half the 3-D gap beyond the pair's
+    contact distance) x d3 / (dist + |dz|), so that the two approach speeds add up (weighted by the
+    direction's components) to at most beta along the 3-D direction (module docstring of safety.py)."""
+    d3 = math.sqrt(dist * dist + dz * dz)
+    if not d3 > 0.0:
+        return _beta(-S[S_PAIR], S[S_BRAKE], S[S_LATENCY])
+    return _beta(0.5 * (d3 - S[S_PAIR]), S[S_BRAKE], S[S_LATENCY]) * d3 / (dist + abs(dz))
+
+
+@nb.njit(cache=True, inline="always")
+def _pair_vertical(b, N, i, state, S):
+    """(lo, hi): the vertical speeds UAV i of environment b may command, from the UAVs above it (its
+    climb towards them) and below (its descent): `_pair_bound` on each, within the engagement range."""
+    k = b * N + i
+    lo, hi = -np.inf, np.inf
+    fastest = S[S_SPEED] * OCTAGON_STRETCH
+    for o in range(N):
+        if o == i:
+            continue
+        q = b * N + o
+        dx, dy, dz = state[q, 0] - state[k, 0], state[q, 1] - state[k, 1], state[q, 2] - state[k, 2]
+        if dz == 0.0:
+            continue
+        bound = _pair_bound(math.sqrt(dx * dx + dy * dy), dz, S)
+        if bound < fastest:
+            if dz > 0.0:
+                hi = min(hi, bound)
+            else:
+                lo = max(lo, -bound)
+    return lo, hi
+
+
+@nb.njit(cache=True, inline="always")
 def _desired(state, integral, cmd, k, S):
     """u0 (3): the velocity the command asks for, A = k (u0 - v) at the step's start."""
     if S[S_LEVEL] == LEVEL_VELOCITY:
@@ -119,7 +154,7 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
         q = b * N + o
         dx, dy = state[q, 0] - x, state[q, 1] - y
         dist = math.sqrt(dx * dx + dy * dy)
-        bound = _beta(0.5 * (dist - S[S_PAIR]), brake, lag)
+        bound = _pair_bound(dist, state[q, 2] - state[k, 2], S)
         if dist > 0.0 and bound < fastest:
             G[m, 0], G[m, 1], H[m] = dx / dist, dy / dist, bound
             m += 1
@@ -308,10 +343,12 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     if rocky:
         m, binding = _lazy_rock_rows(bank, b, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding)
     kz_reach = S[S_VERTICAL] / S[S_KZ]
-    uz = u0z
+    lo, hi = _pair_vertical(b, N, i, state, S)
+    # Sandwiched closer than the braking curve allows on both sides (not reachable when all obey): midway.
+    uz = min(max(u0z, lo), hi) if lo <= hi else 0.5 * (lo + hi)
     if binding:
         m = _add_accel_rows(G, H, m, vx, vy, S)
-        uz = min(max(u0z, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
+        uz = min(max(uz, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
     broken = _breaks(G, H, 0, m, u0x, u0y)
     if not inside and uz == u0z and not broken:
         return False, False, m

@@ -403,3 +403,25 @@ def test_entry_on_the_env_never_plans_through_rock() -> None:
             ang, _ = sector_polar(shs, np.array([sector.a0, sector.a_end]))
             assert ang[0] >= -1e-9 and ang[1] <= shs.alpha + 1e-9 and sector.alpha <= shs.alpha + 1e-9
     assert free is policy.free_space()  # built once per wall
+
+
+def test_the_climber_one_step_ahead_is_the_trajectorys_next_point() -> None:
+    """`_climber_next` predicts, from the climber now and the wall, where the simulator's trajectory
+    (climb_env/geometry/climber.py) puts the climber one control period later and its velocity there,
+    through the wall's vertices (paper.yaml: constant speed); the constant-velocity guess c + v dt
+    misses the turns (what the feed-forward compensation used before)."""
+    import climb_env
+    from agents.baseline_plus import BaselinePlus
+
+    env = climb_env.parallel_env("configs/paper.yaml")
+    env.reset(seed=3)
+    policy = BaselinePlus(env)
+    core, dt = env.core, env.config.control_dt
+    xy, vel = core.climber_xy[0], core.climber_velocity[0]
+    turns = 0
+    for t in range(0, 1200):
+        c_next, v_next = policy._climber_next(xy[t], vel[t])
+        np.testing.assert_allclose(c_next, xy[t + 1], atol=1e-9)
+        np.testing.assert_allclose(v_next, vel[t + 1], atol=1e-9)
+        turns += not np.allclose(vel[t], vel[t + 1], atol=1e-9)
+    assert turns > 10  # the test crossed wall vertices, where v(t + 1) != v(t)
