@@ -205,7 +205,7 @@ class BaselinePlus:
 
     def act_array(self, obs: np.ndarray) -> np.ndarray:
         """(N, 4) normalised waypoint actions from (N, obs_dim) observations."""
-        cfg, g, act = self.config, self.config.geometry, self.config.action
+        g, act = self.config.geometry, self.config.action
         km = self.env.known_map()
         c, vc, z_c = km.climber, km.climber_velocity, km.climber_height
         c_next, vc_next = self._climber_next(c, vc)

@@ -416,7 +416,7 @@ def test_the_climber_one_step_ahead_is_the_trajectorys_next_point() -> None:
     env = climb_env.parallel_env("configs/paper.yaml")
     env.reset(seed=3)
     policy = BaselinePlus(env)
-    core, dt = env.core, env.config.control_dt
+    core = env.core
     xy, vel = core.climber_xy[0], core.climber_velocity[0]
     turns = 0
     for t in range(0, 1200):
