@@ -42,7 +42,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agents.baseline import act_per_agent, reconstruct_state
-from agents.entry_paths import EntryParams, FreeSpace, carrot
+from agents.entry_paths import EntryParams, FreeSpace, carrot, next_vertex
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
 from agents.set_points import (
     SlotPlan,
@@ -61,6 +61,8 @@ from climb_env.geometry.shs import SHS, compute_shs
 REPLAN_STEPS = 25
 #: An entry path is re-planned at once when its slot has moved this far from the path's end, m.
 REPLAN_SLOT_MOVE = 2.0
+#: Halvings of the lookahead `_free_carrot` tries before it takes the path point nearest the reference.
+CARROT_HALVINGS = 4
 #: m inside da + buffer over which the push between two references grows to full (`separation_push`).
 SEPARATION_BAND = 1.0
 #: A layer count in use is kept while its predicted triangulation error is within this of the best.
@@ -85,10 +87,11 @@ class PlusParams:
     buffer_m: float = 1.0  #: m added to dc, da and the edge margin, and taken from l
     lookahead: float = 3.0  #: m, how far along the arc or path the reference's goal runs ahead
     horizon: float = 3.0  #: s ahead along the climber's velocity of the SHS the plan also fits (0: now only)
-    limits: JerkLimits = field(default_factory=JerkLimits)
+    #: Gentle in the sector: the cameras' shake is the reference's jerk over g (docs/baseline_plus.md).
+    limits: JerkLimits = field(default_factory=lambda: JerkLimits(max_acceleration=1.5, max_jerk=3.0, kp=0.5))
     #: Per axis; 3.5 m/s keeps the planar speed (<= 3.5 sqrt 2) under the filter's 5 m/s cap.
     fast_limits: JerkLimits = field(default_factory=lambda: JerkLimits(max_velocity=3.5, max_acceleration=4.0,
-                                                                       max_jerk=12.0))
+                                                                       max_jerk=12.0, kp=1.0))
     entry_params: EntryParams = field(default_factory=EntryParams)
 
     def __post_init__(self) -> None:
@@ -138,6 +141,25 @@ def separation_push(here: np.ndarray, reach: float, lookahead: float) -> np.ndar
     away[..., 2] += 0.5 * tie
     away /= np.maximum(np.linalg.norm(away, axis=-1, keepdims=True), 1e-9)
     return lookahead * (weight[..., None] * away).sum(axis=1)
+
+
+def within_range(here: np.ndarray, wanted: np.ndarray, reach: float) -> np.ndarray:
+    """(K, 2) waypoint offsets inside the waypoint level's box |x|, |y| <= reach round the climber.
+
+    An offset beyond the box is taken where the chord from the UAV (`here`, offset too) to it
+    leaves the box, so the UAV still flies along that chord, the way its reference goes; scaling
+    the offset into the box instead would aim it at the climber, through whatever rock lies
+    between (rugged seed 8, filter off: an entry path 20.4 m from the climber). A UAV itself
+    outside the box is held at the box's nearest point.
+    """
+    step = wanted - here
+    with np.errstate(divide="ignore", invalid="ignore"):
+        limits = np.where(step > 0, (reach - here) / step, np.where(step < 0, (-reach - here) / step, np.inf))
+    fraction = np.clip(limits.min(axis=1, initial=1.0), 0.0, 1.0)
+    chord = here + fraction[:, None] * step
+    outside = np.abs(here).max(axis=1) > reach
+    chord[outside] = np.clip(here[outside], -reach, reach)
+    return np.clip(chord, -reach, reach)
 
 
 def _segment_clear_of_disc(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -228,8 +250,7 @@ class BaselinePlus:
         self.offsets = set_points - c_next3
         cmd = target - c_next3
         out = np.zeros((self.n, 4))
-        planar = cmd[:, :2] / act.waypoint_range
-        out[:, :2] = planar / np.maximum(1.0, np.abs(planar).max(axis=1, keepdims=True))
+        out[:, :2] = within_range(pos[:, :2] - c_next3[:2], cmd[:, :2], act.waypoint_range) / act.waypoint_range
         out[:, 2] = np.clip(cmd[:, 2] / act.altitude_range, -1.0, 1.0)
         return out  # yaw action 0: each camera looks at the climber from where its UAV is
 
@@ -291,6 +312,10 @@ class BaselinePlus:
         out = np.flatnonzero(~in_sector)
         if self.params.entry and out.size:
             goals[out, :2] = self._entry_goals(out, c, here[out, :2], slots[out, :2], sector)
+            # A path is fixed in the world: the climber's velocity fed with its carrot would pull
+            # the reference off the path's chords, towards the rock the path bends round.
+            on_path = out[[self.paths[a] is not None for a in out]]
+            vel[on_path] = 0.0
         pushed = goals + separation_push(here, g.da + self.buffer, self.params.lookahead)
         # A push must not lead towards the rock: inside the sector it is projected back into the
         # sector's core (the edge margin kept); outside, it is kept only if its segment is free.
@@ -355,8 +380,22 @@ class BaselinePlus:
                 path = free.shortest_path(here[k], slots[k], avoid=(c, radius))
                 self.paths[agent], self._path_age[agent] = path, 0
             self._path_age[agent] += 1
-            goals[k], _ = carrot(path, here[k], self.params.lookahead)
+            goals[k] = self._free_carrot(free, path, here[k])
         return goals
+
+    def _free_carrot(self, free: FreeSpace, path: np.ndarray, here: np.ndarray) -> np.ndarray:
+        """The carrot `lookahead` m along `path`, brought back along it (halving the lookahead, at
+        most CARROT_HALVINGS times, then the end of the path's edge `here` is on, which the edge
+        itself reaches: the reference never stalls) until the chord from `here` is free: a carrot past a bend of the path round the rock would have the reference cut the
+        bend, inside the clearance the path keeps (rugged seed 8, filter off: a rock contact 1.5 s
+        into the entry, the reference 0.7 m off its path)."""
+        lookahead = self.params.lookahead
+        for _ in range(CARROT_HALVINGS):
+            goal, _ = carrot(path, here, lookahead)
+            if free.segments_free(here[None], goal[None])[0]:
+                return goal
+            lookahead *= 0.5
+        return next_vertex(path, here)
 
 
 def make_params(options: dict) -> PlusParams:

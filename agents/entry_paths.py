@@ -140,3 +140,18 @@ def carrot(path: np.ndarray, position: np.ndarray, lookahead: float) -> tuple[np
     s = line.project(Point(position)) + lookahead
     point = np.asarray(line.interpolate(min(s, line.length)).coords[0])
     return point, max(line.length - s, 0.0)
+
+
+def next_vertex(path: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """The first vertex of `path` strictly beyond the projection of `position` (the path's end at its end).
+
+    A reference on one of the path's edges reaches that vertex along the edge, which is free,
+    wherever the chords past it are not (a bend round the inflated rock).
+    """
+    if len(path) < 2:
+        return np.asarray(path[-1], dtype=np.float64)
+    line = LineString(path)
+    s = line.project(Point(position))
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    beyond = np.flatnonzero(along > s + 1e-9)
+    return np.asarray(path[beyond[0]] if beyond.size else path[-1], dtype=np.float64)

@@ -425,3 +425,57 @@ def test_the_climber_one_step_ahead_is_the_trajectorys_next_point() -> None:
         np.testing.assert_allclose(v_next, vel[t + 1], atol=1e-9)
         turns += not np.allclose(vel[t], vel[t + 1], atol=1e-9)
     assert turns > 10  # the test crossed wall vertices, where v(t + 1) != v(t)
+
+
+@settings(max_examples=200, deadline=None)
+@given(here=st.tuples(st.floats(-25, 25), st.floats(-25, 25)), wanted=st.tuples(st.floats(-60, 60), st.floats(-60, 60)))
+def test_within_range_keeps_the_chord_from_the_uav(here, wanted) -> None:
+    """The waypoint offset sent is inside the box; from a UAV inside the box it lies on the chord to the
+    wanted offset (the wanted offset itself when that is inside); a UAV outside is held at the box's
+    nearest point."""
+    from agents.baseline_plus import within_range
+
+    reach = 20.0
+    h, w = np.array([here]), np.array([wanted])
+    got = within_range(h, w, reach)[0]
+    assert np.abs(got).max() <= reach + 1e-9
+    if np.abs(h).max() > reach:
+        np.testing.assert_allclose(got, np.clip(h[0], -reach, reach), atol=1e-9)
+    elif np.abs(w).max() <= reach:
+        np.testing.assert_allclose(got, w[0], atol=1e-9)
+    else:
+        d, g = w[0] - h[0], got - h[0]
+        assert abs(d[0] * g[1] - d[1] * g[0]) <= 1e-7 * max(1.0, np.hypot(*d) ** 2)  # on the chord's line
+        assert -1e-9 <= g @ d <= d @ d + 1e-9  # between the UAV and the wanted offset
+        assert np.abs(got).max() == pytest.approx(reach)  # as far along it as the box allows
+
+
+def test_next_vertex_is_the_end_of_the_edge_the_position_is_on() -> None:
+    from agents.entry_paths import next_vertex
+
+    path = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [8.0, 3.0]])
+    np.testing.assert_array_equal(next_vertex(path, np.array([1.0, 0.2])), [4.0, 0.0])
+    np.testing.assert_array_equal(next_vertex(path, np.array([4.0, 0.0])), [4.0, 3.0])  # at a vertex: the next one
+    np.testing.assert_array_equal(next_vertex(path, np.array([4.1, 2.0])), [4.0, 3.0])
+    np.testing.assert_array_equal(next_vertex(path, np.array([9.0, 3.0])), [8.0, 3.0])  # past the end: the end
+
+
+def test_entry_behind_rock_without_the_filter_keeps_clear() -> None:
+    """rugged seed 8, filter off: the fourth UAV (index 3) starts 2.2 m from the rock and enters along a path that bends
+    round it; with the carrot past the bend (the chord cutting it) and the climber's velocity fed
+    with it, the reference met the rock 1.5 s in. Now every UAV keeps more than the contact distance
+    over the first 4 s (the path keeps 1 m)."""
+    import climb_env
+    from agents.baseline_plus import BaselinePlus
+    from climb_env.geometry.queries import signed_distance
+
+    env = climb_env.parallel_env("configs/rugged.yaml", safety__filter=False)
+    obs, _ = env.reset(seed=8)
+    policy = BaselinePlus(env)
+    touch = env.config.safety.uav_radius + env.config.safety.contact_margin
+    core = env.core
+    for _ in range(100):
+        obs, *_ = env.step(policy.act(obs))
+        assert env.agents, "the episode ended: a contact"
+        clearance = signed_distance(core.bank, np.zeros(core.n_agents, dtype=np.intp), core.state[:, :2], 100.0)
+        assert clearance.min() > touch + 0.2
