@@ -24,7 +24,7 @@ import numpy as np
 import climb_env
 from agents.baseline import FormationBaseline
 from agents.baseline_plus import BaselinePlus
-from climb_env.flight import dynamics
+from episode_record import record_episode
 
 POLICIES = {"the paper's method (baseline)": FormationBaseline, "baseline-plus": BaselinePlus}
 
@@ -33,22 +33,7 @@ def record(config: str, seed: int, policy_class: type) -> dict[str, np.ndarray]:
     """One episode: times, positions, set points (world) and body rates of every UAV."""
     env = climb_env.parallel_env(config)
     obs, _ = env.reset(seed=seed)
-    policy = policy_class(env)
-    dt = env.config.control_dt
-    out: dict[str, list] = {"t": [], "pos": [], "set": [], "rates": []}
-    step = 0
-    while env.agents:
-        act = policy.act(obs)
-        offsets = policy.offsets.copy()
-        obs, *_ = env.step(act)
-        step += 1
-        km = env.known_map()
-        state = env.core.state
-        out["t"].append(step * dt)
-        out["pos"].append(state[:, dynamics.POS].copy())
-        out["set"].append(np.c_[km.climber + offsets[:, :2], km.climber_height + offsets[:, 2]])
-        out["rates"].append(state[:, dynamics.RATES].copy())
-    return {k: np.array(v) for k, v in out.items()}
+    return record_episode(env, policy_class(env), obs)
 
 
 def figure(records: dict[str, dict[str, np.ndarray]], uav: int, path: Path) -> None:

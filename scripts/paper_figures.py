@@ -23,8 +23,8 @@ from matplotlib.patches import Polygon, Wedge
 
 import climb_env
 from agents.baseline import FormationBaseline
-from climb_env.flight import dynamics
 from climb_env.geometry.wall import Wall
+from episode_record import record_episode
 
 INSTANTS = (2.0, 14.0, 26.0, 38.0, 50.0)  #: s, the snapshots of Fig. 10
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -35,27 +35,16 @@ def record(config: str, seed: int) -> dict:
     env = climb_env.parallel_env(config)
     pol = FormationBaseline(env)
     obs, _ = env.reset(seed=seed)
-    dt = env.config.control_dt
-    snap_steps = {int(round(t / dt)) for t in INSTANTS}
-    out = {"t": [], "pos": [], "yaw": [], "set": [], "psi_star": [], "climber": [], "snaps": []}
-    step = 0
-    while env.agents:
-        act = pol.act(obs)
-        offsets, psi_star = pol.offsets.copy(), pol.yaw_set_points.copy()
-        obs, *_ = env.step(act)
-        step += 1
-        km = env.known_map()
-        state = env.core.state
-        out["t"].append(step * dt)
-        out["pos"].append(state[:, dynamics.POS].copy())
-        out["yaw"].append(state[:, dynamics.EULER][:, 2].copy())
-        out["set"].append(np.c_[km.climber + offsets[:, :2], km.climber_height + offsets[:, 2]])
-        out["psi_star"].append(psi_star)
-        out["climber"].append(km.climber.copy())
+    snap_steps = {int(round(t / env.config.control_dt)) for t in INSTANTS}
+    snaps: list[dict] = []
+
+    def snapshot(step: int, env, row: dict) -> None:
         if step in snap_steps:
-            out["snaps"].append({"t": step * dt, "shs": env.core.shs(0), "pos": state[:, :2].copy(),
-                                 "yaw": state[:, dynamics.EULER][:, 2].copy(), "set": out["set"][-1][:, :2]})
-    out = {k: (np.array(v) if k != "snaps" else v) for k, v in out.items()}
+            snaps.append({"t": row["t"], "shs": env.core.shs(0), "pos": row["pos"][:, :2], "yaw": row["yaw"],
+                          "set": row["set"][:, :2]})
+
+    out: dict = record_episode(env, pol, obs, snapshot)
+    out["snaps"] = snaps
     out["wall"] = env.known_map().wall
     out["config"] = env.config
     return out
