@@ -60,6 +60,9 @@ class WallBank:
         self.items = np.zeros((rows, self.max_items), np.int32)
         self.skip = np.zeros((rows, self.max_cells), np.int32)
         self.slot_row = np.full(self.n_slots, -1, np.int64)  #: -1: an empty slot
+        #: Bumped each time a slot's wall changes: a record made against the slot's old wall
+        #: (ClimbCore's nearest-rock record) knows it is stale.
+        self.slot_version = np.zeros(self.n_slots, np.int64)
         self._row_wall: list[Wall | None] = [None] * rows
         self._row_of: dict[int, int] = {}  # id(wall) -> its row
         self._row_users = np.zeros(rows, np.int64)
@@ -95,6 +98,7 @@ class WallBank:
             del self._free_rows[row]
         self._row_users[row] += 1
         self.slot_row[s] = row
+        self.slot_version[s] += 1
 
     def _write_row(self, row: int, wall: "Wall", entry: tuple) -> None:
         _, grid, skip = entry

@@ -127,6 +127,8 @@ class ClimbCore:
         #: Each UAV's nearest rock as the last step's measurement found it (kernels.NR_*): the filter reuses it
         #: where the UAV is still at that point (a reset or a new bank forgets it).
         self._nearest_noted = safety.no_nearest_noted(B * N)
+        self._noted_bank: WallBank | None = None  #: the bank and slot versions the record was made against
+        self._noted_versions = np.zeros(B, np.int64)
         self._check_start_room()
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
@@ -192,9 +194,7 @@ class ClimbCore:
             for other, w in enumerate(self.walls):
                 if w is not None and other != b:
                     self.bank.set_wall(other, w)
-            self._nearest_noted[:] = np.nan
         self.bank.set_wall(b, wall)
-        self._nearest_noted[b * self.n_agents:(b + 1) * self.n_agents] = np.nan
 
     def _wall(self, wall_seed: int) -> Wall:
         if self.config.wall_file is not None:
@@ -276,7 +276,7 @@ class ClimbCore:
         if self._filter_on:
             filter_active, filter_braking = safety.filter_commands(
                 self.bank.arrays(), self.state, self.integral, command, self._filter_constants, self._filter_rays,
-                self.climber_xy, self.step_count, self.climber_reserve, self._nearest_noted)
+                self.climber_xy, self.step_count, self.climber_reserve, self.nearest_noted())
         else:
             filter_active = filter_braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)
         cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
@@ -304,6 +304,20 @@ class ClimbCore:
                           filter_active, filter_braking)
 
     # ------------------------------------------------------------ measurement
+    def nearest_noted(self) -> np.ndarray:
+        """The nearest-rock record `post_step` left (kernels.NR_*), with the rows of every environment
+        whose wall changed since (a new bank, or `WallBank.set_wall` on its slot) forgotten: the
+        filter reuses a row only for its UAV at the very same x, y, which says nothing of the wall."""
+        N = self.n_agents
+        if self._noted_bank is not self.bank:
+            self._nearest_noted[:] = np.nan
+            self._noted_bank = self.bank
+        else:
+            for b in np.flatnonzero(self.bank.slot_version != self._noted_versions):
+                self._nearest_noted[b * N:(b + 1) * N] = np.nan
+        self._noted_versions[:] = self.bank.slot_version
+        return self._nearest_noted
+
     def climber_now(self) -> tuple[np.ndarray, np.ndarray]:
         """(B, 2) climber positions and velocities at the current step."""
         t = self.step_count

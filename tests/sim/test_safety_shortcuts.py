@@ -88,8 +88,8 @@ def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> N
     random_steps(core, rng, 3)
     core.reset(np.array([1]), [11])
     N = core.n_agents
-    assert np.isnan(core._nearest_noted[N:2 * N, kernels.NR_X]).all()
-    stale = core._nearest_noted.copy()
+    assert np.isnan(core.nearest_noted()[N:2 * N, kernels.NR_X]).all()
+    stale = core.nearest_noted().copy()
     stale[:, kernels.NR_X] += 0.5  # noted elsewhere ...
     stale[:, kernels.NR_SEGMENT] = 0  # ... with an answer wrong here
     command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
@@ -97,6 +97,31 @@ def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> N
                                core._command_scales)[3]
     for a, b in zip(filtered(core, command, stale), filtered(core, command, None)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_wall_changed_outside_reset_forgets_its_record(core: ClimbCore) -> None:
+    """`WallBank.set_wall` on a slot with its UAVs left where they are (no reset): the record of that
+    environment, made against the old wall, is forgotten (the UAVs' x, y still match it), the others
+    are kept, and the filter's commands are a fresh search's on the new wall, bit for bit."""
+    rng = np.random.default_rng(5)
+    N = core.n_agents
+    random_steps(core, rng, 3)
+    before = core.nearest_noted().copy()
+    core.bank.set_wall(2, core.walls[2])  # the same wall again: nothing changed, nothing forgotten
+    np.testing.assert_array_equal(core.nearest_noted(), before)
+    other = next(w for w in (core._wall(seed) for seed in range(100)) if w is not core.walls[2])
+    core.bank.set_wall(2, other)
+    noted = core.nearest_noted()
+    assert np.isnan(noted[2 * N:3 * N, kernels.NR_X]).all()
+    keep = np.r_[0:2 * N, 3 * N:B * N]
+    np.testing.assert_array_equal(noted[keep], before[keep])
+    command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
+                               core.climber_velocity, core.step_count, core.max_steps, core.level,
+                               core._command_scales)[3]
+    for a, b in zip(filtered(core, command, noted), filtered(core, command, None)):
+        np.testing.assert_array_equal(a, b)
+    core.bank.set_wall(2, core.walls[2])
+    core.reset(np.array([2]), [2])
 
 
 def polygon_rows(rng: np.random.Generator, speed: float, v: np.ndarray, accel: float, extra: int):
