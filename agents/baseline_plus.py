@@ -397,11 +397,3 @@ class BaselinePlus:
             lookahead *= 0.5
         return next_vertex(path, here)
 
-
-def make_params(options: dict) -> PlusParams:
-    """PlusParams from `--policy-option` values; ValueError naming an unknown key."""
-    known = PlusParams.option_names()
-    for key in options:
-        if key not in known:
-            raise ValueError(f"--policy-option {key}: unknown for baseline-plus (allowed: {', '.join(known)})")
-    return PlusParams(**options)

@@ -25,7 +25,9 @@ PolicyFactory = Callable[[EnvConfig, dict[str, Any]], BatchPolicy]
 
 def scripted(planner: type, params: type, **fixed: Any) -> PolicyFactory:
     """A factory for a planner class `planner(env_view, params(**fixed, **options))`, one per slot."""
-    allowed = {f.name for f in fields(params)} - set(fixed)
+    # A params class may keep fields that are not options (nested settings): `option_names()` says which are.
+    names = params.option_names() if hasattr(params, "option_names") else [f.name for f in fields(params)]
+    allowed = set(names) - set(fixed)
 
     def factory(config: EnvConfig, options: dict[str, Any]) -> BatchPolicy:
         unknown = sorted(set(options) - allowed)

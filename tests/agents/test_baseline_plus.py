@@ -11,9 +11,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString
 
 from agents.baseline_plus import (
-    PlusParams,
     feedforward_target,
-    make_params,
     separation_push,
 )
 from agents.entry_paths import EntryParams, FreeSpace, carrot
@@ -358,15 +356,20 @@ def test_separation_push_parts_close_references_only() -> None:
 
 # ---------------------------------------------------------- registration
 def test_bad_policy_option_is_named() -> None:
-    with pytest.raises(ValueError, match="nonsense"):
-        make_params({"nonsense": 1})
+    """Through the registry, as `--policy-option` reaches it: an unknown key or a nested setting (not an
+    option) is refused naming it; a bad value is refused by PlusParams, naming the field."""
+    from climb_env.config.schema import load_config
+    from evaluation.registry import make_policy
+
+    cfg = load_config("configs/paper.yaml")
+    for key in ("nonsense", "limits"):
+        with pytest.raises(ValueError, match=key):
+            make_policy("baseline-plus", cfg, {key: 1})
     with pytest.raises(ValueError, match="PlusParams.smooth"):
-        make_params({"smooth": "sometimes"})
-    assert make_params({"entry": False}) == PlusParams(entry=False)
-    assert make_params({"spread": False, "hurry": False, "nearest_entry": False, "horizon": 0.0}) == \
-        PlusParams(spread=False, hurry=False, nearest_entry=False, horizon=0.0)
+        make_policy("baseline-plus", cfg, {"smooth": "sometimes"})
     with pytest.raises(ValueError, match="PlusParams.horizon"):
-        make_params({"horizon": -1.0})
+        make_policy("baseline-plus", cfg, {"horizon": -1.0})
+    assert make_policy("baseline-plus", cfg, {"entry": False, "horizon": 0.0}).name == "BaselinePlus"
 
 
 def test_climb_eval_runs_baseline_plus_end_to_end(tmp_path, capsys) -> None:
