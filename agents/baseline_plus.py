@@ -9,9 +9,9 @@ Per control step, for the climber c of the known map (the same inputs as
    so a corner about to cut the sector has its UAVs already out of the cut;
 3. the slots (`agents.set_points.plan_layers`): the paper's heuristic (eqs.
    6-16) planned with a buffer on dc, da, the edge margin and l, on the
-   fewest altitude layers (1-3) that fit; with `spread` on, on the number of
-   layers whose views triangulate the climber best (`plan_views`; off by
-   default, docs/baseline_plus.md);
+   fewest altitude layers (1-3) that fit; with `spread` on (the default), on
+   the number of layers whose views triangulate the climber best
+   (`plan_views`, docs/baseline_plus.md);
 4. the slots matched to the UAVs' references (minimum total squared 3-D
    distance, as the baseline does with its positions);
 5. a goal per UAV: along the arc round the climber when its reference is in
@@ -81,7 +81,7 @@ class PlusParams:
     smooth: bool = True  #: jerk-limited set points with feed-forward (False: the slots themselves)
     entry: bool = True  #: free paths (straight when free, else shortest) from outside the sector
     layers: bool = True  #: altitude layers for an SHS too small (False: clip to l, as the baseline)
-    spread: bool = False  #: the layer count that triangulates best (False: the fewest that fit; see docs)
+    spread: bool = True  #: the layer count that triangulates best (False: the fewest that fit; see docs)
     hurry: bool = True  #: `fast_limits` for a reference outside the sector
     nearest_entry: bool = True  #: from outside, to the sector's nearest core point first (False: to the slot)
     buffer_m: float = 1.0  #: m added to dc, da and the edge margin, and taken from l
