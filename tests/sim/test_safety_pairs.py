@@ -38,8 +38,8 @@ def expected_bound(S: np.ndarray, dist: float, dz: float) -> float:
 
 
 def stack(core: ClimbCore, seed: int, offset: np.ndarray) -> bool:
-    """Reset, then put UAV 1 at UAV 0 + offset (3-D), both at rest: False if that point is not clear
-    of the rock by the engagement range's worth of braking (a start the filter may not hold)."""
+    """Reset, then put UAV 1 at UAV 0 + offset (3-D), both at rest: False unless both are more than
+    3 m from the rock (a start the filter could not hold at rest is not the pair rows' test)."""
     core.reset(np.array([0]), [seed])
     core.state[1, dynamics.POS] = core.state[0, dynamics.POS] + offset
     core.state[:2, dynamics.VEL] = 0.0

@@ -51,6 +51,15 @@ def filtered(core: ClimbCore, command: np.ndarray, noted: np.ndarray | None) -> 
     return command, active, braking
 
 
+def assert_filters_as_a_fresh_search(core: ClimbCore, rng: np.random.Generator, noted: np.ndarray) -> None:
+    """Random commands filtered with the record `noted` give the commands and flags of a fresh search."""
+    command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)), core.state, core.climber_xy,
+                               core.climber_velocity, core.step_count, core.max_steps, core.level,
+                               core._command_scales)[3]
+    for a, b in zip(filtered(core, command, noted), filtered(core, command, None)):
+        np.testing.assert_array_equal(a, b)
+
+
 def brute_distance(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
     a, b = points[:-1], points[1:]
     ab = b - a
@@ -74,11 +83,7 @@ def test_noted_nearest_rock_equals_a_fresh_search(core: ClimbCore) -> None:
             rows = slice(b * N, (b + 1) * N)
             d = brute_distance(core.walls[b].points, core.state[rows, :2])
             np.testing.assert_allclose(np.sqrt(noted[rows, kernels.NR_D2]), d, rtol=0, atol=1e-9)
-        command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
-                                   core.climber_velocity, core.step_count, core.max_steps, core.level,
-                                   core._command_scales)[3]
-        for a, b in zip(filtered(core, command, noted), filtered(core, command, None)):
-            np.testing.assert_array_equal(a, b)
+        assert_filters_as_a_fresh_search(core, rng, noted)
 
 
 def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> None:
@@ -92,11 +97,7 @@ def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> N
     stale = core.nearest_noted().copy()
     stale[:, kernels.NR_X] += 0.5  # noted elsewhere ...
     stale[:, kernels.NR_SEGMENT] = 0  # ... with an answer wrong here
-    command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
-                               core.climber_velocity, core.step_count, core.max_steps, core.level,
-                               core._command_scales)[3]
-    for a, b in zip(filtered(core, command, stale), filtered(core, command, None)):
-        np.testing.assert_array_equal(a, b)
+    assert_filters_as_a_fresh_search(core, rng, stale)
 
 
 def test_a_wall_changed_outside_reset_forgets_its_record(core: ClimbCore) -> None:
@@ -115,11 +116,7 @@ def test_a_wall_changed_outside_reset_forgets_its_record(core: ClimbCore) -> Non
     assert np.isnan(noted[2 * N:3 * N, kernels.NR_X]).all()
     keep = np.r_[0:2 * N, 3 * N:B * N]
     np.testing.assert_array_equal(noted[keep], before[keep])
-    command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, N, 4)), core.state, core.climber_xy,
-                               core.climber_velocity, core.step_count, core.max_steps, core.level,
-                               core._command_scales)[3]
-    for a, b in zip(filtered(core, command, noted), filtered(core, command, None)):
-        np.testing.assert_array_equal(a, b)
+    assert_filters_as_a_fresh_search(core, rng, noted)
     core.bank.set_wall(2, core.walls[2])
     core.reset(np.array([2]), [2])
 
