@@ -153,7 +153,7 @@ def within_range(here: np.ndarray, wanted: np.ndarray, reach: float) -> np.ndarr
     outside the box is held at the box's nearest point.
     """
     step = wanted - here
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         limits = np.where(step > 0, (reach - here) / step, np.where(step < 0, (-reach - here) / step, np.inf))
     fraction = np.clip(limits.min(axis=1, initial=1.0), 0.0, 1.0)
     chord = here + fraction[:, None] * step

@@ -114,6 +114,28 @@ def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     raise Terminated(signum)
 
 
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block ends, then deliver the first under the handler
+    the caller had. For work an exception must not cut in two: renames that belong together, or a
+    serialiser (torch's zip writer) that turns an interrupt into a corrupt-file error."""
+    # Python-level handlers that only note the signal: a signal mask would cover the main thread
+    # alone, and a process-directed SIGINT taken by another thread (numba's, torch's) still runs
+    # Python's handler in the main thread.
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in _DEFERRED_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        if held:
+            signal.raise_signal(held[0])
+
+
 class Transaction:
     """Files staged under temporary names, renamed over their targets together by `commit`."""
 
@@ -157,27 +179,16 @@ class Transaction:
                     os.close(fd)
             except OSError as exc:
                 raise _os_error("cannot write", target, exc) from None
-        # Held back by Python-level handlers that only note the signal: a signal mask would cover
-        # the main thread alone, and a process-directed SIGINT taken by another thread (numba's,
-        # torch's) still runs Python's handler in the main thread between two renames.
-        held: list[int] = []
-        main = threading.current_thread() is threading.main_thread()
-        previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in _DEFERRED_SIGNALS} \
-            if main else {}
-        try:
-            for tmp, target in self._staged:
-                os.replace(tmp, target)
-                self._folder._temps.discard(tmp)
-            self._staged.clear()
-            self.committed = True
-            _fsync_dir(self._folder.path)
-        except OSError as exc:
-            raise _os_error("cannot write", self._folder.path, exc) from None
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler if handler is not None else signal.SIG_DFL)
-            if held:
-                signal.raise_signal(held[0])  # now, under the handler the caller had
+        with signals_held():
+            try:
+                for tmp, target in self._staged:
+                    os.replace(tmp, target)
+                    self._folder._temps.discard(tmp)
+                self._staged.clear()
+                self.committed = True
+                _fsync_dir(self._folder.path)
+            except OSError as exc:
+                raise _os_error("cannot write", self._folder.path, exc) from None
 
     def discard(self) -> None:
         for tmp, _ in self._staged:

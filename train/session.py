@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from climb_env.config.loading import to_plain_dict
 from climb_env.config.schema import load_config
 from climb_env.vec_env import ClimbVecEnv
-from evaluation.run_folder import RunFolder
+from evaluation.run_folder import RunFolder, signals_held
 from train.callbacks import EvalCallback, PeriodicCallback, RewardTermsCallback, vecnormalize_of
 from evaluation.policy_file import policy_bytes
 from train.checkpoint import policy_from_payload, policy_payload
@@ -124,16 +124,23 @@ class Checkpointer:
         self.saved_at: int | None = None  #: agent-steps of the last checkpoint written
 
     def __call__(self, timesteps: int) -> None:
+        # An interrupt inside torch's zip writer surfaces as a RuntimeError about the file, not as
+        # KeyboardInterrupt: serialise with signals held, so Ctrl-C arrives after, as itself.
+        with signals_held():
+            files = {**self.config_files, **self._serialised()}
+        write_checkpoint(self.run, self.checkpoint, files, timesteps)
+        self.saved_at = int(timesteps)
+
+    def _serialised(self) -> dict[str, bytes]:
         buffer = io.BytesIO()
         self.model.save(buffer, exclude=["tensorboard_log"])
-        files = {**self.config_files, MODEL_FILE: buffer.getvalue()}
+        files = {MODEL_FILE: buffer.getvalue()}
         vecnorm = vecnormalize_of(self.model.get_env())
         if vecnorm is not None:
             files[VECNORM_FILE] = pickle.dumps(vecnorm)
         files[POLICY_FILE] = policy_bytes(policy_payload(self.model, vecnorm, self.env_config,
                                                          self.config.activation))
-        write_checkpoint(self.run, self.checkpoint, files, timesteps)
-        self.saved_at = int(timesteps)
+        return files
 
 
 def _current_policy(checkpointer: Checkpointer):

@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -335,3 +336,43 @@ def test_bad_scenario_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFi
     line = one_error_line(capsys)
     assert line.startswith("climb-train: error: ") and re.search(message, line), line
     assert not out.exists()
+
+
+def test_sigint_inside_torchs_zip_writer_is_held_until_the_model_is_serialised(tmp_path: Path) -> None:
+    # The flake this pins down: Ctrl-C landing inside torch.save's zip writer came out as
+    # "RuntimeError: unexpected pos" (exit 1, a traceback), not as an interrupt that saves.
+    out = tmp_path / "run"
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        import zipfile
+        import torch
+        from train.cli import main
+        real_write, real_save = zipfile._ZipWriteFile.write, torch.save
+        saving, writes = [], []
+
+        def save(*args, **kwargs):
+            saving.append(1)
+            try:
+                return real_save(*args, **kwargs)
+            finally:
+                saving.pop()
+
+        def write_and_interrupt(self, data):
+            if saving:
+                writes.append(1)
+                if len(writes) == 2:  # the first checkpoint's model.zip, inside torch's zip writer
+                    os.kill(os.getpid(), signal.SIGINT)
+            return real_write(self, data)
+
+        torch.save, zipfile._ZipWriteFile.write = save, write_and_interrupt
+        sys.exit(main({new_run(out, "total_timesteps=100000000", "eval.interval=0")!r}))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600,
+                          cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("climb-train:")]
+    assert len(lines) == 1 and INTERRUPTED.match(lines[0]), proc.stderr
+    manifest, _ = verify_checkpoint(out, ())
+    assert manifest.timesteps == int(INTERRUPTED.match(lines[0]).group(1)) == ROLLOUT
+    assert temporaries(out) == []
