@@ -36,6 +36,7 @@ is the paper's set points with a look-at-climber camera.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -44,6 +45,8 @@ from scipy.optimize import linear_sum_assignment
 from agents.baseline import act_per_agent, reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot, next_vertex
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
+from agents.reference_fence import (FenceParams, RockIndex, braking, pair_constraints, project_into,
+                                    rock_constraints)
 from agents.set_points import (
     SlotPlan,
     arc_goal,
@@ -68,9 +71,9 @@ SEPARATION_BAND = 1.0
 #: A layer count in use is kept while its predicted triangulation error is within this of the best.
 LAYER_KEEP = 0.05
 #: The switches (`--policy-option key=on|off`) of `PlusParams`.
-SWITCHES = ("buffer", "smooth", "entry", "layers", "spread", "hurry", "nearest_entry")
+SWITCHES = ("buffer", "smooth", "entry", "layers", "spread", "hurry", "nearest_entry", "fence")
 #: The fields of `PlusParams` that are not `--policy-option`s.
-NESTED = ("limits", "fast_limits", "entry_params")
+NESTED = ("limits", "fast_limits", "entry_params", "fence_params")
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,7 @@ class PlusParams:
     spread: bool = True  #: the layer count that triangulates best (False: the fewest that fit; see docs)
     hurry: bool = True  #: `fast_limits` for a reference outside the sector
     nearest_entry: bool = True  #: from outside, to the sector's nearest core point first (False: to the slot)
+    fence: bool = True  #: references aim no faster at rock or each other than they can stop (reference_fence)
     buffer_m: float = 1.0  #: m added to dc, da and the edge margin, and taken from l
     lookahead: float = 3.0  #: m, how far along the arc or path the reference's goal runs ahead
     horizon: float = 3.0  #: s ahead along the climber's velocity of the SHS the plan also fits (0: now only)
@@ -93,6 +97,7 @@ class PlusParams:
     fast_limits: JerkLimits = field(default_factory=lambda: JerkLimits(max_velocity=3.5, max_acceleration=4.0,
                                                                        max_jerk=12.0, kp=1.0))
     entry_params: EntryParams = field(default_factory=EntryParams)
+    fence_params: FenceParams = field(default_factory=FenceParams)
 
     def __post_init__(self) -> None:
         for name in SWITCHES:
@@ -219,6 +224,7 @@ class BaselinePlus:
         wall = self.env.known_map().wall
         if self._free is None or self._free_wall is not wall:
             self._free, self._free_wall = FreeSpace(wall, self.params.entry_params), wall
+            self._rock = RockIndex(wall)
         return self._free
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -240,7 +246,8 @@ class BaselinePlus:
         here = self.reference.position if self.params.smooth else pos
         goals, goal_vel, outside = self._goals_for(c, vc, z_c, here)
         if self.params.smooth:
-            self.reference.step(goals, goal_vel, hurry=outside)
+            aim = self._fence(outside) if self.params.fence else None
+            self.reference.step(goals, goal_vel, hurry=outside, aim=aim)
             ref = self.reference
             set_points = ref.position
             target = feedforward_target(ref.position, ref.velocity, ref.acceleration, np.r_[vc_next, 0.0],
@@ -255,6 +262,22 @@ class BaselinePlus:
         return out  # yaw action 0: each camera looks at the climber from where its UAV is
 
     # ------------------------------------------------------------ internals
+    def _fence(self, outside: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """The braking envelope of the references as they are now (`agents.reference_fence`): from
+        each other always, from the rock where a reference is outside the planning sector or the
+        SHS is gone (its goals then held where they were). A reference inside the sector moves along
+        arcs of free air, where the envelope only slowed it (rugged dev seeds 0-7, filter on: SHS
+        containment 0.949 with it against 0.957)."""
+        ref, f = self.reference, self.params.fence_params
+        decel, lag = braking(ref.limits, ref.fast, outside)
+        pairs = pair_constraints(ref.position, ref.velocity, f.pair_standoff, decel, lag)
+        rock_rows = outside | (self.shs.empty or not self.shs.alpha > 0)
+        self.free_space()  # the rock index of the current wall
+        normals, caps = rock_constraints(self._rock, ref.position, f.rock_standoff, decel, lag)
+        caps[~rock_rows] = np.inf
+        normals, caps = np.concatenate([normals, pairs[0]], axis=1), np.concatenate([caps, pairs[1]], axis=1)
+        return lambda wanted: project_into(wanted, normals, caps)
+
     def _climber_next(self, c: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The climber's position and velocity one control period ahead, along the wall at its speed now.
 

@@ -50,6 +50,7 @@ within it can only brake, by the invariant above, so it never speeds up).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,10 +146,13 @@ class JerkLimitedReference:
         self.acceleration = np.zeros_like(p)
         self.jerk = np.zeros_like(p)
 
-    def step(self, goal: np.ndarray, goal_velocity: np.ndarray, hurry: np.ndarray | None = None) -> None:
+    def step(self, goal: np.ndarray, goal_velocity: np.ndarray, hurry: np.ndarray | None = None,
+             aim: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         """Advance one control period towards `goal` (K, D) moving at `goal_velocity` (K, D) or (D,).
 
         `hurry` (K,) bool: the rows that use the `fast` bounds this step (ignored without them).
+        `aim` maps the (K, D) velocity the law aims for, v_d, to the one to aim for instead
+        (`agents.reference_fence`); the bounds hold whatever it returns.
         """
         if self.position is None:
             raise RuntimeError("JerkLimitedReference.step before start")
@@ -157,6 +161,8 @@ class JerkLimitedReference:
         (V, A, kp, kv, ka), (V_ok, A_ok, J_ok) = self._bounds(v, a, hurry)
         vg = np.broadcast_to(np.asarray(goal_velocity, dtype=np.float64), p.shape)
         v_d = np.clip(vg + np.clip(kp * (goal - p), -V, V), -V, V)
+        if aim is not None:
+            v_d = aim(v_d)
         a_d = np.clip(kv * (v_d - v), -A, A)
         j = _admissible(v, a, ka * (a_d - a), dt, V_ok, A_ok, J_ok)
         self.position = p + v * dt + 0.5 * a * dt**2 + j * dt**3 / 6.0
