@@ -16,8 +16,10 @@ from scipy.optimize import LinearConstraint, minimize, nnls
 from climb_env.config.schema import load_config
 from climb_env.flight import dynamics
 from climb_env.geometry.queries import signed_distance
-from climb_env.sim import kernels, safety, safety_kernels
+from climb_env.sim import safety, safety_kernels
 from climb_env.sim.core import ClimbCore
+
+from safety_helpers import commands_at, filter_now
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
@@ -114,14 +116,6 @@ def test_no_contact_whatever_the_policy_asks(core: ClimbCore, seed: int, mode: s
         if core.needs_reset.any():  # lost or flipped (not a contact, asserted above): start again
             ended = np.flatnonzero(core.needs_reset)
             reset(core, ended, seed + 1000)
-
-
-def filter_now(core: ClimbCore, command: np.ndarray, state: np.ndarray | None = None,
-               constants: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The core's filter on `command` (in place) at its state (or `state`), as the step calls it."""
-    return safety.filter_commands(core.bank.arrays(), core.state if state is None else state, core.integral, command,
-                                  core._filter_constants if constants is None else constants, core._filter_rays,
-                                  core.climber_xy, core.step_count, core.climber_reserve)
 
 
 def climber_gap(core: ClimbCore) -> np.ndarray:
@@ -268,11 +262,6 @@ def test_climber_start_condition_names_the_keys() -> None:
     with pytest.raises(ValueError, match=r"geometry\.dc"):
         ClimbCore(load_config(RUGGED, geometry={"dc": 2.5}), num_envs=1)
     ClimbCore(load_config(RUGGED, climber={"speed": 2.0}, safety={"filter": False}), num_envs=1)
-
-
-def commands_at(core: ClimbCore, actions: np.ndarray) -> np.ndarray:
-    return kernels.pre_step(actions, core.state, core.climber_xy, core.climber_velocity, core.step_count,
-                            core.max_steps, core.level, core._command_scales)[3]
 
 
 def desired_velocity(core: ClimbCore, command: np.ndarray) -> np.ndarray:

@@ -15,10 +15,12 @@ from hypothesis import strategies as st
 from climb_env.config.schema import load_config
 from climb_env.flight import dynamics
 from climb_env.geometry.queries import signed_distance
-from climb_env.sim import kernels, safety
+from climb_env.sim import safety
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.safety_kernels import S_BRAKE, S_LATENCY, S_PAIR, S_SPEED
 from climb_env.sim.safety_polygon import OCTAGON_STRETCH
+
+from safety_helpers import commands_at, filter_now
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 STEPS = 75  #: 3 s: long enough for a 4 m/s climb to cross a 6 m gap twice
@@ -149,13 +151,3 @@ def test_the_pair_rows_reduce_to_the_horizontal_rows_at_one_altitude(core: Climb
     beta = math.sqrt(2.0 * S[S_BRAKE] * 0.5 * (2.5 - S[S_PAIR])) - S[S_BRAKE] * S[S_LATENCY]
     assert beta < S[S_SPEED] * OCTAGON_STRETCH
     assert np.isclose(H[towards], beta, rtol=1e-12).sum() == 1
-
-
-def commands_at(core: ClimbCore, actions: np.ndarray) -> np.ndarray:
-    return kernels.pre_step(actions, core.state, core.climber_xy, core.climber_velocity, core.step_count,
-                            core.max_steps, core.level, core._command_scales)[3]
-
-
-def filter_now(core: ClimbCore, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return safety.filter_commands(core.bank.arrays(), core.state, core.integral, command, core._filter_constants,
-                                  core._filter_rays, core.climber_xy, core.step_count, core.climber_reserve)
