@@ -3,7 +3,8 @@ that the safety issue's targets are stated in.
 
     python scripts/ablation_table.py LABEL=DIR [LABEL=DIR ...] [--ratio A/B ...] [--paired]
 
-Each DIR is a paired run (`climb-eval --policy ... --policy ...`); a row is `LABEL: policy`. `--ratio
+Each DIR is a `climb-eval` run of one policy or a paired run (`--policy ... --policy ...`); a row is
+`LABEL: policy`. `--ratio
 'filter on: baseline-plus/filter on: baseline'` prints that row's means over the other's, per metric.
 """
 
@@ -21,6 +22,8 @@ COLUMNS = ("crash_rate", "occlusion_rate", "separation_violation_rate", "target_
 def rows_of(label: str, folder: Path) -> dict[str, dict]:
     """`LABEL: policy` -> {"episodes": n, "crashed": k, metric: mean} for every policy of a run."""
     doc = json.loads((folder / "metrics.json").read_text())
+    if "per_policy" not in doc:  # a run of one policy: its metrics are the document's own
+        doc = {"per_policy": {doc["policy"]: doc}, "episodes": [{**e, "policy": doc["policy"]} for e in doc["episodes"]]}
     out = {}
     for policy, own in doc["per_policy"].items():
         episodes = [e for e in doc["episodes"] if e["policy"] == policy]
@@ -70,7 +73,8 @@ def main() -> None:
     print(table(rows))
     for spec in args.runs if args.paired else []:
         label, folder = spec.split("=", 1)
-        print("\n" + paired_table(label, Path(folder)))
+        if "paired" in json.loads((Path(folder) / "metrics.json").read_text()):
+            print("\n" + paired_table(label, Path(folder)))
     for spec in args.ratio:
         a, b = spec.split("/")
         ratios = {k: rows[a][k] / rows[b][k] for k in COLUMNS[1:]
