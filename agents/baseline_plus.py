@@ -45,8 +45,7 @@ from scipy.optimize import linear_sum_assignment
 from agents.baseline import act_per_agent, reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot, next_vertex
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
-from agents.reference_fence import (FenceParams, RockIndex, braking, pair_constraints, project_into,
-                                    rock_constraints)
+from agents.reference_fence import FenceParams, RockIndex, envelope
 from agents.set_points import (
     SlotPlan,
     arc_goal,
@@ -263,20 +262,11 @@ class BaselinePlus:
 
     # ------------------------------------------------------------ internals
     def _fence(self, outside: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-        """The braking envelope of the references as they are now (`agents.reference_fence`): from
-        each other always, from the rock where a reference is outside the planning sector or the
-        SHS is gone (its goals then held where they were). A reference inside the sector moves along
-        arcs of free air, where the envelope only slowed it (rugged dev seeds 0-7, filter on: SHS
-        containment 0.949 with it against 0.957)."""
-        ref, f = self.reference, self.params.fence_params
-        decel, lag = braking(ref.limits, ref.fast, outside)
-        pairs = pair_constraints(ref.position, ref.velocity, f.pair_standoff, decel, lag)
-        rock_rows = outside | (self.shs.empty or not self.shs.alpha > 0)
+        """The references' braking envelope now: from the rock where outside the planning sector or
+        with the SHS gone (the sector's arcs are free air), from each other always."""
         self.free_space()  # the rock index of the current wall
-        normals, caps = rock_constraints(self._rock, ref.position, f.rock_standoff, decel, lag)
-        caps[~rock_rows] = np.inf
-        normals, caps = np.concatenate([normals, pairs[0]], axis=1), np.concatenate([caps, pairs[1]], axis=1)
-        return lambda wanted: project_into(wanted, normals, caps)
+        rock_rows = outside | (self.shs.empty or not self.shs.alpha > 0)
+        return envelope(self.reference, self._rock, outside, rock_rows, self.params.fence_params)
 
     def _climber_next(self, c: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The climber's position and velocity one control period ahead, along the wall at its speed now.

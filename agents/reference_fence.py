@@ -31,13 +31,14 @@ bounds (|v| <= V, |a| <= A, |j| <= J) hold as before.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
-from agents.jerk_limited import JerkLimits
+from agents.jerk_limited import JerkLimitedReference, JerkLimits
 from climb_env.geometry.wall import Wall
 
 #: The share of the reference's acceleration bound the envelope brakes with.
@@ -182,3 +183,17 @@ def pair_constraints(positions: np.ndarray, velocities: np.ndarray, standoff: fl
     normals = rel / np.maximum(gap, 1e-9)[..., None]
     closing = stopping_speed(gap, standoff, decel[:, None], lag[:, None])
     return normals, np.maximum(0.5 * closing + (mean * normals).sum(axis=-1), 0.0)
+
+
+def envelope(reference: JerkLimitedReference, rock: RockIndex, hurry: np.ndarray, rock_rows: np.ndarray,
+             params: FenceParams) -> Callable[[np.ndarray], np.ndarray]:
+    """The `aim` of `JerkLimitedReference.step` that holds each reference's v_d in its half-spaces
+    as the references are now: the rock's where `rock_rows`, every other reference's always;
+    `hurry` says which rows brake with the fast bounds."""
+    decel, lag = braking(reference.limits, reference.fast, hurry)
+    normals, caps = rock_constraints(rock, reference.position, params.rock_standoff, decel, lag)
+    caps[~np.asarray(rock_rows, dtype=bool)] = np.inf
+    pair_normals, pair_caps = pair_constraints(reference.position, reference.velocity, params.pair_standoff,
+                                               decel, lag)
+    normals, caps = np.concatenate([normals, pair_normals], axis=1), np.concatenate([caps, pair_caps], axis=1)
+    return lambda wanted: project_into(wanted, normals, caps)
