@@ -226,6 +226,11 @@ class BaselinePlus:
             self._rock = RockIndex(wall)
         return self._free
 
+    def rock_index(self) -> RockIndex:
+        """The current wall's vertices for the braking envelope (rebuilt with `free_space`)."""
+        self.free_space()
+        return self._rock
+
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions for every live agent from their observations."""
         return act_per_agent(self.env.possible_agents, self.act_array, observations)
@@ -264,9 +269,8 @@ class BaselinePlus:
     def _fence(self, outside: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """The references' braking envelope now: from the rock where outside the planning sector or
         with the SHS gone (the sector's arcs are free air), from each other always."""
-        self.free_space()  # the rock index of the current wall
         rock_rows = outside | (self.shs.empty or not self.shs.alpha > 0)
-        return envelope(self.reference, self._rock, outside, rock_rows, self.params.fence_params)
+        return envelope(self.reference, self.rock_index(), outside, rock_rows, self.params.fence_params)
 
     def _climber_next(self, c: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The climber's position and velocity one control period ahead, along the wall at its speed now.

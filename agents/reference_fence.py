@@ -129,7 +129,6 @@ class RockIndex:
     """The wall's vertices in a k-d tree (scipy's), for the rock near each reference; build one per wall."""
 
     def __init__(self, wall: Wall) -> None:
-        self.wall = wall
         self.points = wall.points
         self.tree = cKDTree(self.points)
 

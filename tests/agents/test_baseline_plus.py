@@ -28,16 +28,12 @@ from agents.set_points import (
 )
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.shs import SHS
-from climb_env.geometry.wall import Wall, resample_polyline, segments_intersect
+from climb_env.geometry.wall import Wall, segments_intersect
+
+from walls import ridge_wall
 
 
 # ------------------------------------------------------------ entry paths
-def _ridge_wall() -> Wall:
-    """A wall along +x with a 10 m high, narrow ridge at x = 0 (air at +y)."""
-    pts = np.array([[-30.0, 0.0], [-1.0, 0.0], [0.0, 10.0], [1.0, 0.0], [30.0, 0.0]])
-    return Wall(resample_polyline(pts, 0.1))
-
-
 def _path_clearance(wall: Wall, path: np.ndarray) -> float:
     """The smallest distance from the path to the wall polyline (shapely's distance, not its buffer)."""
     return float(LineString(path).distance(LineString(wall.points)))
@@ -50,7 +46,7 @@ def _crosses_wall(wall: Wall, path: np.ndarray) -> bool:
 
 
 def test_entry_path_goes_round_a_ridge_not_through_it() -> None:
-    wall = _ridge_wall()
+    wall = ridge_wall()
     free = FreeSpace(wall, EntryParams(clearance=1.0))
     start, goal = np.array([-4.0, 3.0]), np.array([4.0, 3.0])
     assert _crosses_wall(wall, np.array([start, goal]))  # the chord runs through the ridge

@@ -21,6 +21,8 @@ from agents.reference_fence import (
 )
 from climb_env.geometry.wall import Wall, resample_polyline
 
+from walls import ridge_wall
+
 SLOW = JerkLimits(max_acceleration=1.5, max_jerk=3.0, kp=0.5)  # baseline-plus's own bounds
 FAST = JerkLimits(max_velocity=3.5, max_acceleration=4.0, max_jerk=12.0, kp=1.0)
 DT = 0.04
@@ -86,18 +88,12 @@ def _fenced_run(wall: Wall, start: np.ndarray, goal: np.ndarray, limits: JerkLim
     return np.array(out)
 
 
-def _ridge_wall() -> Wall:
-    """A wall along +x with a 10 m high, narrow ridge at x = 0 (air at +y)."""
-    pts = np.array([[-30.0, 0.0], [-1.0, 0.0], [0.0, 10.0], [1.0, 0.0], [30.0, 0.0]])
-    return Wall(resample_polyline(pts, 0.1))
-
-
 @settings(max_examples=12, deadline=None)
 @given(st.floats(2.0, 8.0), st.floats(1.5, 8.0), st.sampled_from([SLOW, FAST]))
 def test_a_reference_aimed_through_a_ridge_stops_short_of_it(height: float, back: float, limits: JerkLimits) -> None:
     # Running along the face, parallel to it, at a ridge tip ahead: the nearest rock is the face
     # beside the reference until the last moment, so a fence on it alone lets it in.
-    wall = _ridge_wall()
+    wall = ridge_wall()
     start = np.array([-1.0 - back - 6.0, height, 0.0])
     path = _fenced_run(wall, start, np.array([12.0, height, 0.0]), limits, 500)
     face = LineString(wall.points)

@@ -24,6 +24,8 @@ from climb_env.sim.safety_polygon import (
     project,
 )
 
+from safety_helpers import commands_at
+
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
 
@@ -53,9 +55,7 @@ def filtered(core: ClimbCore, command: np.ndarray, noted: np.ndarray | None) -> 
 
 def assert_filters_as_a_fresh_search(core: ClimbCore, rng: np.random.Generator, noted: np.ndarray) -> None:
     """Random commands filtered with the record `noted` give the commands and flags of a fresh search."""
-    command = kernels.pre_step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)), core.state, core.climber_xy,
-                               core.climber_velocity, core.step_count, core.max_steps, core.level,
-                               core._command_scales)[3]
+    command = commands_at(core, rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
     for a, b in zip(filtered(core, command, noted), filtered(core, command, None)):
         np.testing.assert_array_equal(a, b)
 
