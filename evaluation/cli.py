@@ -19,8 +19,9 @@ Student-t intervals under "intervals", per policy in a paired run (`evaluation.o
 are rewritten together, through temporary files renamed with
 interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
 `metrics.png` and with `--video` `episode_0.gif`. `--verify DIR` checks both digests (a
-changed byte, a truncation, or the files of two runs). Ctrl-C (or SIGTERM) keeps the
-finished episodes, says how many, and exits 130. Every expected failure (bad input, a policy
+changed byte, a truncation, or the files of two runs). Ctrl-C (or SIGTERM) stops the run
+after the current step (a second one at once: `evaluation.interrupts`), keeps the finished
+episodes, says how many, and exits 130. Every expected failure (bad input, a policy
 file that does not fit or is damaged, a busy or occupied folder, a full disk) is one
 `error:` line and exit status 2; bad input is found before any episode runs.
 """
@@ -34,8 +35,9 @@ import os
 import shutil
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
+from evaluation.interrupts import interrupts_at_safe_points
 from evaluation.run_folder import RunFolder, RunFolderError, atomic_write_bytes
 
 MARKERS = ("metrics.json", "steps.csv")
@@ -133,6 +135,7 @@ class Output:
         self.labels = labels if len(labels) > 1 else None
         self.episodes: list[dict] = []
         self.rows = 0
+        self.printed = False  #: the final table was printed
         self.steps_hash = hashlib.sha256(csv_header(paired=self.labels is not None))  # of the committed steps.csv
         who = {"policy": labels[0]} if self.labels is None else {}  # a paired document lists "policies"
         self.run = {
@@ -190,19 +193,47 @@ class Output:
 def evaluate(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: RunFolder) -> int:
     """Run the episodes of every policy (by label) into `folder`, one policy after the other;
     0, or 130 when interrupted."""
+    from evaluation.output import print_table
+
+    out = Output(folder, args, env.config.control_dt, list(policies))
+    bars: list = []
+    try:
+        with interrupts_at_safe_points() as check:
+            _run(args, env, policies, folder, out, bars, check)
+    except KeyboardInterrupt:
+        for bar in bars:
+            bar.close()
+        print(f"\nclimb-eval: interrupted; {len(out.episodes)} finished episode(s) are in {folder.path}",
+              file=sys.stderr)
+        if out.episodes and not out.printed:
+            print_table(out.document())
+        return 130
+    except RunFolderError as exc:
+        raise UsageError(f"{exc} ({len(out.episodes)} finished episode(s) kept in {folder.path})") from None
+    print(f"results in {folder.path}/ (metrics.json, steps.csv, plots)")
+    return 0
+
+
+def _run(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: RunFolder, out: Output,
+         bars: list, check: Callable[[], None]) -> None:
+    """The episodes, the table, the plots and the video; `check()` after every step is where an
+    interrupt may land."""
     from tqdm import tqdm
 
     from evaluation.output import print_table, write_plots
     from evaluation.runner import metrics_of, run_episodes
 
     cfg = env.config
-    out = Output(folder, args, cfg.control_dt, list(policies))
     seeds = [args.seed + k for k in range(args.episodes)]
     frames: list = []
     first = None
     renderer: list = []
 
+    def after_step(steps: Any, set_points: Any) -> None:
+        check()
+
     def render(steps: Any, set_points: Any) -> None:
+        check()
         if (steps[0] - 1) % VIDEO_STRIDE == 0:
             if not renderer:
                 from climb_env.render import TopViewRenderer
@@ -211,42 +242,27 @@ def evaluate(args: argparse.Namespace, env: Any, policies: dict[str, Any], folde
             sp = None if set_points is None else set_points[0, :, :2]
             frames.append(renderer[0].render(env.top_view_frame(set_points=sp)))
 
-    bars: list = []
-    printed = False
-    try:
-        for number, (label, policy) in enumerate(policies.items()):
-            bars.append(tqdm(total=args.episodes, desc=label, unit="ep", disable=args.no_progress, file=sys.stderr))
-            # The video: the first policy's first episode, on the env's own core (B = 1).
-            batches = [(seeds[:1], dict(core=env.core, on_step=render)), (seeds[1:], dict(num_envs=args.envs))] \
-                if args.video and number == 0 else [(seeds, dict(num_envs=args.envs))]
-            for batch, how in batches:
-                for done in run_episodes(cfg, policy, batch, **how):
-                    index = done.seed - args.seed
-                    out.add(index, done.seed, done.record, metrics_of(cfg, done.record), label)
-                    first = done.record if index == 0 and number == 0 else first
-                    bars[-1].update(1)
-            bars[-1].close()
-        doc = out.document()
-        print_table(doc)
-        printed = True
-        write_plots(folder, first, doc["episodes"], cfg)
-        if frames:
-            import imageio.v2 as imageio
+    for number, (label, policy) in enumerate(policies.items()):
+        bars.append(tqdm(total=args.episodes, desc=label, unit="ep", disable=args.no_progress, file=sys.stderr))
+        batches = [(seeds, dict(num_envs=args.envs, on_step=after_step))]
+        if args.video and number == 0:  # the first policy's first episode, on the env's own core (B = 1)
+            batches = [(seeds[:1], dict(core=env.core, on_step=render)), (seeds[1:], batches[0][1])]
+        for batch, how in batches:
+            for done in run_episodes(cfg, policy, batch, **how):
+                index = done.seed - args.seed
+                out.add(index, done.seed, done.record, metrics_of(cfg, done.record), label)
+                first = done.record if index == 0 and number == 0 else first
+                bars[-1].update(1)
+        bars[-1].close()
+    doc = out.document()
+    print_table(doc)
+    out.printed = True
+    write_plots(folder, first, doc["episodes"], cfg)
+    if frames:
+        import imageio.v2 as imageio
 
-            with folder.staged(VIDEO_FILE) as tmp:
-                imageio.mimsave(tmp, frames, format="GIF", duration=1.0 / VIDEO_FPS, loop=0)
-    except KeyboardInterrupt:
-        for bar in bars:
-            bar.close()
-        print(f"\nclimb-eval: interrupted; {len(out.episodes)} finished episode(s) are in {folder.path}",
-              file=sys.stderr)
-        if out.episodes and not printed:
-            print_table(out.document())
-        return 130
-    except RunFolderError as exc:
-        raise UsageError(f"{exc} ({len(out.episodes)} finished episode(s) kept in {folder.path})") from None
-    print(f"results in {folder.path}/ (metrics.json, steps.csv, plots)")
-    return 0
+        with folder.staged(VIDEO_FILE) as tmp:
+            imageio.mimsave(tmp, frames, format="GIF", duration=1.0 / VIDEO_FPS, loop=0)
 
 
 def verify(path: Path) -> int:
@@ -277,7 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     # A few environments of a few UAVs: numba's threads only contend (25x slower on a loaded 2-core box).
     numba.set_num_threads(1)
     try:
-        env, policies = prepare(args)
+        with interrupts_at_safe_points():  # numba compiles while a policy binds: no interrupt inside
+            env, policies = prepare(args)
         with RunFolder(args.out, MARKERS, overwrite=args.overwrite, resumable=False,
                        products=(*PLOT_FILES, VIDEO_FILE)) as folder:
             return evaluate(args, env, policies, folder)

@@ -55,12 +55,15 @@ import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from types import FrameType
 from typing import BinaryIO
+
+from evaluation.interrupts import Terminated, raise_for, signals_held
+
+__all__ = ["RunFolder", "RunFolderError", "RunFolderBusy", "RunFolderOccupied", "Terminated", "Transaction",
+           "atomic_write_bytes", "signals_held"]
 
 LOCK_NAME = ".run.lock"
 TEMP_SUFFIX = ".climb-tmp"
-_DEFERRED_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 def _current_umask() -> int:
@@ -89,14 +92,6 @@ class RunFolderOccupied(RunFolderError):
     """The folder holds a run and neither overwrite nor resume was asked for."""
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread so the program unwinds as for Ctrl-C."""
-
-    def __init__(self, signum: int = signal.SIGTERM) -> None:
-        super().__init__(f"terminated by signal {signum}")
-        self.signum = signum
-
-
 def _os_error(action: str, path: Path, exc: OSError) -> RunFolderError:
     reason = exc.strerror or str(exc)
     return RunFolderError(f"{action} {path}: {reason}", errno=exc.errno)
@@ -108,32 +103,6 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    raise Terminated(signum)
-
-
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back until the block ends, then deliver the first under the handler
-    the caller had. For work an exception must not cut in two: renames that belong together, or a
-    serialiser (torch's zip writer) that turns an interrupt into a corrupt-file error."""
-    # Python-level handlers that only note the signal: a signal mask would cover the main thread
-    # alone, and a process-directed SIGINT taken by another thread (numba's, torch's) still runs
-    # Python's handler in the main thread.
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    held: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in _DEFERRED_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
-        if held:
-            signal.raise_signal(held[0])
 
 
 class Transaction:
@@ -322,7 +291,7 @@ class RunFolder:
         if threading.current_thread() is not threading.main_thread():
             return
         if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
-            self._old_sigterm = signal.signal(signal.SIGTERM, _raise_terminated)
+            self._old_sigterm = signal.signal(signal.SIGTERM, raise_for)
 
     def _restore_sigterm(self) -> None:
         if self._old_sigterm is not None:

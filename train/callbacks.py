@@ -86,6 +86,19 @@ class RewardTermsCallback(BaseCallback):
             self.curve.append(self.num_timesteps, mean_return, mean_length)
 
 
+class SafePointCallback(BaseCallback):
+    """Calls `check()` after every env step: where a noted Ctrl-C / SIGTERM is raised
+    (`evaluation.interrupts.interrupts_at_safe_points`)."""
+
+    def __init__(self, check: Callable[[], None]) -> None:
+        super().__init__()
+        self.check = check
+
+    def _on_step(self) -> bool:
+        self.check()
+        return True
+
+
 class PeriodicCallback(BaseCallback):
     """Calls `action(num_timesteps)` every `interval` agent-steps (checked at rollout ends)."""
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import signal
 
-from evaluation.run_folder import Terminated
+from evaluation.interrupts import Terminated
 
 
 class CheckpointError(RuntimeError):

@@ -24,9 +24,11 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from climb_env.config.loading import to_plain_dict
 from climb_env.config.schema import load_config
 from climb_env.vec_env import ClimbVecEnv
-from evaluation.run_folder import RunFolder, signals_held
-from train.callbacks import EvalCallback, PeriodicCallback, RewardTermsCallback, vecnormalize_of
+from evaluation.interrupts import interrupts_at_safe_points, signals_held
 from evaluation.policy_file import policy_bytes
+from evaluation.run_folder import RunFolder
+from train.callbacks import (EvalCallback, PeriodicCallback, RewardTermsCallback, SafePointCallback,
+                             vecnormalize_of)
 from train.checkpoint import policy_from_payload, policy_payload
 from train.config import TrainConfig, train_config_yaml
 from train.errors import CheckpointError, TrainInterrupted, interrupt_exit_code
@@ -217,11 +219,15 @@ def train(config: TrainConfig, run: RunFolder, checkpoint: RunFolder,
     remaining = config.total_timesteps - start
     t0 = time.perf_counter()
     try:
-        if remaining > 0:
-            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=resume is None,
-                        tb_log_name="run", progress_bar=config.progress_bar)
-        seconds = time.perf_counter() - t0
-        checkpointer(int(model.num_timesteps))
+        # Ctrl-C lands between env steps: inside numba's compiler or torch's writer it would come
+        # out as a RuntimeError. The save on interrupt runs outside, under the usual handlers.
+        with interrupts_at_safe_points() as check:
+            if remaining > 0:
+                model.learn(remaining, callback=CallbackList([SafePointCallback(check), *callbacks]),
+                            reset_num_timesteps=resume is None, tb_log_name="run",
+                            progress_bar=config.progress_bar)
+            seconds = time.perf_counter() - t0
+            checkpointer(int(model.num_timesteps))
     except KeyboardInterrupt as exc:
         raise _save_on_interrupt(checkpointer, run.path, exc) from None
     done = int(model.num_timesteps) - start

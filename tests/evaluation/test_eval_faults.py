@@ -84,9 +84,9 @@ def test_sigint_at_a_random_moment_keeps_the_finished_episodes(tmp_path, moment)
     if proc.returncode == 0:  # it finished before the signal
         assert doc["episodes_done"] == LONG
     else:
-        assert proc.returncode == 130
+        assert proc.returncode == 130, stderr
         assert f"interrupted; {doc['episodes_done']} finished episode(s) are in {out}" in stderr
-        assert "Traceback" not in stderr
+        assert "Traceback" not in stderr, stderr
         assert 1 <= doc["episodes_done"] < LONG
 
 

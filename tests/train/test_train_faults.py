@@ -35,6 +35,7 @@ TINY = [
     "env_overrides.wall.length=60.0",
 ]
 ROLLOUT = 320
+VECTOR_STEP = 10  #: agent-steps of one step of the vector env
 INTERRUPTED = re.compile(r"^climb-train: interrupted: checkpoint of (\d+) agent-steps saved in (.+); "
                          r"continue with --resume (.+)$")
 
@@ -374,5 +375,6 @@ def test_sigint_inside_torchs_zip_writer_is_held_until_the_model_is_serialised(t
     lines = [line for line in proc.stderr.splitlines() if line.startswith("climb-train:")]
     assert len(lines) == 1 and INTERRUPTED.match(lines[0]), proc.stderr
     manifest, _ = verify_checkpoint(out, ())
-    assert manifest.timesteps == int(INTERRUPTED.match(lines[0]).group(1)) == ROLLOUT
+    # Noted during the checkpoint at the first rollout's end, raised at the next step's safe point.
+    assert manifest.timesteps == int(INTERRUPTED.match(lines[0]).group(1)) == ROLLOUT + VECTOR_STEP
     assert temporaries(out) == []
