@@ -22,7 +22,8 @@ interrupts at safe points:
 
 Handlers are Python-level: a signal mask would cover the main thread alone, while a
 process-directed signal taken by another thread (numba's, torch's) still runs Python's handler in
-the main thread. Off the main thread every context here does nothing.
+the main thread. Off the main thread every context here does nothing, and a signal the process
+was started ignoring (nohup, a background job) stays ignored.
 """
 
 from __future__ import annotations
@@ -55,6 +56,12 @@ def _on_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _take(handler: Callable[[int, FrameType | None], None]) -> dict[int, object]:
+    """Put `handler` on each signal a caller has not chosen to ignore (nohup, a background job):
+    {signal: its previous handler}."""
+    return {s: signal.signal(s, handler) for s in SIGNALS if signal.getsignal(s) is not signal.SIG_IGN}
+
+
 def _restore(previous: dict[int, object]) -> None:
     for s, handler in previous.items():
         signal.signal(s, handler if handler is not None else signal.SIG_DFL)  # type: ignore[arg-type]
@@ -68,7 +75,7 @@ def signals_held() -> Iterator[None]:
         yield
         return
     held: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in SIGNALS}
+    previous = _take(lambda signum, frame: held.append(signum))
     try:
         yield
     finally:
@@ -95,7 +102,7 @@ def interrupts_at_safe_points() -> Iterator[Callable[[], None]]:
             raise_for(signum, frame)
         noted.append(signum)
 
-    previous = {s: signal.signal(s, note) for s in SIGNALS}
+    previous = _take(note)
     try:
         yield check
     finally:

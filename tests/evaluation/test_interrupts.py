@@ -106,3 +106,17 @@ def test_climb_train_takes_a_sigint_inside_a_step_after_that_step(tmp_path, monk
     line = [x for x in capsys.readouterr().err.splitlines() if x.startswith("climb-train:")]
     match = INTERRUPTED.match(line[-1])
     assert match and read_manifest(Path(match.group(3))).timesteps == int(match.group(1)) == 40 * VECTOR_STEP
+
+
+def test_an_ignored_signal_stays_ignored():
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with interrupts_at_safe_points() as check:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+            check()
+        with signals_held():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
