@@ -56,7 +56,8 @@ the relative depth below dc), `wall_contact` (-1 on a contact),
 `compactness` (minus (d - dc) / (l - dc), clipped to [0, 1]), `spread`
 (the angular gap to the nearest neighbour around the climber over
 pi / (n + 1), capped at 1), `smoothness` (minus squared roll/pitch rates and
-squared action change).
+squared action change), `filter_activity` (-1 when the safety filter changed
+the UAV's command; weight 0 unless set).
 
 ### Episode end
 A UAV is terminated when it touches the rock (closer than its radius plus the

@@ -289,7 +289,7 @@ class ClimbCore:
             self.bank.arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
             self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
             self._uav_ray_table, self._climber_ray_table, self._obs_start, self._constants, self.obs_dim,
-            self.needs_reset, self._nearest_noted,
+            self.needs_reset, self._nearest_noted, filter_active,
         )
         self.last_action = a
         if self.config.observation.include_shs:

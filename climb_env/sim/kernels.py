@@ -30,8 +30,8 @@ from climb_env.sim.task import (
     E_CLIMBER_CONTACT, E_FLIPPED, E_LOST, E_MATE_ENDED, E_NONE, E_ROCK_CONTACT, E_TIME_LIMIT, E_UAV_CONTACT,
     O_ACTION, O_CLIMBER_RANGES, O_CV, O_LOOK, O_OTHERS, O_REL, O_RATES, O_RP, O_UAV_RANGES, O_VEL, O_YAW,
     REWARD_TERMS, S_ALTITUDE, S_MAX_SPEED, S_THRUST, S_TILT, S_W_MAX, S_WAYPOINT, S_WEIGHT, S_YAW_OFFSET, S_ZC,
-    T_COMPACTNESS, T_FIELD_OF_VIEW, T_LINE_OF_SIGHT, T_SEPARATION, T_SMOOTHNESS, T_SPREAD, T_TARGET_DISTANCE,
-    T_WALL_CONTACT, TermScales,
+    T_COMPACTNESS, T_FIELD_OF_VIEW, T_FILTER_ACTIVITY, T_LINE_OF_SIGHT, T_SEPARATION, T_SMOOTHNESS, T_SPREAD,
+    T_TARGET_DISTANCE, T_WALL_CONTACT, TermScales,
 )
 
 # Indices of the packed float constants (`pack_constants`).
@@ -215,7 +215,7 @@ def _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags, noted):
 
 
 @nb.njit(cache=True, inline="always")
-def _terms(b, i, k, state, action, last_action, K, f, flags, terms, rewards):
+def _terms(b, i, k, state, action, last_action, K, f, flags, filtered, terms, rewards):
     """task.reward_terms and task.total_reward for UAV i of environment b."""
     nearest, dist = f[F_NEAREST, b, i], f[F_DISTANCE, b, i]
     change = 0.0
@@ -229,6 +229,7 @@ def _terms(b, i, k, state, action, last_action, K, f, flags, terms, rewards):
     terms[T_COMPACTNESS, b, i] = -_clip01((dist - K[K_DC]) / K[K_SLACK])
     terms[T_SPREAD, b, i] = min(f[F_GAP, b, i] / K[K_SPREAD_UNIT], 1.0)
     terms[T_SMOOTHNESS, b, i] = -(state[k, 9] ** 2 + state[k, 10] ** 2 + change)
+    terms[T_FILTER_ACTIVITY, b, i] = -1.0 if filtered[b, i] else -0.0
     total = 0.0
     for n in range(terms.shape[0]):
         total += K[K_WEIGHTS + n] * terms[n, b, i]
@@ -320,7 +321,7 @@ def _eye(b, t, climber, normal, K):
 @nb.njit(cache=True)
 def _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
                    others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms, rewards, needs_reset,
-                   noted):
+                   noted, filtered):
     """Environment b of `post_step` (one row of every output)."""
     N = action.shape[1]
     tb = t[b]
@@ -329,7 +330,7 @@ def _post_step_env(b, bank, state, integral, prev_state, climber, normal, veloci
     for i in range(N):
         _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags, noted)
     for i in range(N):
-        _terms(b, i, b * N + i, state, action, last_action, K, f, flags, terms, rewards)
+        _terms(b, i, b * N + i, state, action, last_action, K, f, flags, filtered, terms, rewards)
     _ends(b, N, state, tb, max_steps, K, flags, cause, needs_reset)
     _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs)
     for i in range(N):
@@ -340,21 +341,21 @@ def _post_step_env(b, bank, state, integral, prev_state, climber, normal, veloci
 @nb.njit(cache=True, parallel=True)
 def _post_step_parallel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                         last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                        rewards, needs_reset, noted):
+                        rewards, needs_reset, noted, filtered):
     for b in nb.prange(action.shape[0]):
         _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                        last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                       rewards, needs_reset, noted)
+                       rewards, needs_reset, noted, filtered)
 
 
 @nb.njit(cache=True)
 def _post_step_serial(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                       last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                      rewards, needs_reset, noted):
+                      rewards, needs_reset, noted, filtered):
     for b in range(action.shape[0]):
         _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
                        last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                       rewards, needs_reset, noted)
+                       rewards, needs_reset, noted, filtered)
 
 
 def post_step(
@@ -362,7 +363,7 @@ def post_step(
     normal: np.ndarray, velocity: np.ndarray, t: np.ndarray, max_steps: int, action: np.ndarray,
     last_action: np.ndarray, others: np.ndarray, uav_dirs: np.ndarray, climber_dirs: np.ndarray,
     obs_start: np.ndarray, constants: np.ndarray, obs_dim: int, needs_reset: np.ndarray,
-    noted: np.ndarray | None = None,
+    noted: np.ndarray | None = None, filtered: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Measurements, reward terms, episode ends and observations of all B environments at step
     indices `t`, after the dynamics moved the UAVs from `prev_state` to `state` under the clipped
@@ -372,7 +373,8 @@ def post_step(
     `bank_queries.ray_table`s; `obs_start` the starts of `task.OBSERVED_BY_KERNEL`'s slices.
     Updates in place: `state` and `integral` (a diverged UAV's rows restored) and `needs_reset`
     (set for the environments that ended) and `noted` (B*N, NEAREST_WIDTH), if given: each UAV's
-    nearest rock segment (NR_*), which the next step's safety filter reuses. Returns observations
+    nearest rock segment (NR_*), which the next step's safety filter reuses. `filtered` (B, N) bool:
+    the safety filter changed the UAV's command this step (None: none did). Returns observations
     (B, N, obs_dim) float32 (columns
     past the kernel's slices are left for the caller: the SHS), floats (N_FLOATS, B, N) [F_*],
     flags (N_FLAGS, B, N) [B_*], end causes (B, N) int8 [task.E_*], terms (n_terms, B, N) in
@@ -389,10 +391,12 @@ def post_step(
     queries = B * (N * (len(uav_dirs) + 3) + len(climber_dirs))
     if noted is None:
         noted = np.empty((B * N, NEAREST_WIDTH))
+    if filtered is None:
+        filtered = np.zeros((B, N), np.bool_)
     kernel = _post_step_parallel if queries >= PARALLEL_MIN_QUERIES else _post_step_serial
     kernel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
            others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, cause, terms, rewards, needs_reset,
-           noted)
+           noted, filtered)
     return obs, f, flags, cause, terms, rewards
 
 

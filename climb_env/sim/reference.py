@@ -93,9 +93,11 @@ def observe(core: ClimbCore) -> np.ndarray:
     return out
 
 
-def post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray) -> tuple[StepResult, np.ndarray]:
+def post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray,
+              filter_active: np.ndarray | None = None) -> tuple[StepResult, np.ndarray]:
     """`kernels.post_step` in numpy, from the state the dynamics reached (restoring diverged rows in
-    place, as the step does), the step index already advanced, under the clipped `action`.
+    place, as the step does), the step index already advanced, under the clipped `action`;
+    `filter_active` (B, N) bool: the safety filter changed the command (None: it did not).
 
     Returns the step's result and the (B,) environments that ended; `needs_reset` is not touched.
     """
@@ -105,7 +107,7 @@ def post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray) -> tu
     core.integral[diverged] = 0.0
     q = measure(core, prev_state[:, 0:2])
     rates = core.state[:, dynamics.RATES].reshape(B, N, 3)[..., :2]
-    terms = reward_terms(q, rates, action - core.last_action, TermScales.of(core.config))
+    terms = reward_terms(q, rates, action - core.last_action, TermScales.of(core.config), filter_active)
     rewards = total_reward(terms, core.config.reward)
     euler = core.state[:, dynamics.EULER].reshape(B, N, 3)
     flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT) | diverged.reshape(B, N)

@@ -176,6 +176,7 @@ class RewardWeights:
     compactness: float = 0.5
     spread: float = 0.5
     smoothness: float = 0.05
+    filter_activity: float = 0.0  #: off by default: a policy trained with it learns to need the filter less
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -190,9 +191,9 @@ class RewardWeights:
 #: The named reward terms, in the order they are reported (the weights' field order).
 REWARD_TERMS = tuple(f.name for f in fields(RewardWeights))
 (T_LINE_OF_SIGHT, T_FIELD_OF_VIEW, T_SEPARATION, T_TARGET_DISTANCE, T_WALL_CONTACT, T_COMPACTNESS,
- T_SPREAD, T_SMOOTHNESS) = (REWARD_TERMS.index(name) for name in (
+ T_SPREAD, T_SMOOTHNESS, T_FILTER_ACTIVITY) = (REWARD_TERMS.index(name) for name in (
     "line_of_sight", "field_of_view", "separation", "target_distance", "wall_contact", "compactness",
-    "spread", "smoothness"))
+    "spread", "smoothness", "filter_activity"))
 
 
 @dataclass
@@ -227,15 +228,17 @@ class TermScales:
 
 
 def reward_terms(q: StepQuantities, body_rates_xy: np.ndarray, action_change: np.ndarray,
-                 s: TermScales) -> dict[str, np.ndarray]:
+                 s: TermScales, filter_active: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The unweighted reward terms, each (B, N); positive is good.
 
     line_of_sight, field_of_view: 1 when achieved. separation, target_distance: minus the
     relative depth of the violation of da (eq. 12), dc (eq. 11). wall_contact: -1 on a rock
     contact. compactness: minus the relative distance beyond dc, in [-1, 0]. spread: the angular
     gap to the nearest neighbour over pi/(n+1), capped at 1. smoothness: minus the squared
-    roll/pitch rates (rad/s) and the squared action change.
+    roll/pitch rates (rad/s) and the squared action change. filter_activity: -1 when the safety
+    filter changed the UAV's command this step (`filter_active`, (B, N) bool; None: it did not).
     """
+    filtered = np.zeros(q.contact.shape, dtype=bool) if filter_active is None else filter_active
     return {
         "line_of_sight": (~q.occluded).astype(np.float64),
         "field_of_view": q.in_fov.astype(np.float64),
@@ -245,6 +248,7 @@ def reward_terms(q: StepQuantities, body_rates_xy: np.ndarray, action_change: np
         "compactness": -np.clip((q.distance_to_climber - s.dc) / s.compactness_slack, 0.0, 1.0),
         "spread": np.minimum(q.spread_gap / s.spread_unit, 1.0),
         "smoothness": -(np.sum(body_rates_xy**2, axis=-1) + np.sum(action_change**2, axis=-1)),
+        "filter_activity": -filtered.astype(np.float64),
     }
 
 

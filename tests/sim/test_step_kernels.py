@@ -41,11 +41,13 @@ def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np
     return prev_state, rng.uniform(-1.0, 1.0, core.last_action.shape)
 
 
-def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, needs_reset: np.ndarray) -> tuple:
+def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, needs_reset: np.ndarray,
+               filtered: np.ndarray) -> tuple:
     return kernels.post_step(
         core.bank.arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
         core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
         core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants, core.obs_dim, needs_reset,
+        None, filtered,
     )
 
 
@@ -54,7 +56,7 @@ def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, need
     [{}, {"n_agents": 1}, {"n_agents": 3, "observation__include_shs": True}, {"sensors__uav_rays": 0}],
 )
 def test_fused_post_step_matches_numpy_reference(overrides: dict, coarse_config) -> None:
-    cfg = coarse_config(**overrides)
+    cfg = coarse_config(**overrides, reward__filter_activity=0.7)  # every term weighs in the reward
     core = ClimbCore(cfg, num_envs=4)
     core.reset(np.arange(4), [3, 4, 5, 6])
     rng = np.random.default_rng(len(overrides))
@@ -63,10 +65,11 @@ def test_fused_post_step_matches_numpy_reference(overrides: dict, coarse_config)
         prev_state, action = _scramble(core, rng)
         before = (core.state.copy(), core.integral.copy())
         needs_reset = np.zeros(core.num_envs, dtype=bool)
-        obs, f, flags, cause, got_terms, rewards = _post_step(core, prev_state, action, needs_reset)
+        filtered = rng.random(needs_reset.shape + (core.n_agents,)) < 0.5
+        obs, f, flags, cause, got_terms, rewards = _post_step(core, prev_state, action, needs_reset, filtered)
         after = (core.state.copy(), core.integral.copy())
         core.state[:], core.integral[:] = before
-        ref, ended = reference.post_step(core, prev_state, action)
+        ref, ended = reference.post_step(core, prev_state, action, filtered)
         np.testing.assert_array_equal(after[0], core.state)  # the same rows restored
         np.testing.assert_array_equal(after[1], core.integral)
         q = ref.quantities
@@ -129,7 +132,8 @@ def test_parallel_and_serial_kernels_agree(coarse_config) -> None:
         terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
         needs_reset = np.zeros(B, dtype=bool)
         noted = np.empty((B * core.n_agents, kernels.NEAREST_WIDTH))
-        kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset, noted)
+        kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset, noted, np.arange(B * core.n_agents).reshape(
+            B, core.n_agents) % 3 == 0)
         outs.append((obs, f, flags, cause, terms, rewards, needs_reset, core.state.copy(), noted))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
