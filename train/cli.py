@@ -8,7 +8,7 @@ itself, so the folder resumes from anywhere), TensorBoard logs (tb/), curve.csv,
 and checkpoint/. A folder holding a run is refused unless --overwrite (or --resume); a
 second process on it fails at once. Every file is written atomically; a resume verifies
 the checkpoint against its manifest and drops log rows past it. Ctrl-C (or SIGTERM) saves
-a checkpoint and exits 130 (143). Every expected failure (bad config or --set key, a
+a checkpoint after the current env step and exits 130 (143); a second one stops at once. Every expected failure (bad config or --set key, a
 damaged checkpoint, a full disk) is one `climb-train: error: ...` line and exit 2.
 """
 
