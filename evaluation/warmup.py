@@ -6,7 +6,8 @@ training run would wait without a word. `make setup` runs this once instead;
 later processes load the kernels from numba's cache (`__pycache__`, or
 `NUMBA_CACHE_DIR`) in seconds. It runs one short episode of the paper's
 scenario through the ParallelEnv with the scripted baseline (the serial
-kernels) and one step of a batched core large enough for the parallel ones.
+kernels), one step of a batched core large enough for the parallel ones, and a short
+episode through climb-eval's loop (`evaluation.runner`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ def warm_up(scenario: str = "paper") -> float:
     import climb_env
     from agents.baseline import FormationBaseline
     from climb_env.sim.core import ACTION_DIM, ClimbCore
+    from evaluation.registry import make_policy
+    from evaluation.runner import run_episodes
 
     t0 = time.perf_counter()
     env = climb_env.parallel_env(scenario, wall_pool_size=1)
@@ -36,6 +39,11 @@ def warm_up(scenario: str = "paper") -> float:
     core = ClimbCore(env.config, num_envs=BATCHED_ENVS)
     core.reset(np.arange(BATCHED_ENVS), [0] * BATCHED_ENVS)
     core.step(np.zeros((BATCHED_ENVS, core.n_agents, ACTION_DIM)))
+    # climb-eval's own loop: its measurements take the SHS from the wall bank, whose arrays have
+    # other types than a Wall's (numba compiles each set of types apart).
+    short = climb_env.load_config(scenario, wall_pool_size=1, episode_seconds=WARMUP_STEPS / env.config.control_rate)
+    for _ in run_episodes(short, make_policy("random", short, {}), [0], num_envs=1):
+        pass
     return time.perf_counter() - t0
 
 
