@@ -1,6 +1,6 @@
 # PPO on the safe problem (issue 14, method 2: velocity actions): the safety filter on (the scenario's default) and a
 # penalty on its activity, so that the policy learns to need it less. Otherwise the reward weights
-# the shipped ppo_waypoint run ended with. One policy shared by the 5 UAVs, waypoint actions.
+# the shipped ppo_waypoint run ended with. One policy shared by the 5 UAVs, velocity actions.
 env_config: paper          # a packaged scenario (climb_env/config/scenarios/paper.yaml)
 env_overrides:
   wall_pool_size: 256        # training walls: seeds 0..255
