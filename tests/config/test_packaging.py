@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -78,15 +79,16 @@ def test_a_path_like_string_stays_a_path(text: str, tmp_path: Path, monkeypatch)
 
 
 def test_an_unknown_policy_name_lists_the_shipped_ones() -> None:
-    with pytest.raises(ValueError, match=r"no shipped policy 'ppo'.*known: ppo_waypoint"):
+    with pytest.raises(ValueError, match=re.escape(f"no shipped policy 'ppo' (known: {', '.join(POLICIES)})")):
         shipped_policy("ppo")
 
 
-def test_the_shipped_policy_loads_for_the_paper_scenario() -> None:
+@pytest.mark.parametrize("name, action_type", [("ppo_waypoint", "waypoint"), ("ppo_velocity_filter", "velocity")])
+def test_the_shipped_policy_loads_for_the_paper_scenario(name: str, action_type: str) -> None:
     from train.checkpoint import load_policy
 
-    policy = load_policy(shipped_policy("ppo_waypoint"), "paper")
-    assert policy.env_config.action_type == "waypoint"
+    policy = load_policy(shipped_policy(name), load_config("paper", action_type=action_type))
+    assert policy.env_config.action_type == action_type
 
 
 @pytest.mark.parametrize("train_yaml", sorted((ROOT / "configs" / "train").glob("*.yaml")), ids=lambda p: p.name)
