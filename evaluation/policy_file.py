@@ -228,7 +228,8 @@ def _check_interface(payload: dict[str, Any], env: EnvConfig, file: str) -> None
     if payload["action_type"] != want["action_type"]:
         raise PolicyFileError(
             f"{file}: policy was trained for action_type {payload['action_type']!r}, "
-            f"the env config uses {want['action_type']!r}"
+            f"the env config uses {want['action_type']!r} (set action_type: {payload['action_type']}; "
+            f"climb-eval: --set action_type={payload['action_type']})"
         )
     differ = [f"{k} (policy {payload[k]}, scenario {want[k]})" for k in ("n_agents", "uav_rays", "climber_rays",
                                                                          "include_shs") if payload[k] != want[k]]

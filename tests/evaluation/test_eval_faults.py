@@ -240,6 +240,8 @@ def test_a_sound_policy_file_runs(tmp_path):
         ("truncate", "is not a readable policy file (truncated or damaged"),
         ("no_epsilon", "missing entry 'epsilon'"),
         ("n_agents", "policy was trained for another scenario: n_agents (policy 5, scenario 4)"),
+        ("action_type", "policy was trained for action_type 'waypoint', the env config uses 'velocity' "
+                        "(set action_type: waypoint; climb-eval: --set action_type=waypoint)"),
     ],
 )
 def test_a_damaged_or_unfit_policy_file_is_one_error_line(tmp_path, capsys, damage, message):
@@ -257,8 +259,10 @@ def test_a_damaged_or_unfit_policy_file_is_one_error_line(tmp_path, capsys, dama
         sealed = {k: v for k, v in payload.items() if k != "epsilon"}
         sealed["sha256"] = payload_digest(sealed)
         torch.save(sealed, path)
-    else:
+    elif damage == "n_agents":
         extra = ["--set", "n_agents=4"]
+    else:
+        extra = ["--set", "action_type=velocity"]
     out = tmp_path / "out"
     assert eval_in_process(out, *extra, policy=str(path), episodes=1) == 2
     err = capsys.readouterr().err.strip().splitlines()
