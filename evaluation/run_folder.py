@@ -23,7 +23,7 @@ API
     present marker raises `RunFolderOccupied` naming the folder and the file, suggesting
     ``--resume`` (if `resumable`), ``--overwrite`` or a new folder. ``overwrite=True`` deletes the
     markers and products instead (the first marker first: it is the run's commit record);
-    ``resume=True`` requires a run to be present. While open, SIGTERM raises `Terminated` (a
+    ``resume=True`` requires a run to be present. While open, SIGTERM raises `evaluation.interrupts.Terminated` (a
     `KeyboardInterrupt`) in the main thread, so `finally` blocks and context managers unwind as
     for Ctrl-C. `close()` removes this process's temporary files and releases the lock; the lock
     file itself stays (removing it would race with a process opening it).
@@ -57,10 +57,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import BinaryIO
 
-from evaluation.interrupts import Terminated, raise_for, signals_held
-
-__all__ = ["RunFolder", "RunFolderError", "RunFolderBusy", "RunFolderOccupied", "Terminated", "Transaction",
-           "atomic_write_bytes", "signals_held"]
+from evaluation.interrupts import raise_for, signals_held
 
 LOCK_NAME = ".run.lock"
 TEMP_SUFFIX = ".climb-tmp"

@@ -22,8 +22,8 @@ from evaluation.run_folder import (
     RunFolderBusy,
     RunFolderError,
     RunFolderOccupied,
-    Terminated,
 )
+from evaluation.interrupts import Terminated
 
 MARKERS = ("metrics.json", "steps.csv")
 ROOT = Path(__file__).resolve().parents[2]
@@ -179,7 +179,8 @@ def test_an_interrupt_during_the_renames_is_held_until_all_are_done(tmp_path):
 def test_sigterm_unwinds_and_removes_temporaries(tmp_path):
     script = textwrap.dedent(f"""
         import sys, time
-        from evaluation.run_folder import RunFolder, Terminated
+        from evaluation.interrupts import Terminated
+        from evaluation.run_folder import RunFolder
         with RunFolder({str(tmp_path)!r}, ("metrics.json",)) as folder:
             folder.write_text("metrics.json", "v1")
             try:
