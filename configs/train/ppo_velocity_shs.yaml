@@ -1,6 +1,6 @@
 # PPO on the safe problem (issue 14, method 3: velocity actions, the SHS observed, stronger line-of-sight term, larger batches): the safety filter on (the scenario's default) and a
-# penalty on its activity, so that the policy learns to need it less. Otherwise the reward weights
-# the shipped ppo_waypoint run ended with. One policy shared by the 5 UAVs, velocity actions.
+# penalty on its activity, so that the policy learns to need it less. The weights not named in the
+# first line are method 2's (ppo_velocity_filter.yaml). One policy shared by the 5 UAVs, velocity actions.
 env_config: paper          # a packaged scenario (climb_env/config/scenarios/paper.yaml)
 env_overrides:
   wall_pool_size: 256        # training walls: seeds 0..255
