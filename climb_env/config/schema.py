@@ -129,12 +129,17 @@ class SafetyConfig:
     max_speed: float = 5.0  #: m/s, the filtered command's horizontal speed cap (braking within ray_range)
     vertical_accel: float = 3.0  #: m/s^2, the downward acceleration allowed while the filter brakes
     latency_margin: float = 0.05  #: s added to the loop's modelled latency (unmodelled delays)
-    filter_rays: int = 6  #: rays the filter casts for rock other than the nearest point
+    #: the fewest fixed rays the filter reads the rock with: the range sensors' (their readings are the
+    #: step's own) when sensors.uav_rays is at least this, else this many rays of its own (0: none)
+    filter_rays: int = 6
+    #: m: the filter's velocity ray and look-ahead query a coarse copy of the wall within this of it (0: the wall)
+    filter_tolerance: float = 0.02
 
     def __post_init__(self) -> None:
         for name in ("uav_radius", "climber_radius", "lost_distance", "altitude_band", "brake_accel", "max_speed"):
             _positive(f"safety.{name}", getattr(self, name))
-        for name in ("contact_margin", "filter_margin", "pair_margin", "vertical_accel", "latency_margin"):
+        for name in ("contact_margin", "filter_margin", "pair_margin", "vertical_accel", "latency_margin",
+                     "filter_tolerance"):
             _non_negative(f"safety.{name}", getattr(self, name))
         if not isinstance(self.filter, bool):
             raise ValueError(f"safety.filter must be true or false, got {self.filter!r}")

@@ -40,6 +40,11 @@ def grid_shape_for(points: np.ndarray, cell: float, max_cells: int | None = None
         cell = max(cell, float(np.sqrt(span[0] * span[1] / max_cells)) * 1.01, float(span.max()) / max_cells * 1.01)
     nx = int(span[0] // cell) + 1
     ny = int(span[1] // cell) + 1
+    # The partial cells at the box's edges can still overshoot the budget: grow until it holds.
+    while max_cells is not None and nx * ny > max_cells:
+        cell *= 1.01
+        nx = int(span[0] // cell) + 1
+        ny = int(span[1] // cell) + 1
     return lo.astype(np.float64), float(cell), nx, ny
 
 

@@ -9,6 +9,7 @@ wall, the climber's trajectory, the start positions).
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -36,7 +37,8 @@ from climb_env.sim.task import (
 from climb_env.geometry.shs import SHS, compute_shs
 from climb_env.geometry.shs_batch import safe_hovering_spaces
 from climb_env.geometry.queries import ray_cast
-from climb_env.geometry.wall_bank import WallBank
+from climb_env.geometry.coarse import COARSE_CELL, coarse_wall
+from climb_env.geometry.wall_bank import GRID_CACHE_SIZE, WallBank
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.wall import Wall
 
@@ -90,6 +92,10 @@ class ClimbCore:
         self.level = ACTION_TYPES[config.action_type].level
         B, N, T = num_envs, config.n_agents, config.max_steps
         self.bank: WallBank | None = None  # sized by the first walls, see _place_wall
+        #: The walls' coarse copies the filter's rays and look-ahead query (`geometry.coarse`); the bank
+        #: itself when `safety.filter_tolerance` is 0.
+        self.coarse_bank: WallBank | None = None
+        self._coarse_walls: OrderedDict[int, tuple[Wall, Wall]] = OrderedDict()  # id(wall) -> (wall, copy)
         self.walls: list[Wall | None] = [None] * B
         self.wall_seeds = np.zeros(B, dtype=np.int64)
         self.state = np.zeros((B * N, dynamics.STATE_DIM))
@@ -123,10 +129,10 @@ class ClimbCore:
         self._filter_on = config.safety.filter and self.level in safety.FILTERED_LEVELS
         self._filter_constants = safety.pack_filter(config, self.params, CLIMBER_STANDOFF) if self._filter_on else None
         self.climber_reserve = np.zeros(B)  #: r_c of each environment's climber (`safety.climber_reserve`), m/s
-        self._filter_rays = safety.filter_rays(config) if self._filter_on else None
+        self._filter_rays = safety.filter_rays(config, self._uav_ray_table)
         #: Each UAV's nearest rock as the last step's measurement found it (kernels.NR_*): the filter reuses it
         #: where the UAV is still at that point (a reset or a new bank forgets it).
-        self._nearest_noted = safety.no_nearest_noted(B * N)
+        self._nearest_noted = safety.no_nearest_noted(B * N, len(self._uav_ray_dirs))
         self._noted_bank: WallBank | None = None  #: the bank and slot versions the record was made against
         self._noted_versions = np.zeros(B, np.int64)
         self._check_start_room()
@@ -186,15 +192,40 @@ class ClimbCore:
         self.needs_reset[b] = False
 
     def _place_wall(self, b: int, wall: Wall) -> None:
-        """Put the wall in slot b of the bank, growing every slot's capacity if it does not fit."""
-        if self.bank is None or len(wall) > self.bank.max_points:
+        """Put the wall in slot b of the bank (and its coarse copy in the coarse bank)."""
+        self.bank = self._placed(self.bank, b, wall, lambda w: w)
+        if not self._filter_on or self.config.safety.filter_tolerance == 0.0:
+            self.coarse_bank = self.bank
+        else:
+            self.coarse_bank = self._placed(self.coarse_bank, b, wall, self._coarse_wall)
+
+    def _placed(self, bank: WallBank | None, b: int, wall: Wall, copy: Callable[[Wall], Wall]) -> WallBank:
+        """`bank` with `copy(wall)` in slot b, a new bank holding every slot's copy if it does not fit."""
+        stored = copy(wall)
+        if bank is None or len(stored) > bank.max_points:
             # Headroom so that walls of the same scenario rarely force a regrowth.
-            capacity = int(1.5 * max(len(wall), self.bank.max_points if self.bank else 0))
-            self.bank = WallBank(self.num_envs, capacity)
+            capacity = int(1.5 * max(len(stored), bank.max_points if bank else 0))
+            # A coarse copy has few vertices over the same area: give it the wall's cell budget, so its
+            # cells stay at the query grid's 1 m.
+            cells = None if self.bank is None or bank is self.bank else max(self.bank.max_cells, 4 * capacity)
+            bank = WallBank(self.num_envs, capacity, max_cells=cells) if cells is None else WallBank(
+                self.num_envs, capacity, cell=COARSE_CELL, max_cells=cells)
             for other, w in enumerate(self.walls):
                 if w is not None and other != b:
-                    self.bank.set_wall(other, w)
-        self.bank.set_wall(b, wall)
+                    bank.set_wall(other, copy(w))
+        bank.set_wall(b, stored)
+        return bank
+
+    def _coarse_wall(self, wall: Wall) -> Wall:
+        """The wall's coarse copy, one object per wall (the bank shares rows by identity)."""
+        entry = self._coarse_walls.get(id(wall))
+        if entry is None or entry[0] is not wall:
+            entry = (wall, coarse_wall(wall, self.config.safety.filter_tolerance, 0.99 * COARSE_CELL))
+            self._coarse_walls[id(wall)] = entry
+            if len(self._coarse_walls) > GRID_CACHE_SIZE:
+                self._coarse_walls.popitem(last=False)
+        self._coarse_walls.move_to_end(id(wall))
+        return entry[1]
 
     def _wall(self, wall_seed: int) -> Wall:
         if self.config.wall_file is not None:
@@ -275,7 +306,8 @@ class ClimbCore:
         )
         if self._filter_on:
             filter_active, filter_braking = safety.filter_commands(
-                self.bank.arrays(), self.state, self.integral, command, self._filter_constants, self._filter_rays,
+                self.bank.arrays(), self.coarse_bank.arrays(), self.state, self.integral, command,
+                self._filter_constants, self._filter_rays,
                 self.climber_xy, self.step_count, self.climber_reserve, self.nearest_noted())
         else:
             filter_active = filter_braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)

@@ -161,10 +161,15 @@ def _restore_diverged(b, N, state, integral, prev_state, flags):
                 integral[k, j] = 0.0
 
 
-#: Columns of the nearest-rock record `post_step` leaves for the next step's safety filter: the
-#: UAV's x, y and the answer there of `bank_queries.nearest_segment_pruned` (segment, t, squared distance).
-(NR_X, NR_Y, NR_SEGMENT, NR_T, NR_D2) = range(5)
-NEAREST_WIDTH = 5
+#: Columns of the record `post_step` leaves for the next step's safety filter: the UAV's x, y, the
+#: answer there of `bank_queries.nearest_segment_pruned` (segment, t, squared distance), then from
+#: NR_RAYS on the first hit of each of its range sensors' rays (capped at sensors.ray_range).
+(NR_X, NR_Y, NR_SEGMENT, NR_T, NR_D2, NR_RAYS) = range(6)
+
+
+def noted_width(n_rays: int) -> int:
+    """Columns of the record for UAVs with `n_rays` range sensors."""
+    return NR_RAYS + n_rays
 
 
 @nb.njit(cache=True, inline="always")
@@ -278,8 +283,9 @@ def _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs):
 
 
 @nb.njit(cache=True, inline="always")
-def _observe(bank, b, i, N, state, cx, cy, ex, ey, vx, vy, action, others, uav_dirs, K, obs_start, obs):
-    """reference.observe for UAV i of environment b, but for the climber's range readings."""
+def _observe(bank, b, i, N, state, cx, cy, ex, ey, vx, vy, action, others, uav_dirs, K, obs_start, obs, noted):
+    """reference.observe for UAV i of environment b, but for the climber's range readings; the range
+    readings noted for the filter where `noted` has their columns (NR_RAYS + r)."""
     k = b * N + i
     l, zc, vmax, reach = K[K_L], K[K_ZC], K[K_MAX_SPEED], K[K_REACH]
     x, y, z, yaw = state[k, 0], state[k, 1], state[k, 2], state[k, 8]
@@ -305,8 +311,12 @@ def _observe(bank, b, i, N, state, cx, cy, ex, ey, vx, vy, action, others, uav_d
         for a in range(3):
             obs[b, i, o_oth + 3 * n + a] = (state[m, a] - state[k, a]) / l
     o_ur = obs_start[O_UAV_RANGES]
+    keep = noted.shape[1] > NR_RAYS
     for r in range(uav_dirs.shape[0]):
-        obs[b, i, o_ur + r] = bank_ray(bank, b, x, y, uav_dirs[r], reach) / reach
+        hit = bank_ray(bank, b, x, y, uav_dirs[r], reach)
+        obs[b, i, o_ur + r] = hit / reach
+        if keep:
+            noted[k, NR_RAYS + r] = hit
     for a in range(action.shape[2]):
         obs[b, i, obs_start[O_ACTION] + a] = action[b, i, a]
 
@@ -335,7 +345,7 @@ def _post_step_env(b, bank, state, integral, prev_state, climber, normal, veloci
     _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs)
     for i in range(N):
         _observe(bank, b, i, N, state, cx, cy, ex, ey, velocity[b, tb, 0], velocity[b, tb, 1], action, others,
-                 uav_dirs, K, obs_start, obs)
+                 uav_dirs, K, obs_start, obs, noted)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -372,8 +382,8 @@ def post_step(
     `bank` is `WallBank.arrays()`; `uav_dirs` and `climber_dirs` are the sensors'
     `bank_queries.ray_table`s; `obs_start` the starts of `task.OBSERVED_BY_KERNEL`'s slices.
     Updates in place: `state` and `integral` (a diverged UAV's rows restored) and `needs_reset`
-    (set for the environments that ended) and `noted` (B*N, NEAREST_WIDTH), if given: each UAV's
-    nearest rock segment (NR_*), which the next step's safety filter reuses. `filtered` (B, N) bool:
+    (set for the environments that ended) and `noted` (B*N, `noted_width(len(uav_dirs))`), if given:
+    each UAV's nearest rock segment and range readings (NR_*), which the next step's safety filter reuses. `filtered` (B, N) bool:
     the safety filter changed the UAV's command this step (None: none did). Returns observations
     (B, N, obs_dim) float32 (columns
     past the kernel's slices are left for the caller: the SHS), floats (N_FLOATS, B, N) [F_*],
@@ -390,7 +400,7 @@ def post_step(
     rewards = np.empty((B, N))
     queries = B * (N * (len(uav_dirs) + 3) + len(climber_dirs))
     if noted is None:
-        noted = np.empty((B * N, NEAREST_WIDTH))
+        noted = np.empty((B * N, noted_width(len(uav_dirs))))
     if filtered is None:
         filtered = np.zeros((B, N), np.bool_)
     kernel = _post_step_parallel if queries >= PARALLEL_MIN_QUERIES else _post_step_serial
@@ -404,6 +414,7 @@ def post_step(
 def _observe_envs(env_ids, bank, state, climber, normal, velocity, t, last_action, others, uav_dirs, climber_dirs,
                   obs_start, K, obs):
     N = last_action.shape[1]
+    unnoted = np.empty((0, NR_RAYS))  # a reset's observation: the filter's record is made by the step
     for row in range(env_ids.shape[0]):
         b = env_ids[row]
         tb = t[b]
@@ -411,7 +422,7 @@ def _observe_envs(env_ids, bank, state, climber, normal, velocity, t, last_actio
         _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs)
         for i in range(N):
             _observe(bank, b, i, N, state, cx, cy, ex, ey, velocity[b, tb, 0], velocity[b, tb, 1], last_action,
-                     others, uav_dirs, K, obs_start, obs)
+                     others, uav_dirs, K, obs_start, obs, unnoted)
 
 
 def observe(

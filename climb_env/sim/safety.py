@@ -17,13 +17,15 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   first hit of a ray along the velocity, the rock nearest to the look-ahead point p + v tau
   (tau = L + |v| / (2 a_b); a ridge's tip beside the path, between the rays, becomes the nearest
   point only once it is too close to brake for: rugged seed 9, the baseline at 4.7 m/s), and of
-  `safety.filter_rays` fixed rays within the engagement range (the rock that can become the
-  nearest: the other wall of a chimney or of an inside corner); beyond a wall's end,
+  the range sensors' rays (`sensors.uav_rays`, the readings the last step measured; with fewer
+  than `safety.filter_rays` sensors, that many rays of its own) within the engagement range (the rock
+  that can become the nearest: the other wall of a chimney or of an inside corner); the velocity ray and the look-ahead query the wall's coarse copy (`geometry.coarse`: within
+  `safety.filter_tolerance` of the wall, the kept distance raised by it); beyond a wall's end,
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
 - UAVs, in 3-D: for another UAV at horizontal distance d_h (direction w) and height difference dz,
   3-D gap d3, the bound b = beta((d3 - pair) / 2) d3 / (d_h + |dz|) holds both the horizontal
   approach w . u <= b (a row) and the vertical one, sign(dz) u_z <= b (a clamp of the vertical
-  command, `_pair_vertical`). Weighted by the direction's components the two add up to at most
+  command, in `_fixed_rows`). Weighted by the direction's components the two add up to at most
   beta((d3 - pair) / 2) along the 3-D direction: each UAV treats the other as rock at half their
   3-D gap (reciprocal: if both obey, each stops before the midpoint). At one altitude this is the
   row on the horizontal gap; a pair stacked in altitude layers keeps its horizontal freedom, which a
@@ -56,7 +58,8 @@ velocity) and `braking` says so. A command in C passes unchanged, bit for bit.
 
 Rays, the velocity ray and the look-ahead search run lazily, with the result of running all of
 them (`S_ALL_RAYS`; tests/sim/test_safety.py compares the two): every such row has
-h >= beta(d - h_safe) = h_min (its rock is no nearer than the nearest rock, d). While no row of
+h >= beta(d - h_safe - 2 e) = h_min (its rock is no nearer than the nearest rock, d; e =
+`safety.filter_tolerance`: a hit on the coarse copy is at least d - e away and its row keeps e more). While no row of
 the nearest rock, the UAVs or the climber binds, a row along r is needed only if it could break
 p0 or flag the band, r . p0 > h_min or r . v > h_min - a_b / k (for the look-ahead, whose
 direction is unknown before its search, |p0| and |v| bound r . p0 and r . v). Once a row binds
@@ -68,9 +71,10 @@ octagon first and skips rows that cannot cut its disc. When no row binds, p0 mee
 and is the projection.
 
 The nearest rock (the most expensive query) is the one `kernels.post_step` found for the
-clearance at the end of the last step: ClimbCore keeps that record (`kernels.NR_*`) and the
-filter uses it only for a UAV still at the very point it was found for (compared bit for bit;
-a reset or a new wall bank forgets it), else searches again: the same search, the same answer.
+clearance at the end of the last step, and the sensors' readings are the ones it measured for the
+observation: ClimbCore keeps that record (`kernels.NR_*`) and the filter uses it only for a UAV
+still at the very point it was found for (compared bit for bit; a reset or a new wall bank
+forgets it), else searches and casts again: the same queries, the same answers.
 """
 
 from __future__ import annotations
@@ -85,7 +89,7 @@ from climb_env.flight.cascade import LEVEL_POSITION, LEVEL_VELOCITY
 from climb_env.flight.dynamics import QuadrotorParams
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
-from climb_env.sim.kernels import NEAREST_WIDTH
+from climb_env.sim.kernels import NR_RAYS, noted_width
 from climb_env.sim.safety_kernels import (
     N_FILTER_CONSTANTS,
     S_ACCEL,
@@ -104,7 +108,9 @@ from climb_env.sim.safety_kernels import (
     S_RATIO,
     S_RATIO_Z,
     S_ROCK,
+    S_SENSOR_RAYS,
     S_SPEED,
+    S_TOLERANCE,
     S_VERTICAL,
     S_VERTICAL_UP,
     filter_envs_parallel,
@@ -139,7 +145,7 @@ def engagement_range(config: EnvConfig, params: QuadrotorParams) -> float:
     """The rock distance beyond which no rock row can bind a command within the speed octagon, m."""
     s = config.safety
     fastest = s.max_speed * OCTAGON_STRETCH + s.brake_accel * latency(config, params)
-    return rock_distance(config) + fastest**2 / (2.0 * s.brake_accel)
+    return rock_distance(config) + s.filter_tolerance + fastest**2 / (2.0 * s.brake_accel)
 
 
 def rock_distance(config: EnvConfig) -> float:
@@ -214,10 +220,12 @@ def check_feasible(config: EnvConfig, params: QuadrotorParams, body_standoff: fl
     # spacing da + 0.5; a UAV at rest there must be allowed to hover (beta >= 0).
     standoff = hover_standoff(config, params)
     start_clearance = 2.0 * (s.uav_radius + s.contact_margin) + 0.5
-    if rock_distance(config) + standoff >= start_clearance:
+    # The rows made on the coarse copy keep up to 2 filter_tolerance more (geometry/coarse.py).
+    kept = rock_distance(config) + 2.0 * s.filter_tolerance + standoff
+    if kept >= start_clearance:
         raise ValueError(
-            f"safety.filter_margin ({s.filter_margin} m) with safety.brake_accel and safety.latency_margin keeps "
-            f"{rock_distance(config) + standoff:.3g} m from the rock, not below the start clearance "
+            f"safety.filter_margin ({s.filter_margin} m) with safety.filter_tolerance, safety.brake_accel and "
+            f"safety.latency_margin keeps {kept:.3g} m from the rock, not below the start clearance "
             f"{start_clearance:.3g} m (2 (safety.uav_radius + safety.contact_margin) + 0.5): no start satisfies it")
     # The starts lie >= geometry.dc + 0.5 from the climber: a UAV at rest there must meet the climber
     # row with the climber at its top speed V towards it and the largest reserve, 2 V.
@@ -264,45 +272,68 @@ def pack_filter(config: EnvConfig, params: QuadrotorParams, body_standoff: float
     out[S_CLIMBER] = climber_distance(config, body_standoff)
     out[S_DT] = config.control_dt
     out[S_ALL_RAYS] = 0.0
+    out[S_TOLERANCE] = s.filter_tolerance
+    out[S_SENSOR_RAYS] = float(uses_sensor_rays(config))
     return out
 
 
-def filter_rays(config: EnvConfig) -> np.ndarray:
-    """The filter's ray table (`bank_queries.ray_table`): `safety.filter_rays` directions, offset by half
-    a step from the sensors' so that the two sample the rock at different angles."""
+def uses_sensor_rays(config: EnvConfig) -> bool:
+    """The filter's fixed rays are the range sensors' (`sensors.uav_rays` >= `safety.filter_rays`)."""
+    return config.sensors.uav_rays >= config.safety.filter_rays
+
+
+def filter_rays(config: EnvConfig, sensor_table: np.ndarray) -> np.ndarray:
+    """The filter's fixed rays (`bank_queries.ray_table`): the range sensors' `sensor_table` when
+    `uses_sensor_rays`, else `safety.filter_rays` directions of its own (cast every step), offset by
+    half a step from the sensors' so that the two sample the rock at different angles."""
     k = config.safety.filter_rays
-    ang = 2.0 * np.pi * (np.arange(k) + 0.5) / max(k, 1)
-    return ray_table(np.c_[np.cos(ang), np.sin(ang)]) if k else np.zeros((0, 4))
+    if uses_sensor_rays(config) or k == 0:
+        return sensor_table if k else np.zeros((0, 4))
+    ang = 2.0 * np.pi * (np.arange(k) + 0.5) / k
+    return ray_table(np.c_[np.cos(ang), np.sin(ang)])
 
 
-def no_nearest_noted(rows: int) -> np.ndarray:
-    """A `noted` record (rows, kernels.NEAREST_WIDTH) with nothing noted: NaN positions match no UAV."""
-    return np.full((rows, NEAREST_WIDTH), np.nan)
+def no_nearest_noted(rows: int, n_rays: int) -> np.ndarray:
+    """A `noted` record (rows, kernels.noted_width(n_rays)) with nothing noted: NaN positions match no UAV."""
+    return np.full((rows, noted_width(n_rays)), np.nan)
 
 
 def filter_commands(
-    bank: tuple, state: np.ndarray, integral: np.ndarray, command: np.ndarray, constants: np.ndarray,
+    bank: tuple, coarse: tuple, state: np.ndarray, integral: np.ndarray, command: np.ndarray, constants: np.ndarray,
     rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray, noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Filter the (B*N, width) commands in place, before the cascade; `bank` is WallBank.arrays(),
-    `constants` from `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
+    `coarse` the same of the walls' coarse copies (`geometry.coarse.coarse_wall` at
+    `safety.filter_tolerance`: the velocity ray and the look-ahead query them), `constants` from
+    `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
     at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`; `noted` (B*N,
-    kernels.NEAREST_WIDTH), the nearest rock `kernels.post_step` found for each UAV, reused where the
-    UAV is still at the point it was found for (None: search every one). Returns (active, braking),
-    (B, N) bool: the command was changed; no command met every row and the UAV brakes to a hover."""
+    kernels.noted_width(sensor rays)), the nearest rock and the range readings `kernels.post_step` found
+    for each UAV, reused where the UAV is still at the point they were found for (None: search every
+    one). Returns (active, braking), (B, N) bool: the command was changed; no command met every row
+    and the UAV brakes to a hover."""
     num_envs = climber.shape[0]
     n_agents = state.shape[0] // num_envs
     active = np.empty((num_envs, n_agents), np.bool_)
     braking = np.empty((num_envs, n_agents), np.bool_)
-    if noted is None:
-        noted = no_nearest_noted(len(state))
+    noted = _checked_noted(noted, len(state), len(rays) if constants[S_SENSOR_RAYS] else 0)
     kernel = filter_envs_parallel if num_envs * n_agents >= PARALLEL_MIN_QUERIES else filter_envs_serial
-    kernel(bank, state, integral, command, constants, rays, climber, step, reserve, noted, n_agents, active, braking)
+    kernel(bank, coarse, state, integral, command, constants, rays, climber, step, reserve, noted, n_agents, active,
+           braking)
     return active, braking
 
 
+def _checked_noted(noted: np.ndarray | None, rows: int, n_rays: int) -> np.ndarray:
+    """`noted`, or an empty record for None; ValueError if it has too few rows or columns for the
+    UAVs and the `n_rays` sensor readings the filter reads from it."""
+    if noted is None:
+        return no_nearest_noted(rows, n_rays)
+    if noted.shape[0] != rows or noted.shape[1] < NR_RAYS + n_rays:
+        raise ValueError(f"noted has shape {noted.shape}, not ({rows}, >= {NR_RAYS + n_rays}) for {n_rays} sensor rays")
+    return noted
+
+
 def constraint_rows(
-    bank: tuple, env: int, uav: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
+    bank: tuple, coarse: tuple, env: int, uav: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
     constants: np.ndarray, rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
     noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
@@ -310,6 +341,6 @@ def constraint_rows(
     (2,) and whether it is inside the rock: for tests and diagnostics (the filter projects u0 onto
     G u <= h). Arguments as `filter_commands`."""
     n_agents = state.shape[0] // climber.shape[0]
-    noted = no_nearest_noted(len(state)) if noted is None else noted
-    return rows_of_uav(bank, env, n_agents, uav, state, integral, command, constants, rays, climber, step, reserve,
-                       noted)
+    noted = _checked_noted(noted, len(state), len(rays) if constants[S_SENSOR_RAYS] else 0)
+    return rows_of_uav(bank, coarse, env, n_agents, uav, state, integral, command, constants, rays, climber, step,
+                       reserve, noted)

@@ -10,7 +10,7 @@ import numpy as np
 from climb_env.flight.cascade import LEVEL_VELOCITY
 from climb_env.geometry.bank_queries import nearest_segment_pruned
 from climb_env.geometry.queries import cast_ray_inv, side_sign
-from climb_env.sim.kernels import NR_D2, NR_SEGMENT, NR_T, NR_X, NR_Y
+from climb_env.sim.kernels import NR_D2, NR_RAYS, NR_SEGMENT, NR_T, NR_X, NR_Y
 from climb_env.sim.safety_polygon import (
     FACETS,
     HALF_FACETS,
@@ -26,8 +26,8 @@ RAY_SLACK = 1e-9
 
 # Indices of the packed filter constants (`pack_filter`).
 (S_LEVEL, S_K, S_KZ, S_RATIO, S_RATIO_Z, S_KI_XY, S_KI_Z, S_BRAKE, S_LATENCY, S_ROCK, S_PAIR, S_SPEED,
- S_ACCEL, S_VERTICAL, S_RANGE, S_VERTICAL_UP, S_CLIMBER, S_DT, S_ALL_RAYS) = range(19)
-N_FILTER_CONSTANTS = 19
+ S_ACCEL, S_VERTICAL, S_RANGE, S_VERTICAL_UP, S_CLIMBER, S_DT, S_ALL_RAYS, S_TOLERANCE, S_SENSOR_RAYS) = range(21)
+N_FILTER_CONSTANTS = 21
 
 
 @nb.njit(cache=True, inline="always")
@@ -46,29 +46,6 @@ def _pair_bound(dist, dz, S):
     if not d3 > 0.0:
         return _beta(-S[S_PAIR], S[S_BRAKE], S[S_LATENCY])
     return _beta(0.5 * (d3 - S[S_PAIR]), S[S_BRAKE], S[S_LATENCY]) * d3 / (dist + abs(dz))
-
-
-@nb.njit(cache=True, inline="always")
-def _pair_vertical(b, N, i, state, S):
-    """(lo, hi): the vertical speeds UAV i of environment b may command, from the UAVs above it (its
-    climb towards them) and below (its descent): `_pair_bound` on each, within the engagement range."""
-    k = b * N + i
-    lo, hi = -np.inf, np.inf
-    fastest = S[S_SPEED] * OCTAGON_STRETCH
-    for o in range(N):
-        if o == i:
-            continue
-        q = b * N + o
-        dx, dy, dz = state[q, 0] - state[k, 0], state[q, 1] - state[k, 1], state[q, 2] - state[k, 2]
-        if dz == 0.0:
-            continue
-        bound = _pair_bound(math.sqrt(dx * dx + dy * dy), dz, S)
-        if bound < fastest:
-            if dz > 0.0:
-                hi = min(hi, bound)
-            else:
-                lo = max(lo, -bound)
-    return lo, hi
 
 
 @nb.njit(cache=True, inline="always")
@@ -110,7 +87,11 @@ def _nearest_segment(bank, s, k, x, y, noted):
 @nb.njit(cache=True, inline="always")
 def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     """The speed, nearest-rock, wall-end, UAV and climber rows of UAV i of environment b into G, H:
-    (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range).
+    (count, inside the rock, h_min: the lower bound of every ray row's h, inf beyond the range, and
+    (lo, hi), the vertical speeds it may command: `_pair_bound` on the UAVs above it (its climb
+    towards them) and below (its descent), within the engagement range). The
+    ray rows are made on the coarse copy (distances within S_TOLERANCE of the wall's, the kept
+    distance raised by it): h_min = beta(d - h_safe - 2 S_TOLERANCE).
     A UAV beyond the engagement range from every rock (on either side) is taken to be in the air:
     one that deep in the rock was terminated at its contact."""
     points, n_points, origin, cells, shape, _, _, skip, np_, _, _, nk_, slot_row = bank
@@ -132,12 +113,12 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
         inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
         d = math.sqrt(d2)
     if d < reach:  # beyond the engagement range no rock row can bind
-        h_min = _beta(d - S[S_ROCK], brake, lag)
+        h_min = _beta(d - S[S_ROCK] - 2.0 * S[S_TOLERANCE], brake, lag)
         pb = s * np_ + j
         if d > 0.0:
             qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
             qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
-            G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, h_min
+            G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], brake, lag)
             m += 1
         if (j == 0 and t <= 0.0) or (j == last and t >= 1.0):
             # Beyond a wall's end the rock is the end segment's half-plane (as `queries.signed_distance`).
@@ -148,16 +129,22 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
             G[m, 0], G[m, 1], H[m] = -nx, -ny, _beta(line - S[S_ROCK], brake, lag)
             m += 1
     fastest = S[S_SPEED] * OCTAGON_STRETCH
+    lo, hi = -np.inf, np.inf
     for o in range(N):
         if o == i:
             continue
         q = b * N + o
-        dx, dy = state[q, 0] - x, state[q, 1] - y
+        dx, dy, dz = state[q, 0] - x, state[q, 1] - y, state[q, 2] - state[k, 2]
         dist = math.sqrt(dx * dx + dy * dy)
-        bound = _pair_bound(dist, state[q, 2] - state[k, 2], S)
-        if dist > 0.0 and bound < fastest:
-            G[m, 0], G[m, 1], H[m] = dx / dist, dy / dist, bound
-            m += 1
+        bound = _pair_bound(dist, dz, S)
+        if bound < fastest:
+            if dist > 0.0:
+                G[m, 0], G[m, 1], H[m] = dx / dist, dy / dist, bound
+                m += 1
+            if dz > 0.0:
+                hi = min(hi, bound)
+            elif dz < 0.0:
+                lo = max(lo, -bound)
     # The climber: its displacement over the coming control period is v_c dt.
     now, end = step[b], climber.shape[1] - 1
     later = min(now + 1, end)
@@ -171,60 +158,74 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
         if bound < fastest:
             G[m, 0], G[m, 1], H[m] = wx, wy, bound
             m += 1
-    return m, inside, h_min
+    return m, inside, h_min, lo, hi
 
 
 @nb.njit(cache=True, inline="always")
 def _relevant_reach(speed, S):
-    """The farthest rock hit whose row, h = beta(hit - h_safe), can fall below `speed` (rounding
-    slack included), within the range: a row beyond it is met by every u with g . u <= speed."""
+    """The farthest hit on the coarse copy whose row, h = beta(hit - h_safe - S_TOLERANCE), can fall
+    below `speed` (rounding slack included), within the range: a row beyond it is met by every u with
+    g . u <= speed."""
     if S[S_ALL_RAYS] != 0.0:
         return S[S_RANGE]
     lead = max(speed + S[S_BRAKE] * S[S_LATENCY], 0.0)
-    return min(S[S_ROCK] + lead * lead / (2.0 * S[S_BRAKE]) * (1.0 + 1e-9) + 1e-9, S[S_RANGE])
+    return min(S[S_ROCK] + S[S_TOLERANCE] + lead * lead / (2.0 * S[S_BRAKE]) * (1.0 + 1e-9) + 1e-9, S[S_RANGE])
 
 
 @nb.njit(cache=True, inline="always")
-def _ray_row(bank, b, x, y, S, G, H, m, dx, dy, inv_dx, inv_dy, p0x, p0y, vx, vy):
-    """The row of the ray along the unit (dx, dy), cast only as far as a hit can matter: its row
-    can bind only if d . p0 > h (p0 breaks it) or d . v + the acceleration disc's radius > h (it
-    can flag the band, a_b / k, or cut the acceleration octagon, within a_h / k cos(pi/8) of v)."""
+def _ray_reach(dx, dy, p0x, p0y, vx, vy, S):
+    """How far along the unit (dx, dy) a hit can matter: its row can bind only if d . p0 > h (p0
+    breaks it) or d . v + the acceleration disc's radius > h (it can flag the band, a_b / k, or cut
+    the acceleration octagon, within a_h / k cos(pi/8) of v)."""
+    cut = S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH
+    return _relevant_reach(max(dx * p0x + dy * p0y, dx * vx + dy * vy + cut), S)
+
+
+@nb.njit(cache=True, inline="always")
+def _first_hit(bank, b, x, y, dx, dy, inv_dx, inv_dy, reach):
+    """The distance to the first rock along the unit (dx, dy) from (x, y), if below `reach`."""
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
     s = slot_row[b]
-    cut = S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH
-    reach = _relevant_reach(max(dx * p0x + dy * p0y, dx * vx + dy * vy + cut), S)
-    hit = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
-                       s * ni_, skip, s * nk_, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
-    if hit < reach:
-        G[m, 0], G[m, 1], H[m] = dx, dy, _beta(hit - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
-        m += 1
-    return m
+    return cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
+                        s * ni_, skip, s * nk_, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
 
 
 @nb.njit(cache=True)
-def _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min, p0x, p0y, vx, vy):
-    """Cast the rays not yet cast whose direction r has r . (rx, ry) + offset > h_min (all of them
-    with S_ALL_RAYS), appending the rows of those that hit within the range: the new row count."""
+def _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min, p0x, p0y, vx, vy, noted, known):
+    """The rows of the fixed rays not yet used whose direction r has r . (rx, ry) + offset > h_min
+    (all of them with S_ALL_RAYS) and whose first hit on the wall `bank` can matter (`_ray_reach`):
+    the new row count. Where `known` (the rays are the range sensors' and UAV k is still where
+    `post_step` measured them) the hits are its readings, noted[k, NR_RAYS + r]; else cast again."""
     every = S[S_ALL_RAYS] != 0.0
     for r in range(rays.shape[0]):
         if cast[r] or not (every or rays[r, 0] * rx + rays[r, 1] * ry + offset > h_min - RAY_SLACK):
             continue
         cast[r] = True
-        m = _ray_row(bank, b, x, y, S, G, H, m, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], p0x, p0y, vx, vy)
+        reach = _ray_reach(rays[r, 0], rays[r, 1], p0x, p0y, vx, vy, S)
+        hit = noted[k, NR_RAYS + r] if known else _first_hit(bank, b, x, y, rays[r, 0], rays[r, 1], rays[r, 2],
+                                                             rays[r, 3], reach)
+        if hit < reach:
+            G[m, 0], G[m, 1], H[m] = rays[r, 0], rays[r, 1], _beta(hit - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
+            m += 1
     return m
 
 
 @nb.njit(cache=True)
-def _cast_along(bank, b, x, y, S, G, H, m, p0x, p0y, vx, vy):
-    """The ray along the velocity (the rock the UAV flies at, which can lie between the fixed rays,
-    at a ridge's tip): its row if it hits within the range."""
+def _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy):
+    """The ray along the velocity (the rock the UAV flies at, which can lie between the sensors'
+    rays, at a ridge's tip), cast on the coarse copy as far as a hit can matter: its row if it hits."""
     norm = math.sqrt(vx * vx + vy * vy)
     if not norm > 0.0:
         return m
     dx, dy = vx / norm, vy / norm
     inv_dx = 1.0 / dx if dx != 0.0 else np.inf
     inv_dy = 1.0 / dy if dy != 0.0 else np.inf
-    return _ray_row(bank, b, x, y, S, G, H, m, dx, dy, inv_dx, inv_dy, p0x, p0y, vx, vy)
+    reach = _ray_reach(dx, dy, p0x, p0y, vx, vy, S)
+    hit = _first_hit(coarse, b, x, y, dx, dy, inv_dx, inv_dy, reach)
+    if hit < reach:
+        G[m, 0], G[m, 1], H[m] = dx, dy, _beta(hit - S[S_ROCK] - S[S_TOLERANCE], S[S_BRAKE], S[S_LATENCY])
+        m += 1
+    return m
 
 
 @nb.njit(cache=True)
@@ -234,7 +235,7 @@ def _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     nearest point only once it is too close to brake for; seen from ahead it is found in time.
     Not searched where the grid shows no rock within `relevant` + |v| tau of p + v tau: then the
     rock nearest to it is at least `relevant` from p, where its row (direction w, |w . p0| <= |p0|,
-    w . v <= |v|) can neither bind nor cut the acceleration octagon (`_ray_row`)."""
+    w . v <= |v|) can neither bind nor cut the acceleration octagon (`_ray_reach`)."""
     points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
     speed = math.sqrt(vx * vx + vy * vy)
     if not speed > 0.0:
@@ -252,7 +253,8 @@ def _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
     d = math.sqrt((qx - x) ** 2 + (qy - y) ** 2)
     if 0.0 < d < S[S_RANGE]:
-        G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], S[S_BRAKE], S[S_LATENCY])
+        G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK] - S[S_TOLERANCE], S[S_BRAKE],
+                                                                    S[S_LATENCY])
         m += 1
     return m
 
@@ -281,36 +283,38 @@ def _binding(G, H, m, ux, uy, vx, vy, S):
 
 
 @nb.njit(cache=True)
-def _lazy_rock_rows(bank, b, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding):
+def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding, noted):
     """Append the velocity ray's, the look-ahead's and the fixed rays' rows that can change the
-    result (all of them with S_ALL_RAYS): (row count, binding). Each has h >= h_min. While no row
+    result (all of them with S_ALL_RAYS): (row count, binding). The velocity ray and the look-ahead are
+    queried on `coarse`, the wall's coarse copy; the sensors' rays are read from `noted` or cast on `bank`. Each has h >= h_min. While no row
     binds, those that could break p0 or flag the band (direction r: r . p0 > h_min or r . v > h_min -
     a_b / k; the look-ahead's direction is unknown before its search: |p0|, |v| bound it). Once one
     binds, the result lies in the acceleration octagon, inside the disc of radius `cut` around v: a
     row with r . v + cut <= h_min cannot cut it, whether or not it breaks p0. A ray cast while none
     bound reaches as far as a hit can matter either way; one cast after, as far as it can cut."""
     every = S[S_ALL_RAYS] != 0.0
+    known = S[S_SENSOR_RAYS] != 0.0 and noted[k, NR_X] == x and noted[k, NR_Y] == y
     speed = math.sqrt(vx * vx + vy * vy)
     along = ahead = False  # the velocity ray and the look-ahead row cast
     if not binding:
         band = S[S_BRAKE] / S[S_K]
         flags_band = speed + band > h_min - RAY_SLACK
         if every or flags_band or (speed > 0.0 and (vx * p0x + vy * p0y) / speed > h_min - RAY_SLACK):
-            m, along = _cast_along(bank, b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
+            m, along = _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
         if every or flags_band or math.sqrt(p0x * p0x + p0y * p0y) > h_min - RAY_SLACK:
-            m, ahead = _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m), True
-        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min, p0x, p0y, vx, vy)
-        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min, p0x, p0y, vx, vy)
+            m, ahead = _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m), True
+        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min, p0x, p0y, vx, vy, noted, known)
+        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min, p0x, p0y, vx, vy, noted, known)
         binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     if binding:
         cut = S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH
         can_cut = every or speed + cut > h_min - RAY_SLACK  # for the velocity ray: r . v = |v|
         # p0 no longer matters: v stands in for it in the reach of a hit that can matter (d . v < d . v + cut).
         if not along and can_cut:
-            m = _cast_along(bank, b, x, y, S, G, H, m, vx, vy, vx, vy)
+            m = _cast_along(coarse, b, x, y, S, G, H, m, vx, vy, vx, vy)
         if not ahead and can_cut:
-            m = _look_ahead(bank, b, x, y, vx, vy, vx, vy, S, G, H, m)
-        m = _cast_rays(bank, b, x, y, S, rays, G, H, m, cast, vx, vy, cut, h_min, vx, vy, vx, vy)
+            m = _look_ahead(coarse, b, x, y, vx, vy, vx, vy, S, G, H, m)
+        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, cut, h_min, vx, vy, vx, vy, noted, known)
     return m, binding
 
 
@@ -326,13 +330,13 @@ def _add_accel_rows(G, H, m, vx, vy, S):
 
 
 @nb.njit(cache=True, inline="always")
-def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, reserve, noted, G, H, poly, cast):
+def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, G, H, poly, cast):
     """Filter UAV i of environment b's command in place: (active, braking, the rows used in G, H)."""
     k = b * N + i
     u0x, u0y, u0z = _desired(state, integral, cmd, k, S)
     x, y = state[k, 0], state[k, 1]
     vx, vy, vz = state[k, 3], state[k, 4], state[k, 5]
-    m, inside, h_min = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)
+    m, inside, h_min, lo, hi = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)
     # The command within the speed limit: u0's projection p0 onto the speed octagon.
     p0x, p0y = u0x, u0y
     if _breaks(G, H, 0, OCTAGON, u0x, u0y):
@@ -341,9 +345,9 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     if rocky:
-        m, binding = _lazy_rock_rows(bank, b, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding)
+        m, binding = _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min,
+                                     binding, noted)
     kz_reach = S[S_VERTICAL] / S[S_KZ]
-    lo, hi = _pair_vertical(b, N, i, state, S)
     # Sandwiched closer than the braking curve allows on both sides (not reachable when all obey): midway.
     uz = min(max(u0z, lo), hi) if lo <= hi else 0.5 * (lo + hi)
     if binding:
@@ -355,7 +359,7 @@ def _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber, step, res
     ux, uy, feasible = u0x, u0y, True  # only the vertical budget applies unless a row is broken
     if broken and binding:  # the acceleration octagon (rows m - OCTAGON..m - 1) first: rows outside it cut nothing
         ux, uy, feasible = project(G, H, m, u0x, u0y, poly, m - OCTAGON, vx, vy,
-                                   S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH)
+                                   S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH, True)
     elif broken:  # u0 left the speed octagon only: p0 meets every row, so it is the projection onto C
         ux, uy = p0x, p0y
     braking = inside or not feasible
@@ -382,7 +386,7 @@ def _capacity(rays, N):
 
 
 @nb.njit(cache=True)
-def _filter_envs(lo, hi, bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
+def _filter_envs(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
     """Environments lo..hi-1, with one set of scratch buffers."""
     rows = _capacity(rays, N)
     G, H = np.empty((rows, 2)), np.empty(rows)
@@ -390,33 +394,35 @@ def _filter_envs(lo, hi, bank, state, integral, cmd, S, rays, climber, step, res
     cast = np.empty(rays.shape[0], np.bool_)
     for b in range(lo, hi):
         for i in range(N):
-            active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, state, integral, cmd, S, rays, climber,
-                                                         step, reserve, noted, G, H, poly, cast)
+            active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays,
+                                                         climber, step, reserve, noted, G, H, poly, cast)
 
 
 @nb.njit(cache=True, parallel=True)
-def filter_envs_parallel(bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
+def filter_envs_parallel(bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
+                         braking):
     B = active.shape[0]
     for c in nb.prange((B + CHUNK - 1) // CHUNK):
-        _filter_envs(c * CHUNK, min(B, (c + 1) * CHUNK), bank, state, integral, cmd, S, rays, climber, step, reserve,
-                     noted, N, active, braking)
+        _filter_envs(c * CHUNK, min(B, (c + 1) * CHUNK), bank, coarse, state, integral, cmd, S, rays, climber, step,
+                     reserve, noted, N, active, braking)
 
 
 @nb.njit(cache=True)
-def filter_envs_serial(bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active, braking):
-    _filter_envs(0, active.shape[0], bank, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
-                 braking)
+def filter_envs_serial(bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
+                       braking):
+    _filter_envs(0, active.shape[0], bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N,
+                 active, braking)
 
 
 @nb.njit(cache=True)
-def rows_of_uav(bank, b, N, i, state, integral, cmd, S, rays, climber, step, reserve, noted):
+def rows_of_uav(bank, coarse, b, N, i, state, integral, cmd, S, rays, climber, step, reserve, noted):
     rows = _capacity(rays, N)
     G, H = np.empty((rows, 2)), np.empty(rows)
     poly = np.empty((4, rows + OCTAGON))
     cast = np.empty(rays.shape[0], np.bool_)
     k = b * N + i
     u0x, u0y, _ = _desired(state, integral, cmd, k, S)
-    _, inside, _ = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)
-    _, _, m = _filter_uav(b, i, N, bank, state, integral, cmd.copy(), S, rays, climber, step, reserve, noted, G, H,
-                          poly, cast)
+    inside = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)[1]
+    _, _, m = _filter_uav(b, i, N, bank, coarse, state, integral, cmd.copy(), S, rays, climber, step, reserve,
+                          noted, G, H, poly, cast)
     return G[:m].copy(), H[:m].copy(), np.array([u0x, u0y]), inside

@@ -63,21 +63,38 @@ def _nearest_on_boundary(px, py, n, ux, uy):
     return bx, by
 
 
+@nb.njit(cache=True, inline="always")
+def _disc_in_speed_octagon(cx, cy, radius, apothem):
+    """The disc (cx, cy, radius) lies inside the speed octagon of `apothem` (every facet holds on it)."""
+    for f in range(OCTAGON):
+        if FACETS[f, 0] * cx + FACETS[f, 1] * cy + radius > apothem:
+            return False
+    return True
+
+
 @nb.njit(cache=True)
-def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf):
+def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octagon_first=False):
     """The nearest point to (ux, uy), outside it, of {u : G u <= H} (rows :m, the first OCTAGON the
     speed octagon, which bounds it): (x, y, feasible). `poly` (4, >= m + OCTAGON) is scratch space.
 
     With `first`: rows first..m-1 are clipped first, and they bound a disc (cx, cy, radius) (the
     acceleration octagon); a later row g . u <= h with g . c + radius <= h holds on all of the disc,
-    cuts nothing, and is skipped."""
+    cuts nothing, and is skipped. If the rows first..m-1 are the octagon of `HALF_FACETS` normals
+    circumscribed by that disc (`octagon_first`) and the disc lies inside the speed octagon, the
+    polygon starts as that octagon (the intersection of the two) instead of being clipped to it."""
     px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
     n = OCTAGON
-    corner = H[0] * OCTAGON_STRETCH
-    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-        px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
     lo = max(OCTAGON, first)
-    for a in range(lo, m + lo - OCTAGON):
+    if octagon_first and first >= OCTAGON and _disc_in_speed_octagon(cx, cy, radius, H[0]):
+        for f in range(OCTAGON):  # its vertices, between facets f - 1 and f, point along FACETS[f]
+            px[f], py[f] = cx + radius * FACETS[f, 0], cy + radius * FACETS[f, 1]
+        start = m  # rows lo..m-1 are the polygon already: only OCTAGON..lo-1 are left
+    else:
+        corner = H[0] * OCTAGON_STRETCH
+        for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
+            px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
+        start = lo
+    for a in range(start, m + lo - OCTAGON):
         r = a if a < m else a - m + OCTAGON  # rows lo..m-1, then OCTAGON..lo-1
         if a >= m and G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
             continue

@@ -317,9 +317,10 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
     for b in range(B):
         for i in range(N):
             k = b * N + i
-            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), b, i, core.state, core.integral, before,
-                                                      core._filter_constants, core._filter_rays, core.climber_xy,
-                                                      core.step_count, core.climber_reserve)
+            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), core.coarse_bank.arrays(), b, i,
+                                                      core.state, core.integral, before, core._filter_constants,
+                                                      core._filter_rays, core.climber_xy, core.step_count,
+                                                      core.climber_reserve)
             np.testing.assert_allclose(u0, u0_all[k], rtol=0, atol=1e-12)
             meets = bool((G @ u0 <= h).all())
             if not active[b, i]:
@@ -384,5 +385,7 @@ def test_unmeetable_safety_configuration_fails_at_construction(override: dict, c
 def test_bad_safety_values_name_the_key() -> None:
     with pytest.raises(Exception, match="safety.filter_rays"):
         load_config(RUGGED, safety={"filter_rays": -1})
+    with pytest.raises(Exception, match="safety.filter_tolerance"):
+        load_config(RUGGED, safety={"filter_tolerance": -0.01})
     with pytest.raises(Exception, match="safety.brake_accel"):
         load_config(RUGGED, safety={"brake_accel": 0.0})

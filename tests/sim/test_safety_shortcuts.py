@@ -47,9 +47,9 @@ def random_steps(core: ClimbCore, rng: np.random.Generator, steps: int) -> None:
 
 def filtered(core: ClimbCore, command: np.ndarray, noted: np.ndarray | None) -> tuple[np.ndarray, ...]:
     command = command.copy()
-    active, braking = safety.filter_commands(core.bank.arrays(), core.state, core.integral, command,
-                                             core._filter_constants, core._filter_rays, core.climber_xy,
-                                             core.step_count, core.climber_reserve, noted)
+    active, braking = safety.filter_commands(core.bank.arrays(), core.coarse_bank.arrays(), core.state,
+                                             core.integral, command, core._filter_constants, core._filter_rays,
+                                             core.climber_xy, core.step_count, core.climber_reserve, noted)
     return command, active, braking
 
 
@@ -97,7 +97,32 @@ def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> N
     stale = core.nearest_noted().copy()
     stale[:, kernels.NR_X] += 0.5  # noted elsewhere ...
     stale[:, kernels.NR_SEGMENT] = 0  # ... with an answer wrong here
+    stale[:, kernels.NR_RAYS:] = 0.0  # (range readings of rock touching the UAV)
     assert_filters_as_a_fresh_search(core, rng, stale)
+
+
+def test_noted_range_readings_are_the_observed_ones(core: ClimbCore) -> None:
+    """The record's range readings (the filter's fixed rays) are the step's observation of them."""
+    rng = np.random.default_rng(5)
+    random_steps(core, rng, 4)
+    result = core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
+    reach = core.config.sensors.ray_range
+    readings = core._nearest_noted[:, kernels.NR_RAYS:].reshape(B, core.n_agents, -1)
+    observed = result.observations[..., core.obs_slices["uav_ranges"]]
+    assert readings.shape[-1] == core.config.sensors.uav_rays
+    np.testing.assert_allclose(readings / reach, observed, rtol=1e-6, atol=0)
+    assert (readings < reach).any()  # some rays see rock: the comparison is not between two blanks
+
+
+def test_fewer_sensors_than_filter_rays_cast_rays_of_its_own() -> None:
+    cfg = load_config(RUGGED, action_type="velocity", wall_pool_size=8, sensors={"uav_rays": 4})
+    small = ClimbCore(cfg, num_envs=B)
+    small.reset(np.arange(B), list(range(B)))
+    assert small._filter_constants[safety.S_SENSOR_RAYS] == 0.0
+    assert len(small._filter_rays) == cfg.safety.filter_rays
+    rng = np.random.default_rng(6)
+    random_steps(small, rng, 5)
+    assert_filters_as_a_fresh_search(small, rng, small._nearest_noted)
 
 
 def test_a_wall_changed_outside_reset_forgets_its_record(core: ClimbCore) -> None:

@@ -131,7 +131,7 @@ def test_parallel_and_serial_kernels_agree(coarse_config) -> None:
         cause = np.empty((B, core.n_agents), np.int8)
         terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
         needs_reset = np.zeros(B, dtype=bool)
-        noted = np.empty((B * core.n_agents, kernels.NEAREST_WIDTH))
+        noted = np.empty((B * core.n_agents, kernels.noted_width(len(core._uav_ray_dirs))))
         kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset, noted, np.arange(B * core.n_agents).reshape(
             B, core.n_agents) % 3 == 0)
         outs.append((obs, f, flags, cause, terms, rewards, needs_reset, core.state.copy(), noted))
