@@ -162,9 +162,17 @@ def _restore_diverged(b, N, state, integral, prev_state, flags):
 
 
 #: Columns of the record `post_step` leaves for the next step's safety filter: the UAV's x, y, the
-#: answer there of `bank_queries.nearest_segment_pruned` (segment, t, squared distance), then from
-#: NR_RAYS on the first hit of each of its range sensors' rays (capped at sensors.ray_range).
-(NR_X, NR_Y, NR_SEGMENT, NR_T, NR_D2, NR_RAYS) = range(6)
+#: answer there of `bank_queries.nearest_segment_pruned` (segment, t, squared distance), the side of
+#: the wall it is on (`queries.side_sign`) and the nearest point, then from NR_RAYS on the first hit
+#: of each of its range sensors' rays (capped at sensors.ray_range).
+(NR_X, NR_Y, NR_SEGMENT, NR_T, NR_D2, NR_SIDE, NR_QX, NR_QY, NR_RAYS) = range(9)
+
+
+@nb.njit(cache=True, inline="always")
+def point_on_segment(points, pb, t):
+    """The point at parameter t of the segment from points[pb] to points[pb + 1]."""
+    return (points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0]),
+            points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1]))
 
 
 def noted_width(n_rays: int) -> int:
@@ -179,8 +187,10 @@ def _clearance_noted(bank, b, k, x, y, reach, noted):
     s = slot_row[b]
     j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
                                       x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
-    noted[k, NR_X], noted[k, NR_Y], noted[k, NR_SEGMENT], noted[k, NR_T], noted[k, NR_D2] = x, y, j, t, d2
     sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
+    qx, qy = point_on_segment(points, s * np_ + j, t)
+    noted[k, NR_X], noted[k, NR_Y], noted[k, NR_SEGMENT], noted[k, NR_T], noted[k, NR_D2] = x, y, j, t, d2
+    noted[k, NR_SIDE], noted[k, NR_QX], noted[k, NR_QY] = sign, qx, qy
     return sign * min(np.sqrt(d2), reach)
 
 

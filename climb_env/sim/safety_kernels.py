@@ -10,12 +10,13 @@ import numpy as np
 from climb_env.flight.cascade import LEVEL_VELOCITY
 from climb_env.geometry.bank_queries import nearest_segment_pruned
 from climb_env.geometry.queries import cast_ray_inv, side_sign
-from climb_env.sim.kernels import NR_D2, NR_RAYS, NR_SEGMENT, NR_T, NR_X, NR_Y
+from climb_env.sim.kernels import NR_D2, NR_QX, NR_QY, NR_RAYS, NR_SEGMENT, NR_SIDE, NR_T, NR_X, NR_Y, point_on_segment
 from climb_env.sim.safety_polygon import (
     FACETS,
     HALF_FACETS,
     OCTAGON,
     OCTAGON_STRETCH,
+    onto_octagon,
     project,
 )
 
@@ -74,14 +75,20 @@ def _rock_beyond(origin, cell, nx, ny, skip, kb, x, y, reach):
 
 
 @nb.njit(cache=True, inline="always")
-def _nearest_segment(bank, s, k, x, y, noted):
-    """(segment, t, squared distance) of the rock nearest to UAV k at (x, y): the answer `post_step`
-    noted for it (`kernels.NR_*`) if noted at this very point, else the same search again."""
+def _nearest_rock(bank, s, k, x, y, reach, noted):
+    """(distance, segment, t, side, qx, qy) of the rock nearest to UAV k at (x, y) on wall row s: the
+    answer `post_step` noted for it (`kernels.NR_*`) if noted at this very point, else the same
+    search again; the distance is inf where the grid shows no rock within `reach`."""
     if noted[k, NR_X] == x and noted[k, NR_Y] == y:
-        return int(noted[k, NR_SEGMENT]), noted[k, NR_T], noted[k, NR_D2]
-    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, _ = bank
-    return nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y, s * np_,
-                                  s * nc_, s * ni_, skip, s * nk_)
+        return (math.sqrt(noted[k, NR_D2]), int(noted[k, NR_SEGMENT]), noted[k, NR_T], noted[k, NR_SIDE],
+                noted[k, NR_QX], noted[k, NR_QY])
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, _ = bank
+    if _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
+        return np.inf, 0, 0.0, 1.0, x, y
+    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
+                                      s * np_, s * nc_, s * ni_, skip, s * nk_)
+    qx, qy = point_on_segment(points, s * np_ + j, t)
+    return math.sqrt(d2), j, t, side_sign(points, s * np_, n_points[s] - 1, j, t, x, y), qx, qy
 
 
 @nb.njit(cache=True, inline="always")
@@ -94,7 +101,7 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     distance raised by it): h_min = beta(d - h_safe - 2 S_TOLERANCE).
     A UAV beyond the engagement range from every rock (on either side) is taken to be in the air:
     one that deep in the rock was terminated at its contact."""
-    points, n_points, origin, cells, shape, _, _, skip, np_, _, _, nk_, slot_row = bank
+    points, n_points, _, _, _, _, _, _, np_, _, _, _, slot_row = bank
     k = b * N + i
     x, y = state[k, 0], state[k, 1]
     brake, lag, reach = S[S_BRAKE], S[S_LATENCY], S[S_RANGE]
@@ -105,21 +112,15 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     s = slot_row[b]
     h_min = np.inf
     inside = False
-    d = np.inf
-    j, t, last = 0, 0.0, 0
-    if not _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
-        j, t, d2 = _nearest_segment(bank, s, k, x, y, noted)
-        last = n_points[s] - 2
-        inside = side_sign(points, s * np_, last + 1, j, t, x, y) < 0.0
-        d = math.sqrt(d2)
+    d, j, t, side, qx, qy = _nearest_rock(bank, s, k, x, y, reach, noted)
     if d < reach:  # beyond the engagement range no rock row can bind
+        inside = side < 0.0
         h_min = _beta(d - S[S_ROCK] - 2.0 * S[S_TOLERANCE], brake, lag)
-        pb = s * np_ + j
         if d > 0.0:
-            qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
-            qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
             G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], brake, lag)
             m += 1
+        last = n_points[s] - 2
+        pb = s * np_ + j
         if (j == 0 and t <= 0.0) or (j == last and t >= 1.0):
             # Beyond a wall's end the rock is the end segment's half-plane (as `queries.signed_distance`).
             ex, ey = points[pb + 1, 0] - points[pb, 0], points[pb + 1, 1] - points[pb, 1]
@@ -340,7 +341,7 @@ def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, s
     # The command within the speed limit: u0's projection p0 onto the speed octagon.
     p0x, p0y = u0x, u0y
     if _breaks(G, H, 0, OCTAGON, u0x, u0y):
-        p0x, p0y, _ = project(G, H, OCTAGON, u0x, u0y, poly)
+        p0x, p0y = onto_octagon(u0x, u0y, S[S_SPEED])
     cast[:] = False
     rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)

@@ -48,28 +48,49 @@ def _clip(px, py, n, gx, gy, h, qx, qy):
 
 @nb.njit(cache=True, inline="always")
 def _nearest_on_boundary(px, py, n, ux, uy):
-    """The nearest point to (ux, uy) of the boundary of the polygon (px, py)[:n]."""
+    """The nearest point to (ux, uy) of the boundary of the polygon (px, py)[:n]. Each edge's
+    candidate is its start vertex or the foot of the perpendicular (its end vertex is the next edge's
+    start); the foot's squared distance, cross^2 / |e|^2, is compared without the division."""
     best, bx, by = np.inf, px[0], py[0]
     for e in range(n):
         ax, ay = px[e], py[e]
         f = e + 1 if e + 1 < n else 0
         ex, ey = px[f] - ax, py[f] - ay
         ee = ex * ex + ey * ey
-        w = 0.0 if ee == 0.0 else min(max(((ux - ax) * ex + (uy - ay) * ey) / ee, 0.0), 1.0)
-        cx, cy = ax + w * ex, ay + w * ey
-        d2 = (cx - ux) ** 2 + (cy - uy) ** 2
-        if d2 < best:
-            best, bx, by = d2, cx, cy
+        rx, ry = ux - ax, uy - ay
+        dot = rx * ex + ry * ey
+        if dot <= 0.0 or ee == 0.0:
+            d2 = rx * rx + ry * ry
+            if d2 < best:
+                best, bx, by = d2, ax, ay
+        elif dot < ee:
+            cross = rx * ey - ry * ex
+            if cross * cross < best * ee:
+                w = dot / ee
+                best, bx, by = cross * cross / ee, ax + w * ex, ay + w * ey
     return bx, by
 
 
+#: Half a facet's length over the apothem.
+HALF_FACET = math.tan(math.pi / OCTAGON)
+
+
 @nb.njit(cache=True, inline="always")
-def _disc_in_speed_octagon(cx, cy, radius, apothem):
-    """The disc (cx, cy, radius) lies inside the speed octagon of `apothem` (every facet holds on it)."""
-    for f in range(OCTAGON):
-        if FACETS[f, 0] * cx + FACETS[f, 1] * cy + radius > apothem:
-            return False
-    return True
+def onto_octagon(ux, uy, apothem):
+    """The nearest point to (ux, uy), outside it, of the speed octagon of `apothem` (facet normals
+    FACETS), in closed form: outside a regular polygon a point is nearest to the facet f that
+    maximises g_f . u (its strip: the foot of the perpendicular) or to one of that facet's ends
+    (a vertex's wedge lies between its two facets' normals), so the answer is the foot on f's line
+    with its tangential coordinate clipped to the facet."""
+    f, top = 0, -np.inf
+    for e in range(OCTAGON):
+        along = FACETS[e, 0] * ux + FACETS[e, 1] * uy
+        if along > top:
+            f, top = e, along
+    gx, gy = FACETS[f, 0], FACETS[f, 1]
+    half = apothem * HALF_FACET
+    side = min(max(gx * uy - gy * ux, -half), half)  # along the tangent (-gy, gx)
+    return apothem * gx - side * gy, apothem * gy + side * gx
 
 
 @nb.njit(cache=True)
@@ -80,21 +101,27 @@ def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octag
     With `first`: rows first..m-1 are clipped first, and they bound a disc (cx, cy, radius) (the
     acceleration octagon); a later row g . u <= h with g . c + radius <= h holds on all of the disc,
     cuts nothing, and is skipped. If the rows first..m-1 are the octagon of `HALF_FACETS` normals
-    circumscribed by that disc (`octagon_first`) and the disc lies inside the speed octagon, the
-    polygon starts as that octagon (the intersection of the two) instead of being clipped to it."""
+    circumscribed by that disc (`octagon_first`), the polygon starts as that octagon instead of being
+    clipped to it, and every other row, the speed octagon's too, is clipped only if it cuts the disc."""
     px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
     n = OCTAGON
-    lo = max(OCTAGON, first)
-    if octagon_first and first >= OCTAGON and _disc_in_speed_octagon(cx, cy, radius, H[0]):
+    if octagon_first and first >= OCTAGON:
         for f in range(OCTAGON):  # its vertices, between facets f - 1 and f, point along FACETS[f]
             px[f], py[f] = cx + radius * FACETS[f, 0], cy + radius * FACETS[f, 1]
-        start = m  # rows lo..m-1 are the polygon already: only OCTAGON..lo-1 are left
-    else:
-        corner = H[0] * OCTAGON_STRETCH
-        for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-            px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
-        start = lo
-    for a in range(start, m + lo - OCTAGON):
+        for r in range(first):  # every other row, the speed octagon's too, where it can cut the disc
+            if G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
+                continue
+            n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
+            px, py, qx, qy = qx, qy, px, py
+            if n == 0:
+                return ux, uy, False
+        bx, by = _nearest_on_boundary(px, py, n, ux, uy)
+        return bx, by, True
+    corner = H[0] * OCTAGON_STRETCH
+    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
+        px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
+    lo = max(OCTAGON, first)
+    for a in range(lo, m + lo - OCTAGON):
         r = a if a < m else a - m + OCTAGON  # rows lo..m-1, then OCTAGON..lo-1
         if a >= m and G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
             continue

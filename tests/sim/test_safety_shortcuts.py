@@ -21,6 +21,7 @@ from climb_env.sim.safety_polygon import (
     HALF_FACETS,
     OCTAGON,
     OCTAGON_STRETCH,
+    onto_octagon,
     project,
 )
 
@@ -169,7 +170,20 @@ def test_projection_within_the_acceleration_octagon_equals_the_plain_one(seed: i
     poly = np.empty((4, m + OCTAGON))
     u = rng.uniform(-3.0, 3.0, 2) * speed
     plain = project(g, h, m, u[0], u[1], poly)
-    disc = project(g, h, m, u[0], u[1], poly, m - OCTAGON, v[0], v[1], accel * OCTAGON_STRETCH)
-    assert plain[2] == disc[2]
-    if plain[2]:
-        np.testing.assert_allclose(disc[:2], plain[:2], rtol=0, atol=1e-9)
+    for start_inside in (False, True):  # the octagon clipped first, or started from (when inside the speed's)
+        disc = project(g, h, m, u[0], u[1], poly, m - OCTAGON, v[0], v[1], accel * OCTAGON_STRETCH, start_inside)
+        assert plain[2] == disc[2]
+        if plain[2]:
+            np.testing.assert_allclose(disc[:2], plain[:2], rtol=0, atol=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=st.floats(-40.0, 40.0), y=st.floats(-40.0, 40.0), apothem=st.floats(0.5, 10.0))
+def test_closed_form_onto_the_speed_octagon_equals_the_clipped_projection(x: float, y: float, apothem: float) -> None:
+    g, h = FACETS, np.full(OCTAGON, apothem)
+    if (g @ np.array([x, y]) <= h).all():
+        return  # inside: the filter keeps such a command as it is
+    poly = np.empty((4, 2 * OCTAGON))
+    px, py, feasible = project(g, h, OCTAGON, x, y, poly)
+    assert feasible
+    np.testing.assert_allclose(onto_octagon(x, y, apothem), (px, py), rtol=0, atol=1e-9 * (1.0 + abs(x) + abs(y)))
