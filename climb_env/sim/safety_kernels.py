@@ -192,14 +192,21 @@ def _first_hit(bank, b, x, y, dx, dy, inv_dx, inv_dy, reach):
 
 
 @nb.njit(cache=True)
-def _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, rx, ry, offset, h_min, p0x, p0y, vx, vy, noted, known):
-    """The rows of the fixed rays not yet used whose direction r has r . (rx, ry) + offset > h_min
-    (all of them with S_ALL_RAYS) and whose first hit on the wall `bank` can matter (`_ray_reach`):
-    the new row count. Where `known` (the rays are the range sensors' and UAV k is still where
-    `post_step` measured them) the hits are its readings, noted[k, NR_RAYS + r]; else cast again."""
+def _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, rx, ry, offset, sx, sy, h_min, p0x, p0y, vx, vy, noted,
+               known):
+    """The rows of the fixed rays not yet used whose direction r has r . (rx, ry) + offset > h_min or
+    r . (sx, sy) > h_min (all of them with S_ALL_RAYS) and whose first hit on the wall `bank` can
+    matter (`_ray_reach`): the new row count. Where `known` (the rays are the range sensors' and UAV k
+    is still where `post_step` measured them) the hits are its readings, noted[k, NR_RAYS + r], and a
+    reading beyond the engagement range (open air that way, half of them along a wall) ends there;
+    else the ray is cast again."""
     every = S[S_ALL_RAYS] != 0.0
     for r in range(rays.shape[0]):
-        if cast[r] or not (every or rays[r, 0] * rx + rays[r, 1] * ry + offset > h_min - RAY_SLACK):
+        if known and not cast[r] and noted[k, NR_RAYS + r] >= S[S_RANGE]:
+            cast[r] = True  # no row: a hit that can matter lies within the range
+            continue
+        if cast[r] or not (every or rays[r, 0] * rx + rays[r, 1] * ry + offset > h_min - RAY_SLACK
+                           or rays[r, 0] * sx + rays[r, 1] * sy > h_min - RAY_SLACK):
             continue
         cast[r] = True
         reach = _ray_reach(rays[r, 0], rays[r, 1], p0x, p0y, vx, vy, S)
@@ -274,11 +281,9 @@ def _binding(G, H, m, ux, uy, vx, vy, S):
     """A rock, UAV or climber row binds: the command breaks it, or the velocity is within a_b / k of
     it (the speed band where the UAV relies on the loop's deceleration, which the tilt clamp could
     shrink)."""
-    if _breaks(G, H, OCTAGON, m, ux, uy):
-        return True
     band = S[S_BRAKE] / S[S_K]
     for r in range(OCTAGON, m):
-        if G[r, 0] * vx + G[r, 1] * vy > H[r] - band:
+        if G[r, 0] * ux + G[r, 1] * uy > H[r] or G[r, 0] * vx + G[r, 1] * vy > H[r] - band:
             return True
     return False
 
@@ -304,8 +309,8 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
             m, along = _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
         if every or flags_band or math.sqrt(p0x * p0x + p0y * p0y) > h_min - RAY_SLACK:
             m, ahead = _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m), True
-        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, p0x, p0y, 0.0, h_min, p0x, p0y, vx, vy, noted, known)
-        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, band, h_min, p0x, p0y, vx, vy, noted, known)
+        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, band, p0x, p0y, h_min, p0x, p0y, vx, vy, noted,
+                       known)
         binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     if binding:
         cut = S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH
@@ -315,7 +320,8 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
             m = _cast_along(coarse, b, x, y, S, G, H, m, vx, vy, vx, vy)
         if not ahead and can_cut:
             m = _look_ahead(coarse, b, x, y, vx, vy, vx, vy, S, G, H, m)
-        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, cut, h_min, vx, vy, vx, vy, noted, known)
+        m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, cut, vx, vy, h_min, vx, vy, vx, vy, noted,
+                       known)
     return m, binding
 
 
@@ -342,10 +348,10 @@ def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, s
     p0x, p0y = u0x, u0y
     if _breaks(G, H, 0, OCTAGON, u0x, u0y):
         p0x, p0y = onto_octagon(u0x, u0y, S[S_SPEED])
-    cast[:] = False
     rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     if rocky:
+        cast[:] = False
         m, binding = _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min,
                                      binding, noted)
     kz_reach = S[S_VERTICAL] / S[S_KZ]
