@@ -38,6 +38,7 @@ from climb_env.geometry.shs import SHS, compute_shs
 from climb_env.geometry.shs_batch import safe_hovering_spaces
 from climb_env.geometry.queries import ray_cast
 from climb_env.geometry.coarse import COARSE_CELL, coarse_wall
+from climb_env.geometry.segment_grid import DEFAULT_CELL
 from climb_env.geometry.wall_bank import GRID_CACHE_SIZE, WallBank
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.wall import Wall
@@ -197,19 +198,20 @@ class ClimbCore:
         if not self._filter_on or self.config.safety.filter_tolerance == 0.0:
             self.coarse_bank = self.bank
         else:
-            self.coarse_bank = self._placed(self.coarse_bank, b, wall, self._coarse_wall)
+            # Few vertices over the wall's area: the wall bank's cell budget keeps its cells at COARSE_CELL.
+            self.coarse_bank = self._placed(self.coarse_bank, b, wall, self._coarse_wall, COARSE_CELL,
+                                            self.bank.max_cells)
 
-    def _placed(self, bank: WallBank | None, b: int, wall: Wall, copy: Callable[[Wall], Wall]) -> WallBank:
-        """`bank` with `copy(wall)` in slot b, a new bank holding every slot's copy if it does not fit."""
+    def _placed(self, bank: WallBank | None, b: int, wall: Wall, copy: Callable[[Wall], Wall],
+                cell: float = DEFAULT_CELL, max_cells: int | None = None) -> WallBank:
+        """`bank` with `copy(wall)` in slot b, a new bank (of `cell`, `max_cells`) holding every
+        slot's copy if it does not fit."""
         stored = copy(wall)
         if bank is None or len(stored) > bank.max_points:
             # Headroom so that walls of the same scenario rarely force a regrowth.
             capacity = int(1.5 * max(len(stored), bank.max_points if bank else 0))
-            # A coarse copy has few vertices over the same area: give it the wall's cell budget, so its
-            # cells stay at the query grid's 1 m.
-            cells = None if self.bank is None or bank is self.bank else max(self.bank.max_cells, 4 * capacity)
-            bank = WallBank(self.num_envs, capacity, max_cells=cells) if cells is None else WallBank(
-                self.num_envs, capacity, cell=COARSE_CELL, max_cells=cells)
+            cells = None if max_cells is None else max(max_cells, 4 * capacity)
+            bank = WallBank(self.num_envs, capacity, cell=cell, max_cells=cells)
             for other, w in enumerate(self.walls):
                 if w is not None and other != b:
                     bank.set_wall(other, copy(w))
