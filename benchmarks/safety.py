@@ -89,7 +89,7 @@ def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = 
                                             core.climber_velocity, core.step_count, core.max_steps, core.level,
                                             core._command_scales)
         t = time.perf_counter()
-        safety.filter_commands(core.bank.arrays(), core.coarse_bank.arrays(), core.state, core.integral, command,
+        safety.filter_commands(core.bank.arrays(), core.coarse_walls(), core.state, core.integral, command,
                                constants, core._filter_rays, core.climber_xy, core.step_count, core.climber_reserve,
                                core._nearest_noted)
         spent.append(time.perf_counter() - t)

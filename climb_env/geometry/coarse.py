@@ -17,14 +17,18 @@ as strict as the same row made on the wall.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 import shapely
 
+from climb_env.geometry.segment_grid import point_segment
 from climb_env.geometry.wall import Wall
 
 #: m, the grid cell of the coarse copies' bank: 2 m cells hold a few of its segments each, and a ray
 #: or a nearest search visits a quarter of the 1 m cells it would (5 % off the filter, measured).
 COARSE_CELL = 2.0
+#: Consecutive segments of a coarse copy under one bounding circle (`chunk_circles`).
+CHUNK_SEGMENTS = 12
 
 
 def coarse_wall(wall: Wall, tolerance: float, max_segment: float) -> Wall:
@@ -51,3 +55,52 @@ def subdivide(points: np.ndarray, max_segment: float) -> np.ndarray:
     steps = np.repeat(span / pieces[:, None], pieces, axis=0)
     within = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
     return np.vstack([starts + within[:, None] * steps, points[-1:]])
+
+
+def chunk_circles(points: np.ndarray, size: int = CHUNK_SEGMENTS) -> np.ndarray:
+    """(n_chunks, 3) circles (x, y, radius), one over each run of `size` consecutive segments of the
+    polyline `points`: the centre of the run's bounding box and the largest distance from it to the
+    run's vertices (a segment lies in the convex hull of its ends), widened by rounding slack."""
+    n_seg = len(points) - 1
+    out = np.empty(((n_seg + size - 1) // size, 3))
+    for c in range(len(out)):
+        run = points[c * size: min((c + 1) * size, n_seg) + 1]
+        centre = 0.5 * (run.min(axis=0) + run.max(axis=0))
+        radius = np.hypot(*(run - centre).T).max()
+        out[c] = centre[0], centre[1], radius * (1.0 + 1e-12) + 1e-12
+    return out
+
+
+@nb.njit(cache=True)
+def nearest_by_chunks(pts, pb, n_points, circles, n_circles, px, py):
+    """(segment, t, squared distance) of the polyline pts[pb:pb + n_points] nearest to p, as
+    `bank_queries.nearest_segment_pruned` answers it (the same `point_segment`, the lowest id among
+    ties): the run of segments whose circle (`chunk_circles`) is nearest first, then every other run
+    whose circle is not farther than the best so far."""
+    n_seg = n_points - 1
+    first, first_low = 0, np.inf
+    for c in range(n_circles):
+        low = _circle_low(circles, c, px, py)
+        if low < first_low:
+            first, first_low = c, low
+    best, best_j, best_t = _scan_run(pts, pb, n_seg, first, px, py, np.inf, -1, 0.0)
+    for c in range(n_circles):
+        if c != first and _circle_low(circles, c, px, py) <= best * (1.0 + 1e-9) + 1e-300:
+            best, best_j, best_t = _scan_run(pts, pb, n_seg, c, px, py, best, best_j, best_t)
+    return best_j, best_t, best
+
+
+@nb.njit(cache=True, inline="always")
+def _circle_low(circles, c, px, py):
+    """A lower bound of the squared distance from p to the run under circle c."""
+    gap = max(np.sqrt((px - circles[c, 0]) ** 2 + (py - circles[c, 1]) ** 2) - circles[c, 2], 0.0)
+    return gap * gap
+
+
+@nb.njit(cache=True, inline="always")
+def _scan_run(pts, pb, n_seg, c, px, py, best, best_j, best_t):
+    for j in range(c * CHUNK_SEGMENTS, min((c + 1) * CHUNK_SEGMENTS, n_seg)):
+        d2, t = point_segment(px, py, pts[pb + j, 0], pts[pb + j, 1], pts[pb + j + 1, 0], pts[pb + j + 1, 1])
+        if d2 < best or (d2 == best and j < best_j):
+            best, best_j, best_t = d2, j, t
+    return best, best_j, best_t

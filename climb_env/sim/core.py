@@ -37,7 +37,7 @@ from climb_env.sim.task import (
 from climb_env.geometry.shs import SHS, compute_shs
 from climb_env.geometry.shs_batch import safe_hovering_spaces
 from climb_env.geometry.queries import ray_cast
-from climb_env.geometry.coarse import COARSE_CELL, coarse_wall
+from climb_env.geometry.coarse import COARSE_CELL, chunk_circles, coarse_wall
 from climb_env.geometry.segment_grid import DEFAULT_CELL
 from climb_env.geometry.wall_bank import GRID_CACHE_SIZE, WallBank
 from climb_env.geometry.generator import generate_wall
@@ -96,7 +96,11 @@ class ClimbCore:
         #: The walls' coarse copies the filter's rays and look-ahead query (`geometry.coarse`); the bank
         #: itself when `safety.filter_tolerance` is 0.
         self.coarse_bank: WallBank | None = None
-        self._coarse_walls: OrderedDict[int, tuple[Wall, Wall]] = OrderedDict()  # id(wall) -> (wall, copy)
+        #: Each slot's circles over runs of its coarse copy's segments (`coarse.chunk_circles`) and their count:
+        #: the look-ahead's nearest-rock search (`coarse.nearest_by_chunks`).
+        self.coarse_circles = np.zeros((B, 1, 3))
+        self.coarse_circle_count = np.zeros(B, np.int64)
+        self._coarse_walls: OrderedDict[int, tuple[Wall, Wall, np.ndarray]] = OrderedDict()  # id(wall) -> entry
         self.walls: list[Wall | None] = [None] * B
         self.wall_seeds = np.zeros(B, dtype=np.int64)
         self.state = np.zeros((B * N, dynamics.STATE_DIM))
@@ -193,14 +197,30 @@ class ClimbCore:
         self.needs_reset[b] = False
 
     def _place_wall(self, b: int, wall: Wall) -> None:
-        """Put the wall in slot b of the bank (and its coarse copy in the coarse bank)."""
+        """Put the wall in slot b of the bank (and its coarse copy in the coarse bank, with its circles)."""
         self.bank = self._placed(self.bank, b, wall, lambda w: w)
-        if not self._filter_on or self.config.safety.filter_tolerance == 0.0:
+        if not self._filter_on:
+            self.coarse_bank = self.bank
+            return
+        if self.config.safety.filter_tolerance == 0.0:
             self.coarse_bank = self.bank
         else:
             # Few vertices over the wall's area: the wall bank's cell budget keeps its cells at COARSE_CELL.
             self.coarse_bank = self._placed(self.coarse_bank, b, wall, self._coarse_wall, COARSE_CELL,
                                             self.bank.max_cells)
+        circles = self._coarse_entry(wall)[2]
+        if len(circles) > self.coarse_circles.shape[1]:
+            grown = np.zeros((self.num_envs, int(1.5 * len(circles)), 3))
+            grown[:, : self.coarse_circles.shape[1]] = self.coarse_circles
+            self.coarse_circles = grown
+        self.coarse_circles[b, : len(circles)] = circles
+        self.coarse_circle_count[b] = len(circles)
+
+    def coarse_walls(self) -> tuple:
+        """What the filter queries its velocity ray and look-ahead on: the coarse bank's arrays
+        (`WallBank.arrays()`), then each slot's circles over its runs of segments and their counts
+        (one flat tuple: numba's parallel kernels take no nested tuples)."""
+        return (*self.coarse_bank.arrays(), self.coarse_circles, self.coarse_circle_count)
 
     def _placed(self, bank: WallBank | None, b: int, wall: Wall, copy: Callable[[Wall], Wall],
                 cell: float = DEFAULT_CELL, max_cells: int | None = None) -> WallBank:
@@ -220,14 +240,19 @@ class ClimbCore:
 
     def _coarse_wall(self, wall: Wall) -> Wall:
         """The wall's coarse copy, one object per wall (the bank shares rows by identity)."""
+        return self._coarse_entry(wall)[1]
+
+    def _coarse_entry(self, wall: Wall) -> tuple[Wall, Wall, np.ndarray]:
+        """(wall, its coarse copy, the copy's `chunk_circles`), made once per wall (cached)."""
         entry = self._coarse_walls.get(id(wall))
         if entry is None or entry[0] is not wall:
-            entry = (wall, coarse_wall(wall, self.config.safety.filter_tolerance, 0.99 * COARSE_CELL))
+            copy = coarse_wall(wall, self.config.safety.filter_tolerance, 0.99 * COARSE_CELL)
+            entry = (wall, copy, chunk_circles(copy.points))
             self._coarse_walls[id(wall)] = entry
             if len(self._coarse_walls) > GRID_CACHE_SIZE:
                 self._coarse_walls.popitem(last=False)
         self._coarse_walls.move_to_end(id(wall))
-        return entry[1]
+        return entry
 
     def _wall(self, wall_seed: int) -> Wall:
         if self.config.wall_file is not None:
@@ -308,7 +333,7 @@ class ClimbCore:
         )
         if self._filter_on:
             filter_active, filter_braking = safety.filter_commands(
-                self.bank.arrays(), self.coarse_bank.arrays(), self.state, self.integral, command,
+                self.bank.arrays(), self.coarse_walls(), self.state, self.integral, command,
                 self._filter_constants, self._filter_rays,
                 self.climber_xy, self.step_count, self.climber_reserve, self.nearest_noted())
         else:

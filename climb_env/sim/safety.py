@@ -303,8 +303,9 @@ def filter_commands(
     rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray, noted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Filter the (B*N, width) commands in place, before the cascade; `bank` is WallBank.arrays(),
-    `coarse` the same of the walls' coarse copies (`geometry.coarse.coarse_wall` at
-    `safety.filter_tolerance`: the velocity ray and the look-ahead query them), `constants` from
+    `coarse` what the velocity ray and the look-ahead query (`ClimbCore.coarse_walls`: the bank arrays of
+    the walls' coarse copies, `geometry.coarse.coarse_wall` at `safety.filter_tolerance`, and each
+    slot's `coarse.chunk_circles` with their counts), `constants` from
     `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
     at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`; `noted` (B*N,
     kernels.noted_width(sensor rays)), the nearest rock and the range readings `kernels.post_step` found

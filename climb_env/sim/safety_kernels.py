@@ -9,6 +9,7 @@ import numpy as np
 
 from climb_env.flight.cascade import LEVEL_VELOCITY
 from climb_env.geometry.bank_queries import nearest_segment_pruned
+from climb_env.geometry.coarse import nearest_by_chunks
 from climb_env.geometry.queries import cast_ray_inv, side_sign
 from climb_env.sim.kernels import NR_D2, NR_QX, NR_QY, NR_RAYS, NR_SEGMENT, NR_SIDE, NR_T, NR_X, NR_Y, point_on_segment
 from climb_env.sim.safety_polygon import (
@@ -22,6 +23,8 @@ from climb_env.sim.safety_polygon import (
 
 #: Environments per parallel task (their scratch buffers are allocated once per task).
 CHUNK = 16
+#: Entries of `WallBank.arrays()`, the head of the coarse tuple (`ClimbCore.coarse_walls`).
+BANK_WIDTH = 13
 #: Rounding slack of the lazy ray test (a ray hitting the nearest point has h = h_min up to rounding).
 RAY_SLACK = 1e-9
 
@@ -237,14 +240,16 @@ def _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy):
 
 
 @nb.njit(cache=True)
-def _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
+def _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     """The rock nearest to where the UAV will be, p + v tau (tau = L + |v| / (2 a_b): mid-way through a
     stop): its row, seen from p. A ridge's tip beside the path, missed by every ray, becomes the
     nearest point only once it is too close to brake for; seen from ahead it is found in time.
     Not searched where the grid shows no rock within `relevant` + |v| tau of p + v tau: then the
     rock nearest to it is at least `relevant` from p, where its row (direction w, |w . p0| <= |p0|,
-    w . v <= |v|) can neither bind nor cut the acceleration octagon (`_ray_reach`)."""
-    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
+    w . v <= |v|) can neither bind nor cut the acceleration octagon (`_ray_reach`). `coarse`: the
+    coarse copies' bank arrays, then each slot's circles over runs of segments and their counts; the
+    search runs over the circles (`coarse.nearest_by_chunks`: the grid search's answer)."""
+    points, n_points, origin, cells, shape, _, _, skip, np_, _, _, nk_, slot_row, circles, counts = coarse
     speed = math.sqrt(vx * vx + vy * vy)
     if not speed > 0.0:
         return m
@@ -254,8 +259,7 @@ def _look_ahead(bank, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     relevant = _relevant_reach(max(math.sqrt(p0x * p0x + p0y * p0y), speed + S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH), S)
     if _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, ax, ay, relevant + speed * tau):
         return m
-    j, t, _ = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, ax, ay,
-                                     s * np_, s * nc_, s * ni_, skip, s * nk_)
+    j, t, _ = nearest_by_chunks(points, s * np_, n_points[s], circles[b], counts[b], ax, ay)
     pb = s * np_ + j
     qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
     qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
@@ -306,7 +310,7 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
         band = S[S_BRAKE] / S[S_K]
         flags_band = speed + band > h_min - RAY_SLACK
         if every or flags_band or (speed > 0.0 and (vx * p0x + vy * p0y) / speed > h_min - RAY_SLACK):
-            m, along = _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
+            m, along = _cast_along(coarse[:BANK_WIDTH], b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
         if every or flags_band or math.sqrt(p0x * p0x + p0y * p0y) > h_min - RAY_SLACK:
             m, ahead = _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m), True
         m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, band, p0x, p0y, h_min, p0x, p0y, vx, vy, noted,
@@ -317,7 +321,7 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
         can_cut = every or speed + cut > h_min - RAY_SLACK  # for the velocity ray: r . v = |v|
         # p0 no longer matters: v stands in for it in the reach of a hit that can matter (d . v < d . v + cut).
         if not along and can_cut:
-            m = _cast_along(coarse, b, x, y, S, G, H, m, vx, vy, vx, vy)
+            m = _cast_along(coarse[:BANK_WIDTH], b, x, y, S, G, H, m, vx, vy, vx, vy)
         if not ahead and can_cut:
             m = _look_ahead(coarse, b, x, y, vx, vy, vx, vy, S, G, H, m)
         m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, cut, vx, vy, h_min, vx, vy, vx, vy, noted,

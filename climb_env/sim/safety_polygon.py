@@ -76,21 +76,30 @@ HALF_FACET = math.tan(math.pi / OCTAGON)
 
 
 @nb.njit(cache=True, inline="always")
-def onto_octagon(ux, uy, apothem):
-    """The nearest point to (ux, uy), outside it, of the speed octagon of `apothem` (facet normals
-    FACETS), in closed form: outside a regular polygon a point is nearest to the facet f that
-    maximises g_f . u (its strip: the foot of the perpendicular) or to one of that facet's ends
-    (a vertex's wedge lies between its two facets' normals), so the answer is the foot on f's line
-    with its tangential coordinate clipped to the facet."""
+def onto_octagon(ux, uy, apothem, normals=FACETS):
+    """The nearest point to (ux, uy), outside it, of the regular octagon of `apothem` around the
+    origin with facet normals `normals` (FACETS: the speed octagon), in closed form: outside a
+    regular polygon a point is nearest to the facet f that maximises g_f . u (its strip: the foot of
+    the perpendicular) or to one of that facet's ends (a vertex's wedge lies between its two facets'
+    normals), so the answer is the foot on f's line with its tangential coordinate clipped to the facet."""
     f, top = 0, -np.inf
     for e in range(OCTAGON):
-        along = FACETS[e, 0] * ux + FACETS[e, 1] * uy
+        along = normals[e, 0] * ux + normals[e, 1] * uy
         if along > top:
             f, top = e, along
-    gx, gy = FACETS[f, 0], FACETS[f, 1]
+    gx, gy = normals[f, 0], normals[f, 1]
     half = apothem * HALF_FACET
     side = min(max(gx * uy - gy * ux, -half), half)  # along the tangent (-gy, gx)
     return apothem * gx - side * gy, apothem * gy + side * gx
+
+
+@nb.njit(cache=True, inline="always")
+def _breaks_any(G, H, lo, hi, ux, uy):
+    """Some row in lo..hi-1 is broken by (ux, uy)."""
+    for r in range(lo, hi):
+        if G[r, 0] * ux + G[r, 1] * uy > H[r]:
+            return True
+    return False
 
 
 @nb.njit(cache=True)
@@ -101,11 +110,19 @@ def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octag
     With `first`: rows first..m-1 are clipped first, and they bound a disc (cx, cy, radius) (the
     acceleration octagon); a later row g . u <= h with g . c + radius <= h holds on all of the disc,
     cuts nothing, and is skipped. If the rows first..m-1 are the octagon of `HALF_FACETS` normals
-    circumscribed by that disc (`octagon_first`), the polygon starts as that octagon instead of being
-    clipped to it, and every other row, the speed octagon's too, is clipped only if it cuts the disc."""
+    circumscribed by that disc (`octagon_first`), the nearest point of that octagon alone is the
+    answer when it meets every other row (C lies in the octagon); else the polygon starts as that
+    octagon instead of being clipped to it, and every other row, the speed octagon's too, is
+    clipped only if it cuts the disc."""
     px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
     n = OCTAGON
     if octagon_first and first >= OCTAGON:
+        apothem = radius / OCTAGON_STRETCH
+        if _breaks_any(G, H, first, m, ux, uy):  # u outside the octagon: its nearest point may do
+            bx, by = onto_octagon(ux - cx, uy - cy, apothem, HALF_FACETS)
+            bx, by = bx + cx, by + cy
+            if not _breaks_any(G, H, 0, first, bx, by):
+                return bx, by, True
         for f in range(OCTAGON):  # its vertices, between facets f - 1 and f, point along FACETS[f]
             px[f], py[f] = cx + radius * FACETS[f, 0], cy + radius * FACETS[f, 1]
         for r in range(first):  # every other row, the speed octagon's too, where it can cut the disc

@@ -1,5 +1,6 @@
 """The safety filter's coarse copy of a wall (`geometry.coarse`): distances to it within the tolerance
-of the distances to the wall, measured by shapely, an independent method."""
+of the distances to the wall, measured by shapely, an independent method; its search over circles
+answers as the grid search does."""
 
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import climb_env
-from climb_env.geometry.coarse import coarse_wall, subdivide
+from climb_env.geometry.bank_queries import nearest_segment_pruned
+from climb_env.geometry.coarse import CHUNK_SEGMENTS, chunk_circles, coarse_wall, nearest_by_chunks, subdivide
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.wall import Wall
+from climb_env.geometry.wall_bank import WallBank
 
 WALLS = {name: climb_env.load_config(name).wall for name in ("paper", "rugged")}
 
@@ -73,3 +76,25 @@ def test_subdivide_keeps_the_curve_and_bounds_the_segments(points: list, max_seg
     # Every new vertex lies on the polyline, and every old one is still a vertex.
     assert shapely.distance(shapely.points(out), shapely.LineString(pts)).max() <= 1e-9 * (1 + np.abs(pts).max())
     assert all(np.isclose(out, p, rtol=0, atol=1e-9).all(axis=1).any() for p in pts)
+
+
+@settings(max_examples=10, deadline=None)
+@given(name=st.sampled_from(sorted(WALLS)), seed=st.integers(0, 10**6))
+def test_the_search_over_circles_gives_the_grid_search_answer(name: str, seed: int) -> None:
+    """`nearest_by_chunks` equals `nearest_segment_pruned` on the copy, bit for bit, at points near
+    the wall and far from it; every circle holds its run's vertices."""
+    copy = coarse_wall(_wall(name, seed), 0.02, 1.98)
+    circles = chunk_circles(copy.points)
+    for c, (cx, cy, radius) in enumerate(circles):
+        run = copy.points[c * CHUNK_SEGMENTS: (c + 1) * CHUNK_SEGMENTS + 1]
+        assert np.hypot(run[:, 0] - cx, run[:, 1] - cy).max() <= radius
+    bank = WallBank(1, len(copy), cell=2.0)
+    bank.set_wall(0, copy)
+    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank.arrays()
+    rng = np.random.default_rng(seed)
+    near = copy.points[rng.integers(0, len(copy), 150)] + rng.normal(0.0, 1.5, (150, 2))
+    far = rng.uniform(copy.points.min(axis=0) - 30.0, copy.points.max(axis=0) + 30.0, (150, 2))
+    for x, y in np.vstack([near, far, copy.points[:20]]):
+        grid = nearest_segment_pruned(points, origin[0], cells[0], shape[0, 0], shape[0, 1], start, items, x, y,
+                                      0, 0, 0, skip, 0)
+        assert nearest_by_chunks(points, 0, n_points[0], circles, len(circles), x, y) == grid

@@ -17,7 +17,7 @@ def commands_at(core: ClimbCore, actions: np.ndarray) -> np.ndarray:
 def filter_now(core: ClimbCore, command: np.ndarray, state: np.ndarray | None = None,
                constants: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The core's filter on `command` (in place) at its state (or `state`), as the step calls it."""
-    return safety.filter_commands(core.bank.arrays(), core.coarse_bank.arrays(),
+    return safety.filter_commands(core.bank.arrays(), core.coarse_walls(),
                                   core.state if state is None else state, core.integral, command,
                                   core._filter_constants if constants is None else constants, core._filter_rays,
                                   core.climber_xy, core.step_count, core.climber_reserve)

@@ -317,7 +317,7 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
     for b in range(B):
         for i in range(N):
             k = b * N + i
-            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), core.coarse_bank.arrays(), b, i,
+            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), core.coarse_walls(), b, i,
                                                       core.state, core.integral, before, core._filter_constants,
                                                       core._filter_rays, core.climber_xy, core.step_count,
                                                       core.climber_reserve)

@@ -145,7 +145,7 @@ def test_the_pair_rows_reduce_to_the_horizontal_rows_at_one_altitude(core: Climb
             break
     S = core._filter_constants
     command = commands_at(core, np.zeros((1, core.n_agents, 4)))
-    G, H, _, _ = safety.constraint_rows(core.bank.arrays(), core.coarse_bank.arrays(), 0, 0, core.state,
+    G, H, _, _ = safety.constraint_rows(core.bank.arrays(), core.coarse_walls(), 0, 0, core.state,
                                         core.integral, command, S, core._filter_rays, core.climber_xy, core.step_count, core.climber_reserve)
     towards = np.flatnonzero(np.isclose(G @ np.array([1.0, 0.0]), 1.0, rtol=0.0, atol=1e-12))
     beta = math.sqrt(2.0 * S[S_BRAKE] * 0.5 * (2.5 - S[S_PAIR])) - S[S_BRAKE] * S[S_LATENCY]

@@ -48,7 +48,7 @@ def random_steps(core: ClimbCore, rng: np.random.Generator, steps: int) -> None:
 
 def filtered(core: ClimbCore, command: np.ndarray, noted: np.ndarray | None) -> tuple[np.ndarray, ...]:
     command = command.copy()
-    active, braking = safety.filter_commands(core.bank.arrays(), core.coarse_bank.arrays(), core.state,
+    active, braking = safety.filter_commands(core.bank.arrays(), core.coarse_walls(), core.state,
                                              core.integral, command, core._filter_constants, core._filter_rays,
                                              core.climber_xy, core.step_count, core.climber_reserve, noted)
     return command, active, braking
