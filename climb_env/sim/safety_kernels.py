@@ -17,6 +17,7 @@ from climb_env.sim.safety_polygon import (
     HALF_FACETS,
     OCTAGON,
     OCTAGON_STRETCH,
+    breaks,
     onto_octagon,
     project,
 )
@@ -272,15 +273,6 @@ def _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
 
 
 @nb.njit(cache=True, inline="always")
-def _breaks(G, H, lo, hi, ux, uy):
-    """Some row in lo..hi-1 is broken by (ux, uy)."""
-    for r in range(lo, hi):
-        if G[r, 0] * ux + G[r, 1] * uy > H[r]:
-            return True
-    return False
-
-
-@nb.njit(cache=True, inline="always")
 def _binding(G, H, m, ux, uy, vx, vy, S):
     """A rock, UAV or climber row binds: the command breaks it, or the velocity is within a_b / k of
     it (the speed band where the UAV relies on the loop's deceleration, which the tilt clamp could
@@ -350,7 +342,7 @@ def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, s
     m, inside, h_min, lo, hi = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)
     # The command within the speed limit: u0's projection p0 onto the speed octagon.
     p0x, p0y = u0x, u0y
-    if _breaks(G, H, 0, OCTAGON, u0x, u0y):
+    if breaks(G, H, 0, OCTAGON, u0x, u0y):
         p0x, p0y = onto_octagon(u0x, u0y, S[S_SPEED])
     rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
@@ -364,7 +356,7 @@ def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, s
     if binding:
         m = _add_accel_rows(G, H, m, vx, vy, S)
         uz = min(max(uz, vz - kz_reach), vz + S[S_VERTICAL_UP] / S[S_KZ])
-    broken = _breaks(G, H, 0, m, u0x, u0y)
+    broken = breaks(G, H, 0, m, u0x, u0y)
     if not inside and uz == u0z and not broken:
         return False, False, m
     ux, uy, feasible = u0x, u0y, True  # only the vertical budget applies unless a row is broken

@@ -94,12 +94,27 @@ def onto_octagon(ux, uy, apothem, normals=FACETS):
 
 
 @nb.njit(cache=True, inline="always")
-def _breaks_any(G, H, lo, hi, ux, uy):
+def breaks(G, H, lo, hi, ux, uy):
     """Some row in lo..hi-1 is broken by (ux, uy)."""
     for r in range(lo, hi):
         if G[r, 0] * ux + G[r, 1] * uy > H[r]:
             return True
     return False
+
+
+@nb.njit(cache=True, inline="always")
+def _clip_rows(px, py, qx, qy, n, G, H, lo, hi, cx, cy, radius):
+    """The polygon (px, py)[:n] clipped by the rows lo..hi-1 that can cut the disc (cx, cy, radius)
+    (every row with radius inf), ping-ponging with the buffers (qx, qy): (n, px, py, qx, qy), n = 0
+    once it is empty."""
+    for r in range(lo, hi):
+        if G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
+            continue
+        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
+        px, py, qx, qy = qx, qy, px, py
+        if n == 0:
+            break
+    return n, px, py, qx, qy
 
 
 @nb.njit(cache=True)
@@ -115,36 +130,25 @@ def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octag
     octagon instead of being clipped to it, and every other row, the speed octagon's too, is
     clipped only if it cuts the disc."""
     px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
-    n = OCTAGON
     if octagon_first and first >= OCTAGON:
         apothem = radius / OCTAGON_STRETCH
-        if _breaks_any(G, H, first, m, ux, uy):  # u outside the octagon: its nearest point may do
+        if breaks(G, H, first, m, ux, uy):  # u outside the octagon: its nearest point may do
             bx, by = onto_octagon(ux - cx, uy - cy, apothem, HALF_FACETS)
             bx, by = bx + cx, by + cy
-            if not _breaks_any(G, H, 0, first, bx, by):
+            if not breaks(G, H, 0, first, bx, by):
                 return bx, by, True
         for f in range(OCTAGON):  # its vertices, between facets f - 1 and f, point along FACETS[f]
             px[f], py[f] = cx + radius * FACETS[f, 0], cy + radius * FACETS[f, 1]
-        for r in range(first):  # every other row, the speed octagon's too, where it can cut the disc
-            if G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
-                continue
-            n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
-            px, py, qx, qy = qx, qy, px, py
-            if n == 0:
-                return ux, uy, False
-        bx, by = _nearest_on_boundary(px, py, n, ux, uy)
-        return bx, by, True
-    corner = H[0] * OCTAGON_STRETCH
-    for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-        px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
-    lo = max(OCTAGON, first)
-    for a in range(lo, m + lo - OCTAGON):
-        r = a if a < m else a - m + OCTAGON  # rows lo..m-1, then OCTAGON..lo-1
-        if a >= m and G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
-            continue
-        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
-        px, py, qx, qy = qx, qy, px, py
-        if n == 0:
-            return ux, uy, False
+        n, px, py, qx, qy = _clip_rows(px, py, qx, qy, OCTAGON, G, H, 0, first, cx, cy, radius)
+    else:
+        corner = H[0] * OCTAGON_STRETCH
+        for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
+            px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
+        lo = max(OCTAGON, first)
+        n, px, py, qx, qy = _clip_rows(px, py, qx, qy, OCTAGON, G, H, lo, m, cx, cy, np.inf)
+        if n:
+            n, px, py, qx, qy = _clip_rows(px, py, qx, qy, n, G, H, OCTAGON, lo, cx, cy, radius)
+    if n == 0:
+        return ux, uy, False
     bx, by = _nearest_on_boundary(px, py, n, ux, uy)
     return bx, by, True
