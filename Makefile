@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench figures clean
+.PHONY: setup demo test bench figures clean clean-cache
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,5 +35,9 @@ figures: $(STAMP)
 	$(PY) scripts/appendix_fig14.py --out docs/figures/appendix_fig14.png
 	$(PY) scripts/paper_figures.py --out docs/figures
 
-clean:
+# numba's disk cache does not follow a kernel's calls into other modules: clear it after editing one.
+clean-cache:
+	find climb_env agents evaluation train -name '*.nbi' -delete -o -name '*.nbc' -delete
+
+clean: clean-cache
 	rm -rf $(VENV) demo_out .pytest_cache .hypothesis
