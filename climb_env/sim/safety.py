@@ -19,7 +19,8 @@ the smallest change (Euclidean in u; at the waypoint level a change of the waypo
   point only once it is too close to brake for: rugged seed 9, the baseline at 4.7 m/s), and of
   the range sensors' rays (`sensors.uav_rays`, the readings the last step measured; with fewer
   than `safety.filter_rays` sensors, that many rays of its own) within the engagement range (the rock
-  that can become the nearest: the other wall of a chimney or of an inside corner); the velocity ray and the look-ahead query the wall's coarse copy (`geometry.coarse`: within
+  that can become the nearest: the other wall of a chimney or of an inside corner); the velocity
+  ray and the look-ahead query the wall's coarse copy (`geometry.coarse`: within
   `safety.filter_tolerance` of the wall, the kept distance raised by it); beyond a wall's end,
   the end segment's line (the rock is its half-plane there, as for `queries.signed_distance`);
 - UAVs, in 3-D: for another UAV at horizontal distance d_h (direction w) and height difference dz,
@@ -59,7 +60,8 @@ velocity) and `braking` says so. A command in C passes unchanged, bit for bit.
 Rays, the velocity ray and the look-ahead search run lazily, with the result of running all of
 them (`S_ALL_RAYS`; tests/sim/test_safety.py compares the two): every such row has
 h >= beta(d - h_safe - 2 e) = h_min (its rock is no nearer than the nearest rock, d; e =
-`safety.filter_tolerance`: a hit on the coarse copy is at least d - e away and its row keeps e more). While no row of
+`safety.filter_tolerance`: a hit on the coarse copy is at least d - e away and its row keeps e
+more). While no row of
 the nearest rock, the UAVs or the climber binds, a row along r is needed only if it could break
 p0 or flag the band, r . p0 > h_min or r . v > h_min - a_b / k (for the look-ahead, whose
 direction is unknown before its search, |p0| and |v| bound r . p0 and r . v). Once a row binds
