@@ -71,29 +71,29 @@ def chunk_circles(points: np.ndarray, size: int = CHUNK_SEGMENTS) -> np.ndarray:
     return out
 
 
-@nb.njit(cache=True)
-def nearest_by_chunks(pts, pb, n_points, circles, n_circles, px, py):
+@nb.njit(cache=True, inline="always")
+def nearest_by_chunks(pts, pb, n_points, circles, row, n_circles, px, py):
     """(segment, t, squared distance) of the polyline pts[pb:pb + n_points] nearest to p, as
     `bank_queries.nearest_segment_pruned` answers it (the same `point_segment`, the lowest id among
-    ties): the run of segments whose circle (`chunk_circles`) is nearest first, then every other run
-    whose circle is not farther than the best so far."""
+    ties): the run of segments whose circle (`chunk_circles`, circles[row, :n_circles]) is nearest
+    first, then every other run whose circle is not farther than the best so far."""
     n_seg = n_points - 1
     first, first_low = 0, np.inf
     for c in range(n_circles):
-        low = _circle_low(circles, c, px, py)
+        low = _circle_low(circles, row, c, px, py)
         if low < first_low:
             first, first_low = c, low
     best, best_j, best_t = _scan_run(pts, pb, n_seg, first, px, py, np.inf, -1, 0.0)
     for c in range(n_circles):
-        if c != first and _circle_low(circles, c, px, py) <= best * (1.0 + 1e-9) + 1e-300:
+        if c != first and _circle_low(circles, row, c, px, py) <= best * (1.0 + 1e-9) + 1e-300:
             best, best_j, best_t = _scan_run(pts, pb, n_seg, c, px, py, best, best_j, best_t)
     return best_j, best_t, best
 
 
 @nb.njit(cache=True, inline="always")
-def _circle_low(circles, c, px, py):
+def _circle_low(circles, row, c, px, py):
     """A lower bound of the squared distance from p to the run under circle c."""
-    gap = max(np.sqrt((px - circles[c, 0]) ** 2 + (py - circles[c, 1]) ** 2) - circles[c, 2], 0.0)
+    gap = max(np.sqrt((px - circles[row, c, 0]) ** 2 + (py - circles[row, c, 1]) ** 2) - circles[row, c, 2], 0.0)
     return gap * gap
 
 

@@ -1,4 +1,10 @@
-"""The numba kernels of the safety filter (`climb_env.sim.safety`, which documents the rows)."""
+"""The numba kernels of the safety filter (`climb_env.sim.safety`, which documents the rows).
+
+Every helper is inlined (`inline="always"`), those of `safety_polygon` and `coarse.nearest_by_chunks`
+too, and none takes a view of an array (`origin[s]`, `circles[b]`, `cast[:]`): numba counts the
+references of the arrays a compiled call is passed, and of every view, with atomic operations, which
+took 40-50 % of the kernel's time (perf, serial kernel) when the rock rows and the projection were calls.
+"""
 
 from __future__ import annotations
 
@@ -66,11 +72,11 @@ def _desired(state, integral, cmd, k, S):
 
 
 @nb.njit(cache=True, inline="always")
-def _rock_beyond(origin, cell, nx, ny, skip, kb, x, y, reach):
-    """No rock within `reach` of (x, y), by a lower bound of its distance: the empty rings of cells
-    around its grid cell (`skip`, the chessboard distance to the nearest listed cell: at least
-    (skip - 1) cells away), or its distance to the grid's box (which holds every segment)."""
-    ox, oy = origin[0], origin[1]
+def _rock_beyond(origin, s, cell, nx, ny, skip, kb, x, y, reach):
+    """No rock within `reach` of (x, y) on wall row s, by a lower bound of its distance: the empty
+    rings of cells around its grid cell (`skip`, the chessboard distance to the nearest listed cell:
+    at least (skip - 1) cells away), or its distance to the grid's box (which holds every segment)."""
+    ox, oy = origin[s, 0], origin[s, 1]
     ci = min(max(int((x - ox) / cell), 0), nx - 1)
     cj = min(max(int((y - oy) / cell), 0), ny - 1)
     gx = max(ox - x, x - (ox + nx * cell), 0.0)
@@ -87,7 +93,7 @@ def _nearest_rock(bank, s, k, x, y, reach, noted):
         return (math.sqrt(noted[k, NR_D2]), int(noted[k, NR_SEGMENT]), noted[k, NR_T], noted[k, NR_SIDE],
                 noted[k, NR_QX], noted[k, NR_QY])
     points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, _ = bank
-    if _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
+    if _rock_beyond(origin, s, cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
         return np.inf, 0, 0.0, 1.0, x, y
     j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
                                       s * np_, s * nc_, s * ni_, skip, s * nk_)
@@ -195,7 +201,7 @@ def _first_hit(bank, b, x, y, dx, dy, inv_dx, inv_dy, reach):
                         s * ni_, skip, s * nk_, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, rx, ry, offset, sx, sy, h_min, p0x, p0y, vx, vy, noted,
                known):
     """The rows of the fixed rays not yet used whose direction r has r . (rx, ry) + offset > h_min or
@@ -222,7 +228,7 @@ def _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, rx, ry, offset, sx, sy,
     return m
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy):
     """The ray along the velocity (the rock the UAV flies at, which can lie between the sensors'
     rays, at a ridge's tip), cast on the coarse copy as far as a hit can matter: its row if it hits."""
@@ -240,7 +246,7 @@ def _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy):
     return m
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     """The rock nearest to where the UAV will be, p + v tau (tau = L + |v| / (2 a_b): mid-way through a
     stop): its row, seen from p. A ridge's tip beside the path, missed by every ray, becomes the
@@ -258,9 +264,9 @@ def _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     s = slot_row[b]
     ax, ay = x + vx * tau, y + vy * tau
     relevant = _relevant_reach(max(math.sqrt(p0x * p0x + p0y * p0y), speed + S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH), S)
-    if _rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, ax, ay, relevant + speed * tau):
+    if _rock_beyond(origin, s, cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, ax, ay, relevant + speed * tau):
         return m
-    j, t, _ = nearest_by_chunks(points, s * np_, n_points[s], circles[b], counts[b], ax, ay)
+    j, t, _ = nearest_by_chunks(points, s * np_, n_points[s], circles, b, counts[b], ax, ay)
     pb = s * np_ + j
     qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
     qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
@@ -284,7 +290,7 @@ def _binding(G, H, m, ux, uy, vx, vy, S):
     return False
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min, binding, noted):
     """Append the velocity ray's, the look-ahead's and the fixed rays' rows that can change the
     result (all of them with S_ALL_RAYS): (row count, binding). The velocity ray and the look-ahead
@@ -347,7 +353,8 @@ def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, s
     rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     if rocky:
-        cast[:] = False
+        for r in range(len(cast)):  # not cast[:] = False: a view costs two atomic reference counts
+            cast[r] = False
         m, binding = _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min,
                                      binding, noted)
     kz_reach = S[S_VERTICAL] / S[S_KZ]

@@ -26,36 +26,39 @@ HALF_FACETS = np.array([[math.cos(2.0 * math.pi * (f + 0.5) / OCTAGON), math.sin
                         for f in range(OCTAGON)])
 
 
-@nb.njit(cache=True)
-def _clip(px, py, n, gx, gy, h, qx, qy):
-    """The polygon (px, py)[:n] cut to g . u <= h into (qx, qy); returns its vertex count."""
+@nb.njit(cache=True, inline="always")
+def _clip(poly, src, n, gx, gy, h):
+    """The polygon in rows src, src + 1 of `poly` (x, y; :n) cut to g . u <= h into the other two
+    rows; returns its vertex count."""
+    dst = 2 - src
     m = 0
     for e in range(n):
-        ax, ay = px[e], py[e]
+        ax, ay = poly[src, e], poly[src + 1, e]
         f = e + 1 if e + 1 < n else 0
-        bx, by = px[f], py[f]
+        bx, by = poly[src, f], poly[src + 1, f]
         fa = gx * ax + gy * ay - h
         fb = gx * bx + gy * by - h
         if fa <= 0.0:
-            qx[m], qy[m] = ax, ay
+            poly[dst, m], poly[dst + 1, m] = ax, ay
             m += 1
         if (fa <= 0.0) != (fb <= 0.0):
             w = fa / (fa - fb)
-            qx[m], qy[m] = ax + w * (bx - ax), ay + w * (by - ay)
+            poly[dst, m], poly[dst + 1, m] = ax + w * (bx - ax), ay + w * (by - ay)
             m += 1
     return m
 
 
 @nb.njit(cache=True, inline="always")
-def _nearest_on_boundary(px, py, n, ux, uy):
-    """The nearest point to (ux, uy) of the boundary of the polygon (px, py)[:n]. Each edge's
+def _nearest_on_boundary(poly, src, n, ux, uy):
+    """The nearest point to (ux, uy) of the boundary of the polygon in rows src, src + 1 of `poly`
+    (x, y; :n). Each edge's
     candidate is its start vertex or the foot of the perpendicular (its end vertex is the next edge's
     start); the foot's squared distance, cross^2 / |e|^2, is compared without the division."""
-    best, bx, by = np.inf, px[0], py[0]
+    best, bx, by = np.inf, poly[src, 0], poly[src + 1, 0]
     for e in range(n):
-        ax, ay = px[e], py[e]
+        ax, ay = poly[src, e], poly[src + 1, e]
         f = e + 1 if e + 1 < n else 0
-        ex, ey = px[f] - ax, py[f] - ay
+        ex, ey = poly[src, f] - ax, poly[src + 1, f] - ay
         ee = ex * ex + ey * ey
         rx, ry = ux - ax, uy - ay
         dot = rx * ex + ry * ey
@@ -103,21 +106,22 @@ def breaks(G, H, lo, hi, ux, uy):
 
 
 @nb.njit(cache=True, inline="always")
-def _clip_rows(px, py, qx, qy, n, G, H, lo, hi, cx, cy, radius):
-    """The polygon (px, py)[:n] clipped by the rows lo..hi-1 that can cut the disc (cx, cy, radius)
-    (every row with radius inf), ping-ponging with the buffers (qx, qy): (n, px, py, qx, qy), n = 0
-    once it is empty."""
+def _clip_rows(poly, src, n, G, H, lo, hi, cx, cy, radius):
+    """The polygon in rows src, src + 1 of `poly` (:n) clipped by the rows lo..hi-1 that can cut the
+    disc (cx, cy, radius) (every row with radius inf), ping-ponging between its row pairs 0, 1 and
+    2, 3: (n, the pair holding the result), n = 0 once it is empty. Rows, not views of them: an
+    array variable reassigned in a loop costs numba two atomic reference counts each time."""
     for r in range(lo, hi):
         if G[r, 0] * cx + G[r, 1] * cy + radius <= H[r]:
             continue
-        n = _clip(px, py, n, G[r, 0], G[r, 1], H[r], qx, qy)
-        px, py, qx, qy = qx, qy, px, py
+        n = _clip(poly, src, n, G[r, 0], G[r, 1], H[r])
+        src = 2 - src
         if n == 0:
             break
-    return n, px, py, qx, qy
+    return n, src
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octagon_first=False):
     """The nearest point to (ux, uy), outside it, of {u : G u <= H} (rows :m, the first OCTAGON the
     speed octagon, which bounds it): (x, y, feasible). `poly` (4, >= m + OCTAGON) is scratch space.
@@ -129,7 +133,6 @@ def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octag
     answer when it meets every other row (C lies in the octagon); else the polygon starts as that
     octagon instead of being clipped to it, and every other row, the speed octagon's too, is
     clipped only if it cuts the disc."""
-    px, py, qx, qy = poly[0], poly[1], poly[2], poly[3]
     if octagon_first and first >= OCTAGON:
         apothem = radius / OCTAGON_STRETCH
         if breaks(G, H, first, m, ux, uy):  # u outside the octagon: its nearest point may do
@@ -138,17 +141,17 @@ def project(G, H, m, ux, uy, poly, first=0, cx=0.0, cy=0.0, radius=np.inf, octag
             if not breaks(G, H, 0, first, bx, by):
                 return bx, by, True
         for f in range(OCTAGON):  # its vertices, between facets f - 1 and f, point along FACETS[f]
-            px[f], py[f] = cx + radius * FACETS[f, 0], cy + radius * FACETS[f, 1]
-        n, px, py, qx, qy = _clip_rows(px, py, qx, qy, OCTAGON, G, H, 0, first, cx, cy, radius)
+            poly[0, f], poly[1, f] = cx + radius * FACETS[f, 0], cy + radius * FACETS[f, 1]
+        n, src = _clip_rows(poly, 0, OCTAGON, G, H, 0, first, cx, cy, radius)
     else:
         corner = H[0] * OCTAGON_STRETCH
         for f in range(OCTAGON):  # the speed octagon's vertices, between facets f and f + 1
-            px[f], py[f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
+            poly[0, f], poly[1, f] = corner * HALF_FACETS[f, 0], corner * HALF_FACETS[f, 1]
         lo = max(OCTAGON, first)
-        n, px, py, qx, qy = _clip_rows(px, py, qx, qy, OCTAGON, G, H, lo, m, cx, cy, np.inf)
+        n, src = _clip_rows(poly, 0, OCTAGON, G, H, lo, m, cx, cy, np.inf)
         if n:
-            n, px, py, qx, qy = _clip_rows(px, py, qx, qy, n, G, H, OCTAGON, lo, cx, cy, radius)
+            n, src = _clip_rows(poly, src, n, G, H, OCTAGON, lo, cx, cy, radius)
     if n == 0:
         return ux, uy, False
-    bx, by = _nearest_on_boundary(px, py, n, ux, uy)
+    bx, by = _nearest_on_boundary(poly, src, n, ux, uy)
     return bx, by, True

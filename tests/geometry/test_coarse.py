@@ -97,4 +97,4 @@ def test_the_search_over_circles_gives_the_grid_search_answer(name: str, seed: i
     for x, y in np.vstack([near, far, copy.points[:20]]):
         grid = nearest_segment_pruned(points, origin[0], cells[0], shape[0, 0], shape[0, 1], start, items, x, y,
                                       0, 0, 0, skip, 0)
-        assert nearest_by_chunks(points, 0, n_points[0], circles, len(circles), x, y) == grid
+        assert nearest_by_chunks(points, 0, n_points[0], circles[None], 0, len(circles), x, y) == grid

@@ -230,7 +230,7 @@ def test_far_from_rock_bound_is_a_lower_bound(core: ClimbCore) -> None:
         xy = rng.uniform(lo, hi, (2000, 2))
         d, _ = nearest_rock(wall, xy)
         s = slot_row[b]
-        beyond = np.array([safety_kernels._rock_beyond(origin[s], cells[s], shape[s, 0], shape[s, 1], skip, s * nk_,
+        beyond = np.array([safety_kernels._rock_beyond(origin, s, cells[s], shape[s, 0], shape[s, 1], skip, s * nk_,
                                                        x, y, reach) for x, y in xy])
         assert (d[beyond] >= reach).all()
         said += beyond.sum()
