@@ -295,8 +295,9 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
     """Append the velocity ray's, the look-ahead's and the fixed rays' rows that can change the
     result (all of them with S_ALL_RAYS): (row count, binding). The velocity ray and the look-ahead
     are queried on `coarse`, the wall's coarse copy; the sensors' rays are read from `noted` or cast
-    on `bank`. Each has h >= h_min. While no row binds, those that could break p0 or flag the band (direction r: r . p0 > h_min or r . v > h_min -
-    a_b / k; the look-ahead's direction is unknown before its search: |p0|, |v| bound it). Once one
+    on `bank`. Each has h >= h_min. While no row binds, those that could break p0 or flag the band
+    (direction r: r . p0 > h_min or r . v > h_min - a_b / k; the look-ahead's direction is unknown
+    before its search: |p0|, |v| bound it). Once one
     binds, the result lies in the acceleration octagon, inside the disc of radius `cut` around v: a
     row with r . v + cut <= h_min cannot cut it, whether or not it breaks p0. A ray cast while none
     bound reaches as far as a hit can matter either way; one cast after, as far as it can cut."""
