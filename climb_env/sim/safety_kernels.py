@@ -1,9 +1,11 @@
 """The numba kernels of the safety filter (`climb_env.sim.safety`, which documents the rows).
 
-Every helper is inlined (`inline="always"`), those of `safety_polygon` and `coarse.nearest_by_chunks`
-too, and none takes a view of an array (`origin[s]`, `circles[b]`, `cast[:]`): numba counts the
-references of the arrays a compiled call is passed, and of every view, with atomic operations, which
-took 40-50 % of the kernel's time (perf, serial kernel) when the rock rows and the projection were calls.
+Numba counts the references of the arrays a compiled call is passed, and of every view, with atomic
+operations; measured with perf on the serial kernel, they took 40-50 % of its time when the rock rows
+and the projection were calls, and 40 % of what was left once every helper was inlined. So every
+helper is inlined (`inline="always"`, those of `safety_polygon` and `coarse.nearest_by_chunks` too),
+none takes a view (`origin[s]`, `circles[b]`, `cast[:]`), and the per-UAV loop (`_filter_range`) is
+compiled without reference counting.
 """
 
 from __future__ import annotations
@@ -404,6 +406,16 @@ def _filter_envs(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, s
     G, H = np.empty((rows, 2)), np.empty(rows)
     poly = np.empty((4, rows + OCTAGON))
     cast = np.empty(rays.shape[0], np.bool_)
+    _filter_range(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
+                  braking, G, H, poly, cast)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _filter_range(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
+                  braking, G, H, poly, cast):
+    """The per-UAV loop of `_filter_envs`, compiled without numba's reference counting (`_nrt=False`:
+    it allocates nothing, and every array it touches is owned by the caller): with it, the counts of
+    the arrays bound to the inlined helpers' arguments took 40 % of the loop's time (perf)."""
     for b in range(lo, hi):
         for i in range(N):
             active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays,
