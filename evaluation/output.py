@@ -18,7 +18,7 @@ import numpy as np
 
 from evaluation.metrics import BETTER, HIGHER, METRIC_KEYS, EpisodeRecord, summarize
 from evaluation.paired import paired_section
-from evaluation.run_folder import RunFolder
+from evaluation.run_folder import JOURNAL_NAME, RunFolder
 
 CSV_COLUMNS = (
     "episode", "step", "time", "uav", "x", "y", "z", "yaw", "set_x", "set_y", "set_z",
@@ -98,6 +98,9 @@ def verify_run(path: Path) -> dict:
     """metrics.json of the run in `path`, after checking its digest and that steps.csv is the
     one it was written with (same bytes, so the same episodes); RunDamaged naming the file."""
     metrics, steps = path / "metrics.json", path / "steps.csv"
+    if (path / JOURNAL_NAME).exists():
+        raise RunDamaged(f"{path}: a commit was cut short by a kill ({JOURNAL_NAME} is there): the next climb-eval "
+                         "run on the folder rolls it back to the previous episode")
     try:
         doc = json.loads(metrics.read_bytes())
     except OSError as exc:

@@ -32,11 +32,15 @@ Writes
     Every file goes to a unique temporary name in the same folder (``.<name>.<random>.climb-tmp``),
     is flushed and fsync'ed, then renamed over the target with `os.replace` (atomic on POSIX) and
     the folder fsync'ed. A transaction renames all its files only after every one was written,
-    with SIGINT and SIGTERM blocked during the renames, so an interrupt never separates them; only
-    SIGKILL or power loss inside the few renames can (the renames run in the order written, so put
-    the commit record last). `Transaction.committed` tells whether the renames happened, also
-    when an interrupt held back during them is raised right after. An exception before the
-    renames removes the temporary files and leaves every target as it was.
+    with SIGINT and SIGTERM blocked during the renames, so an interrupt never separates them. A
+    transaction of several files is also safe from SIGKILL and power loss inside the renames: it
+    first links each old target to a backup (``.<name>.<random>.climb-prev``) and writes a journal
+    (``.commit.climb-journal``, naming targets and backups); removing the journal after the renames
+    is its commit point. A folder left with a journal (a kill between two renames) is rolled back
+    to the previous commit by the next `open()`, which then sweeps the temporaries and backups.
+    `Transaction.committed` tells whether the commit happened, also when an interrupt held back
+    during the renames is raised right after. An exception before the renames removes the
+    temporary files and leaves every target as it was.
     ``atomic_write_bytes(path, data)`` does the same for one file outside a held folder.
 
 Errors
@@ -49,7 +53,10 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import json
 import os
+import secrets
+import shutil
 import signal
 import tempfile
 import threading
@@ -61,6 +68,9 @@ from evaluation.interrupts import raise_for, signals_held
 
 LOCK_NAME = ".run.lock"
 TEMP_SUFFIX = ".climb-tmp"
+#: A several-file commit under way: the targets it renames over and their old contents' backups.
+JOURNAL_NAME = ".commit.climb-journal"
+BACKUP_SUFFIX = ".climb-prev"
 
 
 def _current_umask() -> int:
@@ -145,16 +155,48 @@ class Transaction:
                     os.close(fd)
             except OSError as exc:
                 raise _os_error("cannot write", target, exc) from None
+        journal = self._journal() if len(self._staged) > 1 else None
         with signals_held():
             try:
                 for tmp, target in self._staged:
                     os.replace(tmp, target)
                     self._folder._temps.discard(tmp)
                 self._staged.clear()
+                if journal is not None:
+                    _fsync_dir(self._folder.path)
+                    os.unlink(journal)  # the commit point
                 self.committed = True
+                self._folder._drop_backups()
                 _fsync_dir(self._folder.path)
             except OSError as exc:
                 raise _os_error("cannot write", self._folder.path, exc) from None
+
+    def _journal(self) -> Path:
+        """Link each existing target to a backup and write the journal naming them (fsync'ed): what
+        `RunFolder.open` needs to roll back a commit cut between two renames."""
+        folder = self._folder.path
+        entries = []
+        try:
+            for _, target in self._staged:
+                backup = None
+                if target.exists():
+                    backup = f".{target.name}.{secrets.token_hex(6)}{BACKUP_SUFFIX}"
+                    try:
+                        os.link(target, folder / backup)
+                    except OSError:  # a filesystem without hard links: a copy does
+                        shutil.copy2(target, folder / backup)
+                entries.append([target.name, backup])
+            fd, tmp = self._folder._make_temp(JOURNAL_NAME)
+            with os.fdopen(fd, "w") as f:
+                json.dump(entries, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, folder / JOURNAL_NAME)
+            self._folder._temps.discard(Path(tmp))
+            _fsync_dir(folder)
+        except OSError as exc:
+            raise _os_error("cannot write", folder, exc) from None
+        return folder / JOURNAL_NAME
 
     def discard(self) -> None:
         for tmp, _ in self._staged:
@@ -207,6 +249,7 @@ class RunFolder:
             raise RunFolderError(f"output folder {self.path}: not a directory")
         self._lock()
         try:
+            self._roll_back_cut_commit()
             self._sweep_stale_temps()
             self._check_run()
             self._install_sigterm()
@@ -257,11 +300,39 @@ class RunFolder:
             os.close(self._lock_fd)  # closing the descriptor releases the flock
             self._lock_fd = None
 
+    def _roll_back_cut_commit(self) -> None:
+        """Put back the targets a killed run's commit had renamed over (its journal names them and
+        their backups): the folder returns to its previous commit."""
+        journal = self.path / JOURNAL_NAME
+        if not journal.exists():
+            return
+        try:
+            entries = json.loads(journal.read_text())
+            for name, backup in entries:
+                target = self.target(name)
+                if backup is None:
+                    target.unlink(missing_ok=True)  # the commit created it
+                elif (self.path / backup).exists():
+                    os.replace(self.path / backup, target)
+            _fsync_dir(self.path)
+            journal.unlink()
+            _fsync_dir(self.path)
+        except OSError as exc:
+            raise _os_error("cannot roll back the cut commit in", self.path, exc) from None
+        except (ValueError, TypeError) as exc:
+            raise RunFolderError(f"{journal}: damaged ({exc}): remove it by hand to keep the files as they are")
+
+    def _drop_backups(self) -> None:
+        for backup in self.path.glob(f".*{BACKUP_SUFFIX}"):
+            with contextlib.suppress(FileNotFoundError):
+                backup.unlink()
+
     def _sweep_stale_temps(self) -> None:
-        # Only temporaries of a dead run can exist here: we hold the lock.
+        # Only temporaries and backups of a dead run can exist here: we hold the lock.
         for stale in self.path.glob(f".*{TEMP_SUFFIX}"):
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
+        self._drop_backups()
 
     def _check_run(self) -> None:
         found = self.existing_run()

@@ -23,7 +23,7 @@ from climb_env.sim.task import observation_slices
 from evaluation import cli
 from evaluation.output import RunDamaged, verify_run
 from evaluation.policy_file import build_payload, payload_digest, save_policy
-from evaluation.run_folder import TEMP_SUFFIX
+from evaluation.run_folder import BACKUP_SUFFIX, JOURNAL_NAME, TEMP_SUFFIX
 
 ROOT = Path(__file__).resolve().parents[2]
 N_AGENTS = 5
@@ -99,12 +99,13 @@ def test_sigkill_at_a_random_moment_leaves_a_consistent_folder(tmp_path, moment)
     proc.kill()
     proc.communicate(timeout=600)
     assert proc.returncode in (-signal.SIGKILL, 0)
+    # A killed run cannot clean up; the next run on the folder rolls back a commit the kill cut
+    # between its renames, sweeps the temporaries, and refuses to touch the run itself.
+    assert eval_in_process(out) == 2
+    assert temps(out) == [] and list(out.glob(f".*{BACKUP_SUFFIX}")) == [] and not (out / JOURNAL_NAME).exists()
     before = {name: (out / name).read_bytes() for name in ("metrics.json", "steps.csv")}
     assert_consistent(out)
-    # A killed run cannot clean up; the next run on the folder sweeps its temporaries, and
-    # refuses to touch the run itself.
     assert eval_in_process(out) == 2
-    assert temps(out) == []
     assert {name: (out / name).read_bytes() for name in before} == before
 
 

@@ -24,6 +24,7 @@ from evaluation.run_folder import (
     RunFolderOccupied,
 )
 from evaluation.interrupts import Terminated
+from evaluation.output import RunDamaged, verify_run
 
 MARKERS = ("metrics.json", "steps.csv")
 ROOT = Path(__file__).resolve().parents[2]
@@ -145,6 +146,50 @@ def test_stale_temporaries_of_a_killed_run_are_swept_at_open(tmp_path):
     assert not stale.exists() and (tmp_path / ".hidden-user-file").exists()
 
 
+@pytest.mark.parametrize("earlier_commit", [True, False])
+def test_a_kill_between_two_renames_is_rolled_back_at_the_next_open(tmp_path, earlier_commit):
+    # A process that dies (os._exit: no cleanup, as SIGKILL) right after the first rename of a commit.
+    script = textwrap.dedent(f"""
+        import os
+        from evaluation import run_folder
+        real_replace = os.replace
+        with run_folder.RunFolder({str(tmp_path)!r}, ("metrics.json",)) as folder:
+            if {earlier_commit!r}:
+                with folder.transaction() as tx:
+                    tx.write_text("steps.csv", "s1")
+                    tx.write_text("metrics.json", "m1")
+
+            def replace_then_die(src, dst):
+                real_replace(src, dst)
+                if not str(dst).endswith("climb-journal"):
+                    os._exit(9)
+
+            run_folder.os.replace = replace_then_die
+            with folder.transaction() as tx:
+                tx.write_text("steps.csv", "s2")
+                tx.write_text("metrics.json", "m2")
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 9, proc.stderr
+    # The cut state: the new steps.csv beside the old metrics.json, and the journal.
+    assert (tmp_path / "steps.csv").read_text() == "s2"
+    assert (tmp_path / run_folder.JOURNAL_NAME).exists()
+    with pytest.raises(RunDamaged, match="a commit was cut short by a kill"):
+        verify_run(tmp_path)
+    with RunFolder(tmp_path, MARKERS, resume=earlier_commit) as folder:
+        if earlier_commit:
+            assert (tmp_path / "steps.csv").read_text() == "s1" and (tmp_path / "metrics.json").read_text() == "m1"
+        else:
+            assert not (tmp_path / "steps.csv").exists() and not (tmp_path / "metrics.json").exists()
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+            [LOCK_NAME] + (["metrics.json", "steps.csv"] if earlier_commit else []))
+        with folder.transaction() as tx:  # a commit that is not cut leaves no journal and no backup
+            tx.write_text("steps.csv", "s3")
+            tx.write_text("metrics.json", "m3")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([LOCK_NAME, "metrics.json", "steps.csv"])
+
+
 def test_an_interrupt_during_the_renames_is_held_until_all_are_done(tmp_path):
     # In a fresh process, so that the code runs in the main thread (where Python handles signals).
     script = textwrap.dedent(f"""
@@ -155,6 +200,8 @@ def test_an_interrupt_during_the_renames_is_held_until_all_are_done(tmp_path):
         calls = []
 
         def replace_and_interrupt(src, dst):
+            if Path(dst).name == run_folder.JOURNAL_NAME:  # written before the renames
+                return real_replace(src, dst)
             calls.append(Path(dst).name)
             if len(calls) == 1:
                 os.kill(os.getpid(), signal.SIGINT)
