@@ -310,6 +310,8 @@ class RunFolder:
             entries = json.loads(journal.read_text())
             for name, backup in entries:
                 target = self.target(name)
+                if backup is not None and (Path(backup).name != backup or not backup.endswith(BACKUP_SUFFIX)):
+                    raise ValueError(f"not a backup's name: {backup!r}")
                 if backup is None:
                     target.unlink(missing_ok=True)  # the commit created it
                 elif (self.path / backup).exists():
@@ -320,7 +322,9 @@ class RunFolder:
         except OSError as exc:
             raise _os_error("cannot roll back the cut commit in", self.path, exc) from None
         except (ValueError, TypeError) as exc:
-            raise RunFolderError(f"{journal}: damaged ({exc}): remove it by hand to keep the files as they are")
+            raise RunFolderError(
+                f"{journal}: damaged ({exc}): remove it by hand to keep the files as they are"
+            ) from None
 
     def _drop_backups(self) -> None:
         for backup in self.path.glob(f".*{BACKUP_SUFFIX}"):

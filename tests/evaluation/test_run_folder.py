@@ -190,6 +190,18 @@ def test_a_kill_between_two_renames_is_rolled_back_at_the_next_open(tmp_path, ea
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([LOCK_NAME, "metrics.json", "steps.csv"])
 
 
+@pytest.mark.parametrize("journal", ['[["steps.csv", "../outside.climb-prev"]]', '{"not": "a list"}', "[[1, 2"])
+def test_a_damaged_journal_is_refused_naming_it_and_nothing_moves(tmp_path, journal):
+    (tmp_path / "steps.csv").write_text("s1")
+    (tmp_path.parent / "outside.climb-prev").write_text("not mine to move")
+    (tmp_path / run_folder.JOURNAL_NAME).write_text(journal)
+    with pytest.raises(RunFolderError, match=r"commit\.climb-journal: damaged .*remove it by hand"):
+        RunFolder(tmp_path, MARKERS, resume=True).open()
+    assert (tmp_path / "steps.csv").read_text() == "s1"
+    assert (tmp_path.parent / "outside.climb-prev").read_text() == "not mine to move"
+    assert (tmp_path / run_folder.JOURNAL_NAME).read_text() == journal
+
+
 def test_an_interrupt_during_the_renames_is_held_until_all_are_done(tmp_path):
     # In a fresh process, so that the code runs in the main thread (where Python handles signals).
     script = textwrap.dedent(f"""
