@@ -424,6 +424,21 @@ class RunFolder:
             tx.write(name, fill)
 
 
+def recover(path: str | os.PathLike[str]) -> None:
+    """Roll back a commit a kill cut in the folder `path` and sweep its temporaries, under its lock
+    (RunFolderBusy if a run holds it), without checking for a run: for a reader that verifies the
+    files before opening the folder. Nothing if `path` is not a folder."""
+    folder = RunFolder(path, (JOURNAL_NAME,))
+    if not folder.path.is_dir():
+        return
+    folder._lock()
+    try:
+        folder._roll_back_cut_commit()
+        folder._sweep_stale_temps()
+    finally:
+        folder._unlock()
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Replace the file `path` atomically with `data`, outside a held `RunFolder` (a single file).
 
