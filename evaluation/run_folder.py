@@ -186,16 +186,9 @@ class Transaction:
                     except OSError:  # a filesystem without hard links: a copy does
                         shutil.copy2(target, folder / backup)
                 entries.append([target.name, backup])
-            fd, tmp = self._folder._make_temp(JOURNAL_NAME)
-            with os.fdopen(fd, "w") as f:
-                json.dump(entries, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, folder / JOURNAL_NAME)
-            self._folder._temps.discard(Path(tmp))
-            _fsync_dir(folder)
         except OSError as exc:
             raise _os_error("cannot write", folder, exc) from None
+        atomic_write_bytes(folder / JOURNAL_NAME, json.dumps(entries).encode())
         return folder / JOURNAL_NAME
 
     def discard(self) -> None:
@@ -257,6 +250,19 @@ class RunFolder:
             self._unlock()
             raise
         return self
+
+    def recover(self) -> None:
+        """Roll back a commit a kill cut in the folder and sweep its temporaries, under its lock
+        (RunFolderBusy if a run holds it), without checking for a run or keeping the folder: for a
+        reader that verifies the files before opening the folder. Nothing if there is no folder."""
+        if not self.path.is_dir():
+            return
+        self._lock()
+        try:
+            self._roll_back_cut_commit()
+            self._sweep_stale_temps()
+        finally:
+            self._unlock()
 
     def close(self) -> None:
         """Remove this process's temporary files, restore SIGTERM, release the lock."""
@@ -422,21 +428,6 @@ class RunFolder:
         """Replace `name` atomically with the bytes `fill(f)` writes to a binary file."""
         with self.transaction() as tx:
             tx.write(name, fill)
-
-
-def recover(path: str | os.PathLike[str]) -> None:
-    """Roll back a commit a kill cut in the folder `path` and sweep its temporaries, under its lock
-    (RunFolderBusy if a run holds it), without checking for a run: for a reader that verifies the
-    files before opening the folder. Nothing if `path` is not a folder."""
-    folder = RunFolder(path, (JOURNAL_NAME,))
-    if not folder.path.is_dir():
-        return
-    folder._lock()
-    try:
-        folder._roll_back_cut_commit()
-        folder._sweep_stale_temps()
-    finally:
-        folder._unlock()
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:

@@ -28,7 +28,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from evaluation.run_folder import RunFolder, RunFolderBusy, recover
+from evaluation.run_folder import RunFolder, RunFolderBusy
 from train.checkpoint import CHECKPOINT_DIR, MODEL_FILE, POLICY_FILE, VECNORM_FILE
 from train.errors import CheckpointError
 
@@ -126,14 +126,14 @@ def resume_config_file(run_dir: Path) -> Path:
 
 def verify_checkpoint(run_dir: Path, required: tuple[str, ...]) -> tuple[Manifest, dict[str, bytes]]:
     """The manifest and the verified bytes of every file it lists (each `required` one among them),
-    after rolling back a checkpoint a kill cut between its renames (`run_folder.recover`: the
+    after rolling back a checkpoint a kill cut between its renames (`RunFolder.recover`: the
     previous checkpoint is the one verified).
 
     Raises CheckpointError naming the first missing or mismatching file, or a log whose
     checkpointed rows were changed or cut.
     """
     with contextlib.suppress(RunFolderBusy):  # a live run holds it: opening the run folder says so
-        recover(run_dir / CHECKPOINT_DIR)
+        RunFolder(run_dir / CHECKPOINT_DIR, (MANIFEST_FILE,)).recover()
     manifest = read_manifest(run_dir)
     ckpt = run_dir / CHECKPOINT_DIR
     contents: dict[str, bytes] = {}

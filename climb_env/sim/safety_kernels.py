@@ -356,7 +356,7 @@ def _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays, climber, s
     rocky = h_min < np.inf and not inside
     binding = _binding(G, H, m, p0x, p0y, vx, vy, S)
     if rocky:
-        for r in range(len(cast)):  # not cast[:] = False: a view costs two atomic reference counts
+        for r in range(len(cast)):  # not cast[:] = False: a view, which costs atomic counts where they are kept
             cast[r] = False
         m, binding = _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m, cast, h_min,
                                      binding, noted)

@@ -178,7 +178,7 @@ def test_a_kill_between_two_renames_is_rolled_back_at_the_next_open(tmp_path, ea
     with pytest.raises(RunDamaged, match="a commit was cut short by a kill"):
         verify_run(tmp_path)
     if earlier_commit:  # a reader's recovery (for verifying before opening) does the same roll-back
-        run_folder.recover(tmp_path)
+        RunFolder(tmp_path, MARKERS).recover()
         assert (tmp_path / "steps.csv").read_text() == "s1" and not (tmp_path / run_folder.JOURNAL_NAME).exists()
     with RunFolder(tmp_path, MARKERS, resume=earlier_commit) as folder:
         if earlier_commit:
