@@ -46,21 +46,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _read_config(args: argparse.Namespace) -> tuple[Any, Path]:
-    """The TrainConfig (validated) and the run folder the arguments name."""
-    from train.config import load_train_config
+    """The TrainConfig (validated, a resume's against its checkpoint, the device resolved) and the
+    run folder the arguments name; nothing on disk is changed."""
+    import torch
+
+    from train.config import load_train_config, resolve_device
 
     if args.resume:
         if args.out or args.overwrite or args.config:
             raise ConfigError("--resume DIR takes the run's own config: drop --out, --overwrite and --config")
+        from train.resume import check_resume
         from train.run_store import CONFIG_FILE, ENV_FILE, resume_config_file, verify_checkpoint
 
         run_dir = Path(args.resume)
         # The checkpoint's config is read only once it is known whole (verified again under the lock).
-        verify_checkpoint(run_dir, (CONFIG_FILE, ENV_FILE))
-        return load_train_config(resume_config_file(run_dir), args.sets), run_dir
-    if not args.out:
+        manifest, _ = verify_checkpoint(run_dir, (CONFIG_FILE, ENV_FILE))
+        config = load_train_config(resume_config_file(run_dir), args.sets)
+        check_resume(load_train_config(resume_config_file(run_dir), check_slots=False), config, manifest.timesteps)
+    elif not args.out:
         raise ConfigError("--out DIR is required for a new run (or --resume DIR)")
-    return load_train_config(args.config, args.sets), Path(args.out)
+    else:
+        config, run_dir = load_train_config(args.config, args.sets), Path(args.out)
+    return resolve_device(config, torch.cuda.is_available()), run_dir
 
 
 def _run(args: argparse.Namespace) -> dict[str, float]:

@@ -8,7 +8,7 @@ checkpoints, so `--resume` and `load_policy` see exactly what was trained.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
@@ -53,12 +53,22 @@ class EvalSettings:
 class SacSettings:
     """Only read when algorithm is sac."""
 
-    buffer_size: int = 1_000_000
-    learning_starts: int = 10_000
+    buffer_size: int = 1_000_000  #: transitions, shared by the n_envs * n_agents slots
+    learning_starts: int = 10_000  #: agent-steps collected before the first update
     batch_size: int = 1024
-    tau: float = 0.005
-    train_freq: int = 1
-    gradient_steps: int = 1
+    tau: float = 0.005  #: soft update rate of the target networks
+    train_freq: int = 1  #: env steps between updates
+    gradient_steps: int = 1  #: updates after each collection; -1: one per env step collected
+
+    def __post_init__(self) -> None:
+        for name, low in (("buffer_size", 1), ("learning_starts", 0), ("batch_size", 1), ("train_freq", 1)):
+            if getattr(self, name) < low:
+                raise ValueError(f"sac.{name} must be >= {low}, got {getattr(self, name)}")
+        if not 0 < self.tau <= 1:
+            raise ValueError(f"sac.tau must be in (0, 1], got {self.tau}")
+        if self.gradient_steps < 1 and self.gradient_steps != -1:
+            raise ValueError(f"sac.gradient_steps must be >= 1, or -1 (one per env step collected), "
+                             f"got {self.gradient_steps}")
 
 
 @dataclass(frozen=True)
@@ -139,6 +149,10 @@ class TrainConfig:
             raise ValueError(f"backend rllib trains ppo only, got algorithm {self.algorithm!r}")
         if self.checkpoint_interval < 0:
             raise ValueError(f"checkpoint_interval must be >= 0, got {self.checkpoint_interval}")
+        if self.algorithm == "ppo" and self.batch_size < 2:
+            # SB3 asserts it (its issue 440): one sample has no spread to normalise the advantages by.
+            raise ValueError(f"batch_size must be >= 2 for ppo, got {self.batch_size}: PPO normalises the "
+                             f"advantages over each minibatch, which needs two samples")
 
     def env(self) -> EnvConfig:
         """The training scenario: `env_config` with `env_overrides` (errors name the env key)."""
@@ -160,7 +174,8 @@ def _flat(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return {str(k).replace(".", "__"): v for k, v in overrides.items()}
 
 
-def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...] = ()) -> TrainConfig:
+def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...] = (), *,
+                      check_slots: bool = True) -> TrainConfig:
     """A validated `TrainConfig` from YAML plus `--set key=value` options.
 
     Keys under `env_overrides.` are checked against the scenario (`EnvConfig`),
@@ -168,6 +183,7 @@ def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...]
     before anything is built. A relative `env_config` that names a file beside
     the YAML (a run folder's `env.yaml`) is read from there, from any working
     directory; otherwise it is a scenario name or a path from the working directory.
+    `check_slots=False` skips `check_sizes_against_slots` (a checkpoint's config as it was trained).
     """
     data = read_yaml(path) if path is not None else {}
     source = str(path) if path is not None else "<defaults>"
@@ -197,8 +213,53 @@ def load_train_config(path: str | Path | None, sets: list[str] | tuple[str, ...]
         config.eval_env()
     except ConfigError as exc:
         raise ConfigError(f"{source}: env_overrides: {exc}") from exc
+    try:
+        if check_slots:
+            check_sizes_against_slots(config, config.env().n_agents)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
     return config
 
+
+def check_sizes_against_slots(config: TrainConfig, n_agents: int) -> None:
+    """Refuse the sizes SB3 would bend without a word, given the VecEnv's n_envs * n_agents slots.
+
+    PPO cuts a rollout of n_steps * slots agent-steps into minibatches of batch_size; one that does
+    not divide it gives each epoch a short last minibatch (SB3 only warns). SAC keeps
+    buffer_size // slots steps per slot, at least one, and does not update before learning_starts.
+    Raises ValueError naming the key.
+    """
+    if config.backend != "sb3":
+        return
+    slots = config.n_envs * n_agents
+    if config.algorithm == "ppo":
+        rollout = config.n_steps * slots
+        if rollout % config.batch_size:
+            bent = (f"train on minibatches of {rollout}" if config.batch_size > rollout else
+                    f"train each epoch's last minibatch on the {rollout % config.batch_size} left over")
+            raise ValueError(
+                f"batch_size ({config.batch_size}) must divide the PPO rollout of n_steps * n_envs * n_agents = "
+                f"{config.n_steps} * {config.n_envs} * {n_agents} = {rollout} agent-steps (SB3 would {bent})")
+        return
+    sac = config.sac
+    if sac.buffer_size < slots:
+        raise ValueError(f"sac.buffer_size ({sac.buffer_size}) must hold one step of each of the n_envs * n_agents "
+                         f"= {slots} slots (SB3 would keep {slots})")
+    if sac.learning_starts >= config.total_timesteps:
+        raise ValueError(f"sac.learning_starts ({sac.learning_starts}) must be below total_timesteps "
+                         f"({config.total_timesteps}): SAC would never update the policy")
+
+
+
+def resolve_device(config: TrainConfig, cuda_available: bool) -> TrainConfig:
+    """The config with the device that will run: `auto` becomes cuda or cpu as SB3 picks it
+    (cuda if torch sees one), so config.yaml records what ran; `cuda` without one is refused."""
+    if config.device == "cuda" and not cuda_available:
+        raise ConfigError("device: cuda, but torch finds no CUDA device on this machine "
+                          "(torch.cuda.is_available() is False): set device to cpu or auto")
+    if config.device == "auto":
+        return replace(config, device="cuda" if cuda_available else "cpu")
+    return config
 
 
 def train_config_yaml(config: TrainConfig) -> str:

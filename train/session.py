@@ -104,11 +104,15 @@ def _learning_rate(config: TrainConfig) -> Any:
 
 
 def _resumable(config: TrainConfig) -> dict[str, Any]:
-    """Hyperparameters a resumed model takes from the (possibly --set) config, not from model.zip."""
+    """Hyperparameters a resumed model takes from the (possibly --set) config, not from model.zip
+    (SB3 rebuilds its rollout or replay buffer from them; what it cannot change: `train.resume`)."""
     common = {"learning_rate": _learning_rate(config), "gamma": config.gamma}
     if config.algorithm == "sac":
-        return common
-    return {**common, "n_epochs": config.n_epochs, "batch_size": config.batch_size,
+        s = config.sac
+        return {**common, "buffer_size": s.buffer_size, "learning_starts": s.learning_starts,
+                "batch_size": s.batch_size, "tau": s.tau, "train_freq": s.train_freq,
+                "gradient_steps": s.gradient_steps}
+    return {**common, "n_steps": config.n_steps, "n_epochs": config.n_epochs, "batch_size": config.batch_size,
             "gae_lambda": config.gae_lambda, "clip_range": config.clip_range, "ent_coef": config.ent_coef,
             "vf_coef": config.vf_coef, "max_grad_norm": config.max_grad_norm}
 
