@@ -7,9 +7,12 @@ The run folder (layout in `train.run_store`) gets config.yaml, env.yaml (the sce
 itself, so the folder resumes from anywhere), TensorBoard logs (tb/), curve.csv, eval.csv
 and checkpoint/. A folder holding a run is refused unless --overwrite (or --resume); a
 second process on it fails at once. Every file is written atomically; a resume verifies
-the checkpoint against its manifest and drops log rows past it. Ctrl-C (or SIGTERM) saves
-a checkpoint after the current env step and exits 130 (143); a second one stops at once. Every expected failure (bad config or --set key, a
-damaged checkpoint, a full disk) is one `climb-train: error: ...` line and exit 2.
+the checkpoint against its manifest and drops log rows past it. A resume must set
+total_timesteps above the checkpoint's agent-steps and cannot change what its model was built
+for (the env interface, the network: `train.resume`); both are refused before any file changes.
+Ctrl-C (or SIGTERM) saves a checkpoint after the current env step and exits 130 (143); a second
+one stops at once. Every expected failure (bad config or --set key, a damaged checkpoint, a full
+disk, device cuda without a GPU) is one `climb-train: error: ...` line and exit 2.
 """
 
 from __future__ import annotations

@@ -122,7 +122,7 @@ class TrainConfig:
     normalize_reward: bool = True  #: VecNormalize on rewards (training only)
     seed: int = 0
     checkpoint_interval: int = 1_000_000  #: agent-steps between checkpoints
-    device: Literal["cpu", "cuda", "auto"] = "cpu"
+    device: Literal["cpu", "cuda", "auto"] = "cpu"  #: auto: cuda if torch sees one, else cpu (saved as what ran)
     torch_threads: int = 2
     progress_bar: bool = True
     eval: EvalSettings = field(default_factory=EvalSettings)
