@@ -70,8 +70,9 @@ class BaselineParams:
         for name, allowed in (("method", METHODS), ("assignment", ASSIGNMENTS), ("yaw", YAW_MODES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"BaselineParams.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
-        if not (np.isfinite(self.buffer) and self.buffer >= 0):
-            raise ValueError(f"BaselineParams.buffer must be finite and >= 0, got {self.buffer!r}")
+        b = self.buffer
+        if isinstance(b, bool) or not isinstance(b, (int, float)) or not (np.isfinite(b) and b >= 0):
+            raise ValueError(f"BaselineParams.buffer must be a finite number >= 0, got {b!r}")
 
 
 def reconstruct_state(

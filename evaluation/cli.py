@@ -6,8 +6,9 @@
     climb-eval --policy baseline --policy baseline:buffer=0.5 --policy baseline-plus ...   # paired
     climb-eval --verify runs/eval
 
-Episode k runs with seed `seed + k`; `--envs` episodes run together on the batched core
-(`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
+Episode k runs with seed `seed + k` (any integer >= 0, as the API's reset; the seeds are a
+lazy range, so any number of episodes starts at once: `evaluation.seeds`); `--envs` episodes
+run together on the batched core (`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
 per policy: `evaluation.policy_specs`) every policy runs the same seeds, one policy after the
 other, and the table and metrics.json compare each with the first (`evaluation.paired`); an
 interrupted paired run compares the episodes both policies finished. The output folder is
@@ -18,7 +19,9 @@ Student-t intervals under "intervals", per policy in a paired run (`evaluation.o
 `steps_rows` and `steps_sha256` for the steps.csv written with it, and `sha256`, its own)
 are rewritten together, through temporary files renamed with
 interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
-`metrics.png` and with `--video` `episode_0.gif`. `--verify DIR` checks both digests (a
+`metrics.png` and with `--video` `episode_0.gif`. `--json FILE` writes a copy of metrics.json
+with it, to a new file outside every run folder and checkpoint (`evaluation.json_target`;
+with `--overwrite` it may replace an earlier copy). `--verify DIR` checks both digests (a
 changed byte, a truncation, or the files of two runs). Ctrl-C (or SIGTERM) stops the run
 after the current step (a second one at once: `evaluation.interrupts`), keeps the finished
 episodes, says how many, and exits 130. Every expected failure (bad input, a policy
@@ -31,14 +34,15 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import shutil
 import sys
 from pathlib import Path
 from typing import Any, Callable
 
 from evaluation.interrupts import interrupts_at_safe_points
-from evaluation.run_folder import RunFolder, RunFolderError, atomic_write_bytes
+from evaluation.json_target import JsonCopy, check_json_target
+from evaluation.run_folder import RunFolder, RunFolderError
+from evaluation.seeds import SEED_RANGE, episode_seeds
 
 MARKERS = ("metrics.json", "steps.csv")
 VIDEO_FILE = "episode_0.gif"
@@ -60,12 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "run folder, optionally NAME:KEY=VALUE[,KEY=VALUE]; repeat it for a paired comparison")
     p.add_argument("--config", default="paper", help="a packaged scenario's name (paper, rugged) or a YAML path")
     p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0, help="episode k runs with seed + k")
+    p.add_argument("--seed", type=int, default=0, help=f"episode k runs with seed + k; {SEED_RANGE}")
     p.add_argument("--out", type=Path, help="output folder (refused if it holds a run)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--envs", type=int, default=None, help="episodes run together (default: up to 8)")
     p.add_argument("--video", action="store_true", help="write the first episode's top view as a GIF")
-    p.add_argument("--json", type=Path, default=None, help="also write metrics.json here")
+    p.add_argument("--json", type=Path, default=None,
+                   help="also write metrics.json to this new file, outside run folders (with --overwrite it may "
+                        "replace an earlier --json copy)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
     p.add_argument("--policy-option", action="append", default=[], metavar="[NAME.]KEY=VALUE",
                    help="an option of a scripted policy, e.g. buffer=0.5 or assignment=index; with several "
@@ -95,12 +101,14 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from evaluation.policy_specs import parse_policy_specs
     from evaluation.registry import known_policy_names, make_policy
 
-    if args.episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        episode_seeds(args.seed, args.episodes)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.envs is not None and args.envs < 1:
         raise UsageError(f"--envs must be >= 1, got {args.envs}")
-    if args.json is not None and not (args.json.parent.is_dir() and os.access(args.json.parent, os.W_OK)):
-        raise UsageError(f"--json {args.json}: folder {args.json.parent} does not exist or is not writable")
+    if args.json is not None:
+        check_json_target(args.json, args.out, args.overwrite)
     overrides = {k.replace(".", "__"): v for k, v in _pairs(args.set, "--set").items()}
     config = str(args.config)
     if not looks_like_name(config) and not Path(config).is_file():
@@ -136,6 +144,7 @@ class Output:
         self.episodes: list[dict] = []
         self.rows = 0
         self.printed = False  #: the final table was printed
+        self.json = None if args.json is None else JsonCopy(args.json, args.out, args.overwrite)
         self.steps_hash = hashlib.sha256(csv_header(paired=self.labels is not None))  # of the committed steps.csv
         who = {"policy": labels[0]} if self.labels is None else {}  # a paired document lists "policies"
         self.run = {
@@ -186,8 +195,8 @@ class Output:
             # Also when an interrupt held back during the renames is raised as they end.
             if tx is not None and tx.committed:
                 self.episodes, self.rows, self.steps_hash = episodes, total, steps_hash
-        if self.args.json is not None:
-            atomic_write_bytes(self.args.json, text)
+        if self.json is not None:
+            self.json.write(text)
 
 
 def evaluate(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: RunFolder) -> int:
@@ -224,7 +233,7 @@ def _run(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: R
     from evaluation.runner import metrics_of, run_episodes
 
     cfg = env.config
-    seeds = [args.seed + k for k in range(args.episodes)]
+    seeds = episode_seeds(args.seed, args.episodes)
     frames: list = []
     first = None
     renderer: list = []

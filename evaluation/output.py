@@ -215,9 +215,7 @@ def write_plots(folder: RunFolder, rec: EpisodeRecord, episodes: list[dict], cfg
     ax[2].set_xlabel("t [s]")
     fig.suptitle("episode 0")
     fig.tight_layout()
-    with folder.staged("episode_0.png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    _save_figure(fig, folder, "episode_0.png")
 
     keys = [k for k in METRIC_KEYS if any(e["metrics"][k] is not None for e in episodes)]
     policies = list(dict.fromkeys(e.get("policy") for e in episodes))  # [None] for a run of one policy
@@ -237,6 +235,15 @@ def write_plots(folder: RunFolder, rec: EpisodeRecord, episodes: list[dict], cfg
         fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="lower right", fontsize=7)
     fig.supxlabel("episode", fontsize=8)
     fig.tight_layout()
-    with folder.staged("metrics.png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    _save_figure(fig, folder, "metrics.png")
+
+
+def _save_figure(fig: Any, folder: RunFolder, name: str) -> None:
+    """`fig` as the PNG `name` of `folder`, atomically (a full disk: RunFolderError naming it), then closed."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with folder.staged(name) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)

@@ -15,7 +15,7 @@ API
     ...         tx.write_text("steps.csv", csv)
     ...         tx.write_text("metrics.json", text)
     ...     with folder.staged("model.zip") as tmp:    # a library that writes to a path
-    ...         model.save(tmp)
+    ...         model.save(tmp)                        # (its OSError: a RunFolderError)
 
     `open()` creates the folder, takes an exclusive, non-blocking `fcntl.flock` on its lock file
     ``.run.lock`` (a second process fails at once with `RunFolderBusy`, naming the folder and the
@@ -411,9 +411,14 @@ class RunFolder:
 
     @contextlib.contextmanager
     def staged(self, name: str) -> Iterator[Path]:
-        """A temporary path to write `name` through (for libraries that take a path)."""
+        """A temporary path to write `name` through (for libraries that take a path). An OSError
+        the library raises while writing it (a full disk) is a RunFolderError naming `name`."""
         with self.transaction() as tx:
-            yield tx.path(name)
+            tmp = tx.path(name)
+            try:
+                yield tmp
+            except OSError as exc:
+                raise _os_error("cannot write", self.target(name), exc) from None
 
     def write_bytes(self, name: str, data: bytes) -> None:
         """Replace `name` atomically with `data`."""

@@ -19,7 +19,6 @@ where the safety filter changed a command or braked (`StepResult.filter_active`,
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -147,7 +146,6 @@ def run_episodes(
     called after every step with the slots' step counts (B,) and the world set points
     (B, N, 3) or None, before finished slots restart.
     """
-    seeds = [int(s) for s in seeds]
     if not seeds:
         return
     if core is None:
@@ -158,16 +156,15 @@ def run_episodes(
     B = core.num_envs
     policy.bind(core)
     recorder = _Recorder(B, core.max_steps, core.n_agents)
-    queue = deque(enumerate(seeds))
+    queue = iter(enumerate(seeds))  # lazily: a range of a billion seeds is never a list
     episode_of = np.full(B, -1, dtype=np.int64)  # the seed-list index each slot runs, -1: none left
-    seed_of = np.zeros(B, dtype=np.int64)
+    seed_of = [0] * B  # Python ints: a seed of any size (numpy's SeedSequence takes it) never overflows
 
     def start(slots: np.ndarray) -> None:
         for b in slots:
-            if queue:
-                episode_of[b], seed_of[b] = queue.popleft()
-            else:
-                episode_of[b] = -1  # idle: it steps on (the core steps every slot), unrecorded
+            # None left: idle (-1), it steps on from its last seed (the core steps every slot), unrecorded.
+            index, seed = next(queue, (-1, seed_of[b]))
+            episode_of[b], seed_of[b] = index, int(seed)
         core.reset(slots, [int(seed_of[b]) for b in slots])
         policy.reset(slots, [int(seed_of[b]) for b in slots])
         recorder.restart(slots)
