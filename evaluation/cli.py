@@ -6,9 +6,8 @@
     climb-eval --policy baseline --policy baseline:buffer=0.5 --policy baseline-plus ...   # paired
     climb-eval --verify runs/eval
 
-Episode k runs with seed `seed + k` (any integer >= 0, as the API's reset; the seeds are a
-lazy range, so any number of episodes starts at once: `evaluation.seeds`); `--envs` episodes
-run together on the batched core (`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
+Episode k runs with seed `seed + k`; `--envs` episodes run together on the batched core
+(`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
 per policy: `evaluation.policy_specs`) every policy runs the same seeds, one policy after the
 other, and the table and metrics.json compare each with the first (`evaluation.paired`); an
 interrupted paired run compares the episodes both policies finished. The output folder is
@@ -21,7 +20,9 @@ are rewritten together, through temporary files renamed with
 interrupts held back, so they always hold the same episodes; at the end `episode_0.png`,
 `metrics.png` and with `--video` `episode_0.gif`. `--json FILE` writes a copy of metrics.json
 with it, to a new file outside every run folder and checkpoint (`evaluation.json_target`;
-with `--overwrite` it may replace an earlier copy). `--verify DIR` checks both digests (a
+with `--overwrite` it may replace an earlier copy). A seed is any integer >= 0, as the API's
+reset takes, and the seeds are a lazy range, so any number of episodes starts at once
+(`evaluation.seeds`). `--verify DIR` checks both digests (a
 changed byte, a truncation, or the files of two runs). Ctrl-C (or SIGTERM) stops the run
 after the current step (a second one at once: `evaluation.interrupts`), keeps the finished
 episodes, says how many, and exits 130. Every expected failure (bad input, a policy

@@ -6,10 +6,12 @@ naming the path:
 
 - a path inside the run's own output folder (`--out`), where metrics.json already is;
 - a directory, or a path whose folder is missing or not writable;
-- a path inside a run folder or a checkpoint, of climb-eval or climb-train: a folder holding
+- a path inside a run folder or a checkpoint, of climb-eval or climb-train: its folder holds
   one of `RUN_FOLDER_MARKS` (the lock every `RunFolder` leaves, a cut commit's journal, an
-  eval run's steps.csv, a training run's logs and manifest, a checkpoint's files). Every
-  folder on the way to the root counts, through symbolic links as well as by name;
+  eval run's steps.csv, a training run's logs and manifest, a checkpoint's files), or a
+  folder above it one of `ENCLOSING_MARKS` (the lock, the journal, a training checkpoint:
+  names no other program leaves, so a steps.csv in a home folder does not bar all below it).
+  The folder counts through symbolic links as well as by name;
 - an existing file (or a dangling symbolic link). `--overwrite` lets it replace one only if
   that file is an earlier `--json` copy: a whole climb-eval results document (its own
   SHA-256 checks) of at most `MAX_CHECKED_BYTES`. A scenario YAML, a policy file or any other
@@ -37,6 +39,8 @@ RUN_FOLDER_MARKS = (
     "curve.csv", "eval.csv", "checkpoint/manifest.json",
     "manifest.json", "policy.pt", "model.zip", "vecnormalize.pkl",
 )
+#: What marks a folder above the --json file's as a run's: files only `RunFolder` and climb-train write.
+ENCLOSING_MARKS = (LOCK_NAME, JOURNAL_NAME, "checkpoint/manifest.json")
 #: An existing file larger than this is not read to see whether it is a results document.
 MAX_CHECKED_BYTES = 1 << 30
 
@@ -50,9 +54,9 @@ def _real(path: Path) -> Path:
 
 
 def _run_folder_mark(folder: Path) -> Path | None:
-    """The first of `RUN_FOLDER_MARKS` in `folder` or in a folder above it, or None."""
-    for candidate in (folder, *folder.parents):
-        for mark in RUN_FOLDER_MARKS:
+    """The first of `RUN_FOLDER_MARKS` in `folder` or of `ENCLOSING_MARKS` in a folder above it, or None."""
+    for candidate, marks in ((folder, RUN_FOLDER_MARKS), *((above, ENCLOSING_MARKS) for above in folder.parents)):
+        for mark in marks:
             if os.path.lexists(candidate / mark):
                 return candidate / mark
     return None

@@ -168,6 +168,23 @@ def test_a_file_created_after_the_check_is_not_clobbered(tmp_path):
     assert target.read_bytes() == b"{ }"
 
 
+def test_a_run_folder_bars_every_folder_below_it_and_a_stray_steps_csv_only_its_own(saved, tmp_path, capsys):
+    deep = saved / "eval_run"
+    with RunFolder(tmp_path / "run", ("metrics.json",)):
+        pass
+    (tmp_path / "run" / "a" / "b").mkdir(parents=True)
+    target = tmp_path / "run" / "a" / "b" / "x.json"
+    assert_refused(capsys, deep, tmp_path / "new", argv(tmp_path / "new", "--json", str(target)),
+                   f"({tmp_path / 'run'} holds {LOCK_NAME})")
+    home = tmp_path / "home"
+    (home / "data").mkdir(parents=True)
+    (home / "steps.csv").write_text("someone's,own,table\n")
+    assert_refused(capsys, deep, tmp_path / "new", argv(tmp_path / "new", "--json", str(home / "x.json")),
+                   f"({home} holds steps.csv)")
+    assert run(tmp_path / "out", "--json", str(home / "data" / "copy.json"), episodes=1) == 0
+    assert (home / "data" / "copy.json").read_bytes() == (tmp_path / "out" / "metrics.json").read_bytes()
+
+
 def test_the_marks_cover_what_marks_a_run_of_either_cli(tmp_path):
     from train.checkpoint import MODEL_FILE, POLICY_FILE, VECNORM_FILE
     from train.run_store import CONFIG_FILE, MANIFEST_FILE, RUN_MARKERS
