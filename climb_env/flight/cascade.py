@@ -16,7 +16,7 @@ eps'' = w (eqs. 25-26) with w = k1 e - k2 eps' (eq. 27, derivative on the measur
 cancelling the couplings of model (23) "bouabdallah", model (24) "nadour", or all of
 them ("exact", the inverse dynamics of eq. 42); the mixer inverts the rotor map.
 
-Measured (tests/test_control.py::linearisation_deviation, 0.4 rad roll/pitch at 1 Hz under a
+Measured (tests/flight/test_control.py::linearisation_deviation, 0.4 rad roll/pitch at 1 Hz under a
 3 rad/s yaw ramp, RMS gap to the designed linear loop): cancelling (24) tracks roll and pitch
 3-4x better than (23) (0.006 vs 0.021 rad) but yaw worse (0.13 vs 0.022 rad), because (24)
 holds only near phi = theta = 0; "exact" is best on every axis (< 0.001 rad). In gentle flight

@@ -1,4 +1,4 @@
-"""Test oracle: the numpy spelling of the flight kernel (`cascade.simulate`), tests/test_control.py
+"""Test oracle: the numpy spelling of the flight kernel (`cascade.simulate`), tests/flight/test_control.py
 compares the two and benchmarks/dynamics.py times them. Nothing outside the tests calls it."""
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ substep, for blocks of ``LANES`` drones at once (SIMD).
 
 `cascade.simulate` is its public face (argument checks, threads); `cascade.rotor_commands`
 and `dynamics.rk4_step` are the readable numpy versions it is tested against
-(tests/test_control.py).
+(tests/flight/test_control.py).
 
 Why the layout: LLVM vectorises a loop over drones only when it can prove that the
 loop's stores do not overlap its loads. Every quantity of a block therefore lives in

@@ -25,7 +25,7 @@ Speed: a fresh wall is generated at every environment reset, so the per-point
 work runs in small numba kernels. Each one does numpy's arithmetic in numpy's
 order (np.hypot is libm's hypot in both; cumulative sums are sequential;
 `interp`/`linspace` follow np.interp/np.linspace), so a seed still gives the
-same wall bit for bit: tests/test_wallgen_kernels.py holds them to the numpy.
+same wall bit for bit: tests/geometry/test_wallgen_kernels.py holds them to the numpy.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The task of `climb_env.sim.task` as fused numba kernels, for all B environments at once.
 
-Each piece mirrors one numpy function of the task (tests/test_step_kernels.py holds them equal):
+Each piece mirrors one numpy function of the task (tests/sim/test_step_kernels.py holds them equal):
 
 | kernel piece | numpy spelling                                        |
 |--------------|-------------------------------------------------------|

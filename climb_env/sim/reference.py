@@ -1,5 +1,5 @@
 """Test oracles: the readable numpy spelling of the simulation wing's kernels, each named after the
-kernel it checks (tests/test_step_kernels.py compares them).
+kernel it checks (tests/sim/test_step_kernels.py compares them).
 
 - `measure` and `observe`: the step kernel's `_measure` and `_observe` (with task.py's
   `reward_terms`, `total_reward` and `episode_ends`, `post_step` is the whole `kernels.post_step`);

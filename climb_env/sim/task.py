@@ -4,7 +4,7 @@ and the observation (the hooks of a VMAS scenario, or the scenario half of Petti
 Everything here is pure numpy over arrays with leading (B, N) axes (B environments, N UAVs). The
 batched step runs the same definitions as fused numba pieces in `climb_env.sim.kernels`, which
 mirror the functions below one for one (`decode_actions` ~ `_decode`, `reward_terms` ~ `_terms`,
-`episode_ends` ~ `_ends`, `observation_slices` ~ `_observe`); tests/test_step_kernels.py holds
+`episode_ends` ~ `_ends`, `observation_slices` ~ `_observe`); tests/sim/test_step_kernels.py holds
 each kernel to its numpy spelling here.
 
 Adding a reward term: a field of `RewardWeights` (its weight; the name list and the indices

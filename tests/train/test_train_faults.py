@@ -26,7 +26,7 @@ from train.cli import main
 from train.run_store import CHECKPOINT_DIR, read_manifest, verify_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
-#: A tiny run (as tests/test_train.py): 2 envs x 5 UAVs x 32 steps = 320 agent-steps a rollout.
+#: A tiny run (as tests/train/test_train.py): 2 envs x 5 UAVs x 32 steps = 320 agent-steps a rollout.
 TINY = [
     "n_envs=2", "n_steps=32", "batch_size=64", "n_epochs=1", "net_arch=[8]",
     "total_timesteps=640", "checkpoint_interval=320", "eval.interval=320", "eval.episodes=2",
