@@ -59,6 +59,34 @@ pi / (n + 1), capped at 1), `smoothness` (minus squared roll/pitch rates and
 squared action change), `filter_activity` (-1 when the safety filter changed
 the UAV's command; weight 0 unless set).
 
+### Starting state
+`reset(seed=s)` draws everything from one generator seeded with s (no seed:
+the environment's own stream continues, so one seed fixes a whole run), in
+this order (`ClimbCore._reset_one`):
+1. the wall: `wall_file` if set, else the wall generated from the seed
+   `wall_seed_offset + k`, k uniform in `[0, wall_pool_size)` (the whole
+   31-bit range when the pool size is 0);
+2. the climber: with `random_start` (the default) its start arc length is
+   uniform between m = min(`wall.end_margin`, a quarter of the wall's length)
+   and the length minus m minus the episode's travel; otherwise
+   `climber.start_s`. Its whole trajectory is computed then (the `random`
+   speed profile from a seed the same generator draws), and with the safety
+   filter on the climber's reserve r_c is read from it;
+3. the UAVs (`ClimbCore._start_positions`): candidates at a distance uniform
+   in `[dc + 0.5, max(dc + 1, 0.6 l)]` from the climber, at a uniform angle,
+   kept in draw order when they are at least `da + 0.5` from every UAV kept
+   before and more than `2 (uav_radius + contact_margin) + 0.5` (1.5 m by
+   default) from the rock; up to 8 attempts, each with twice the candidates
+   and a reach growing to `l`. When no attempt places all N UAVs the climber's
+   start is drawn again (up to 20 times), then the reset fails with
+   `StartPlacementError` naming the wall seed and `da`.
+
+Each UAV then hovers at rest at the climber's height z_c at its start point:
+zero velocity, roll, pitch and body rates, yaw pointing at the climber, the
+rotors at hover speed; the controller's position integrators, the last
+action (observed) and the step count are zero. The reset infos carry the
+measurements of that state and every `term_<name>` as 0 (no step yet).
+
 ### Episode end
 A UAV is terminated when it touches the rock (closer than its radius plus the
 contact margin, or crossing the wall between two steps), is lost (farther than
