@@ -1,4 +1,4 @@
-"""The geometry demo (`make demo`): wall -> SHS -> formation -> top-view PNG.
+"""The geometry demo (`make figures`): wall -> SHS -> formation -> top-view PNG.
 
 Generates a wall from a seed, puts the climber mid-wall, computes the safe
 hovering space (eqs. 1-4), plans the five-agent formation with the paper's

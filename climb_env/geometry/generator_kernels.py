@@ -1,4 +1,4 @@
-"""Numba kernels of the wall generator (`wallgen.py`, SPEC §2): the per-point arithmetic of
+"""Numba kernels of the wall generator (`generator.py`, SPEC §2): the per-point arithmetic of
 the roughness pass, each in exactly the operation order of the numpy expression it replaces,
 so that a seed gives the same wall bit for bit (tests/geometry/test_wallgen_kernels.py compares each
 with its numpy spelling). At ~1,500 points the numpy calls cost more in overhead than in work.
