@@ -62,7 +62,7 @@ def anchors(path: Path) -> set[str]:
 
 def test_slug_follows_github() -> None:
     assert slug("The safety filter's cost") == "the-safety-filters-cost"
-    assert slug("Under the old rules: no filter, rock contact only") == "under-the-old-rules-no-filter-rock-contact-only"
+    assert slug("Old rules: no filter, rock only") == "old-rules-no-filter-rock-only"
     assert slug("`climb_env/`: the environment") == "climb_env-the-environment"
     assert slug("baseline-plus: the paper's open problems solved") == "baseline-plus-the-papers-open-problems-solved"
 
