@@ -82,7 +82,8 @@ this order (`ClimbCore._reset_one`):
    `StartPlacementError` naming the wall seed and `da`.
 
 Each UAV then hovers at rest at the climber's height z_c at its start point:
-zero velocity, roll, pitch and body rates, yaw pointing at the climber, the
+zero velocity, roll, pitch and body rates, yaw on the bearing to the climber's
+point on the wall (a few mrad from its body centre, 0.05 m into the air), the
 rotors at hover speed; the controller's position integrators, the last
 action (observed) and the step count are zero. The reset infos carry the
 measurements of that state and every `term_<name>` as 0 (no step yet).
