@@ -140,3 +140,13 @@ def test_readme_is_a_front_door() -> None:
     assert not re.search(r"\bsessions?\b", readme, re.I), "the README's history belongs in CHANGELOG.md"
     hashes = HASH.findall(readme)
     assert not hashes, f"commit hashes in the README (they belong in CHANGELOG.md): {hashes}"
+
+
+def test_the_readme_says_what_make_demo_runs() -> None:
+    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
+    said = re.search(r"`make demo` runs `([^`]+)`", readme)
+    assert said, "the README no longer says what `make demo` runs"
+    recipe = re.search(r"^demo:.*\n((?:\t.*\n)+)", (ROOT / "Makefile").read_text(), re.M)
+    assert recipe, "the Makefile has no demo recipe"
+    command = re.sub(r"\S*/bin/", "", recipe.group(1)).strip()
+    assert said.group(1) in command, f"README: {said.group(1)!r}; Makefile: {command!r}"
