@@ -34,6 +34,7 @@ figures: $(STAMP)
 	$(PY) scripts/geometry_demo.py --out docs/figures
 	$(PY) scripts/appendix_fig14.py --out docs/figures/appendix_fig14.png
 	$(PY) scripts/paper_figures.py --out docs/figures
+	$(PY) scripts/readme_frame.py --out docs/figures/frame.png
 
 # numba's disk cache does not follow a kernel's calls into other modules: clear it after editing one.
 clean-cache:
