@@ -118,6 +118,7 @@ measurements `occluded`, `in_fov` (bool), `distance_to_climber`,
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,6 +127,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from climb_env.flight import dynamics
+from climb_env.config.limits import check_seed
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.core import ACTION_DIM, ClimbCore
 from climb_env.geometry.queries import segment_blocked, signed_distance
@@ -200,6 +202,9 @@ class ClimbParallelEnv(ParallelEnv):
         return agent
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode: `seed` an integer >= 0 (`limits.check_seed`; None continues the env's own stream)."""
+        if seed is not None:
+            seed = check_seed(seed, "reset(seed=...)")
         self.core.reset(np.array([0]), [seed])
         self.agents = list(self.possible_agents)
         obs = self.core.observe()[0]
@@ -208,6 +213,10 @@ class ClimbParallelEnv(ParallelEnv):
         return self._per_agent(obs), self._infos(no_step, self._measured_now(), np.full((1, n), E_NONE))
 
     def step(self, actions: dict[str, np.ndarray]):
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"step() takes a dict {{agent: action}}, got {type(actions).__name__}")
+        if self.core.walls[0] is None:
+            raise RuntimeError("step() before reset(): call reset() first")
         if not self.agents:
             raise RuntimeError("step() called after the episode ended: call reset() first")
         unknown = [name for name in actions if name not in self.observation_spaces]

@@ -101,6 +101,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from climb_env.config.packaged import looks_like_name
     from evaluation.policy_specs import parse_policy_specs
     from evaluation.registry import known_policy_names, make_policy
+    from evaluation.runner import DEFAULT_ENVS, check_record_memory
 
     try:
         episode_seeds(args.seed, args.episodes)
@@ -116,6 +117,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         raise UsageError(f"--config {config}: no such file")
     try:
         env = climb_env.parallel_env(config, **overrides)
+        check_record_memory(env.config, min(args.episodes, args.envs or DEFAULT_ENVS))
     except (ValueError, TypeError, OSError) as exc:
         raise UsageError(f"--config {config}: {exc}") from None
     policies = {}

@@ -28,6 +28,7 @@ import numpy as np
 from climb_env.config.schema import EnvConfig
 from climb_env.flight import dynamics
 from climb_env.geometry.shs_batch import safe_hovering_spaces
+from climb_env.memory import over_budget
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.task import E_ROCK_CONTACT
 from evaluation.metrics import METRIC_KEYS, REPORTED_TERMS, EpisodeRecord, episode_metrics
@@ -102,6 +103,18 @@ class _Recorder:
                              set_points=set_points if self.has_set_points[b] else None, terms=terms, **a)
 
 
+def check_record_memory(config: EnvConfig, num_envs: int) -> None:
+    """Raise ValueError naming the keys if the record of `num_envs` episodes run together does not
+    fit the per-array memory budget (`climb_env.memory`): its largest arrays (positions, body
+    rates, set points) are (B, T, N, 3) float64."""
+    clause = over_budget(num_envs * config.max_steps * config.n_agents * 3 * 8)
+    if clause is not None:
+        raise ValueError(
+            f"episode_seconds={config.episode_seconds} at control_rate={config.control_rate} Hz with "
+            f"n_agents={config.n_agents}: recording {num_envs} episode(s) at once ((B, T, N, 3) float64) {clause}"
+        )
+
+
 def _term_array(name: str) -> str:
     return f"term_{name}"
 
@@ -154,6 +167,7 @@ def run_episodes(
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         core = ClimbCore(config, B)
     B = core.num_envs
+    check_record_memory(core.config, B)  # before the recorder's (B, T, N, 3) arrays
     policy.bind(core)
     recorder = _Recorder(B, core.max_steps, core.n_agents)
     queue = iter(enumerate(seeds))  # lazily: a range of a billion seeds is never a list

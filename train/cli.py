@@ -73,12 +73,35 @@ def _read_config(args: argparse.Namespace) -> tuple[Any, Path]:
     return resolve_device(config, torch.cuda.is_available()), run_dir
 
 
+def _check_fits(config: Any) -> None:
+    """Refuse, before the run folder is opened, what building the envs would: a wall CSV that does
+    not load (parsed as the core parses it), and arrays beyond the memory budget for n_envs
+    environments (the core's) and eval.episodes (the held-out evaluation's record)."""
+    from climb_env.config.limits import check_episode_length
+    from climb_env.geometry.wall import Wall
+    from evaluation.runner import check_record_memory
+
+    env = config.env()
+    checks = [(f"n_envs={config.n_envs}: ", lambda: check_episode_length(env, config.n_envs))]
+    if config.eval.interval > 0:
+        checks.append((f"eval.episodes={config.eval.episodes}: ",
+                       lambda: check_record_memory(config.eval_env(), config.eval.episodes)))
+    if env.wall_file is not None:
+        checks.append(("", lambda: Wall.from_csv(env.wall_file, max_spacing=env.wall.e, resample=True)))
+    for culprit, check in checks:
+        try:
+            check()
+        except ValueError as exc:
+            raise ConfigError(f"{culprit}{exc}") from None
+
+
 def _run(args: argparse.Namespace) -> dict[str, float]:
     # The training stack (torch, SB3, numba) loads here, inside main's handlers: a Ctrl-C
     # while it loads is one line too.
     from train.session import run_training
 
     config, run_dir = _read_config(args)
+    _check_fits(config)
     if config.backend == "rllib":  # Ray is imported only for this backend
         from train import rllib_backend
 

@@ -1,10 +1,17 @@
 """Bounds a scenario must respect to be built at all, checked when the config is loaded.
 
-Two kinds of check, both raising ValueError naming the keys:
+Three kinds of check, all raising ValueError naming the keys:
 
 - Size bounds: `n_agents <= MAX_AGENTS`, `sensors.*_rays <= MAX_RAYS`. The core holds
   (B, N, N) pair arrays and (B * N, R) ray arrays; beyond these bounds a scenario is a
   typo, not an experiment (10^10 UAVs asked numpy for 1.16 TiB).
+- The episode's length: at least one control step (`episode_seconds * control_rate >= 1`),
+  and at most what the per-array memory budget (`climb_env.memory`) holds of the core's
+  per-step arrays: the climber's trajectory, velocity and normals, (B, T + 1, 2) float64
+  each, T = episode_seconds * control_rate (`episode_seconds: 1e9` asked for 373 GiB).
+  Checked for one environment when the config is loaded, for B when a core is built.
+  (The generated wall's size, `wall.length / wall.e` vertices, is bounded by `WallParams`
+  itself, and a wall CSV's by `Wall.from_csv`.)
 - Room for the UAVs: a necessary condition for n points, pairwise >= gap apart, to fit
   in the free half-annulus radius_in..radius_out around a climber on a straight wall
   (the free half-plane; a wall's convex features can free more, its concave ones less).
@@ -28,7 +35,10 @@ The bound on the count, `max_points_in_half_annulus`, is the smaller of
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
+
+from climb_env.memory import over_budget
 
 #: Largest n_agents accepted.
 MAX_AGENTS = 1024
@@ -78,9 +88,29 @@ def _floor_up(x: float) -> int:
     return math.floor(x * (1.0 + BOUND_ROUNDING))
 
 
+def check_episode_length(config: Any, num_envs: int = 1) -> None:
+    """Raise ValueError naming the keys if an episode of the scenario (an EnvConfig) is shorter
+    than one control step, or if the core's per-step arrays of `num_envs` environments exceed
+    the per-array memory budget (see the module docstring)."""
+    steps = config.episode_seconds * config.control_rate  # a float: no overflow before the check
+    if steps < 1.0 - BOUND_ROUNDING:
+        raise ValueError(
+            f"episode_seconds ({config.episode_seconds}) must be at least one control step, "
+            f"1 / control_rate = {1.0 / config.control_rate:g} s"
+        )
+    clause = over_budget(num_envs * (round(steps) + 1) * 2 * 8)
+    if clause is not None:
+        envs = f"{num_envs} environments' " if num_envs > 1 else ""
+        raise ValueError(
+            f"episode_seconds={config.episode_seconds} at control_rate={config.control_rate} Hz is "
+            f"{steps:.3g} control steps: the {envs}climber trajectory ((B, T + 1, 2) float64) {clause}"
+        )
+
+
 def check_scenario_limits(config: Any) -> None:
     """Raise ValueError (naming the keys) if the scenario (an EnvConfig, checked from its
     __post_init__; not imported here, schema imports this module) exceeds a bound above."""
+    check_episode_length(config)
     n, g, s = config.n_agents, config.geometry, config.sensors
     if n > MAX_AGENTS:
         raise ValueError(f"n_agents must be <= {MAX_AGENTS}, got {n}")
@@ -106,3 +136,17 @@ def check_scenario_limits(config: Any) -> None:
                 f"{r_in:g}..{r_out:g} m from a climber on a straight wall "
                 f"(geometry.dc={g.dc}, geometry.da={g.da}, geometry.shs_radius={g.shs_radius})"
             )
+
+
+#: The least seed an episode takes; there is no greatest: numpy's SeedSequence takes any integer >= 0.
+SEED_MIN = 0
+
+
+def check_seed(seed: object, argument: str = "seed") -> int:
+    """`seed` as an int if it is an integer >= SEED_MIN (a Python or numpy integer, not a bool),
+    else a TypeError or ValueError naming `argument`."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise TypeError(f"{argument} must be an integer >= {SEED_MIN} or None, got {seed!r} ({type(seed).__name__})")
+    if seed < SEED_MIN:
+        raise ValueError(f"{argument} must be an integer >= {SEED_MIN} or None, got {seed}")
+    return int(seed)

@@ -28,13 +28,43 @@ class ConfigError(ValueError):
 
 
 class NumberLoader(yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2's float syntax.
+    """PyYAML's safe loader with YAML 1.2's float syntax and unique keys: the one loader of every
+    YAML file the project reads (scenarios, quadrotor presets, training configs, a run's config).
 
     YAML 1.1 (PyYAML) reads `1e12`, `1.0e9` (no exponent sign), `nan` and `inf`
     as strings; a config means them as numbers, so they resolve to floats here.
     Only scalars that look like numbers are affected; `true`, `null` and quoted
     strings keep their meaning.
+
+    A key given twice in one mapping (`n_agents: 5` ... `n_agents: 3`) is an error naming the key
+    and both lines: PyYAML would keep the last silently, though YAML requires keys to be unique.
+    Keys a merge (`<<: *base`) brings in may be overridden, as YAML's merge means.
     """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        first_seen: dict[Any, yaml.Mark] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = first_seen.setdefault(key, key_node.start_mark)
+            except TypeError:  # an unhashable key: the base constructor names it
+                continue
+            again = key_node.start_mark
+            if first is not again:
+                where = _places(first, again)
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}: on {where[0]} and again on {where[1]}", again
+                )
+        return super().construct_mapping(node, deep=deep)
+
+
+def _places(first: yaml.Mark, again: yaml.Mark) -> tuple[str, str]:
+    """'line 2', 'line 7'; with the columns when both are on one line (a flow mapping)."""
+    if first.line != again.line:
+        return f"line {first.line + 1}", f"line {again.line + 1}"
+    return (f"line {first.line + 1} column {first.column + 1}", f"line {again.line + 1} column {again.column + 1}")
 
 
 _FLOAT = re.compile(

@@ -215,26 +215,33 @@ def load_config(
 
     Overrides are keyword arguments, top-level (`n_agents=3`), dotted through
     `__` (`geometry__dc=4.0`) or as section mappings (`geometry={"dc": 4.0}`).
-    A relative `wall_file` is resolved against the YAML file's folder.
+    A relative `wall_file` in a YAML file is resolved against that file's folder; one given
+    as an override, a mapping or an EnvConfig against the working directory.
     """
     if isinstance(config, EnvConfig):
         from climb_env.config.loading import to_plain_dict
 
-        data, source, base = to_plain_dict(config), "<EnvConfig>", Path.cwd()
+        data, source = to_plain_dict(config), "<EnvConfig>"
     elif isinstance(config, (str, Path)):
         path = scenario_file(config)
-        data, source, base = read_yaml(path), str(path), path.resolve().parent
+        data, source = read_yaml(path), str(path)
+        data = _wall_file_from(data, path.resolve().parent)
     elif config is None:
-        data, source, base = {}, "<defaults>", Path.cwd()
+        data, source = {}, "<defaults>"
     elif isinstance(config, Mapping):
-        data, source, base = dict(config), "<mapping>", Path.cwd()
+        data, source = dict(config), "<mapping>"
     else:
         raise ConfigError(f"config must be a path, a mapping or an EnvConfig, got {type(config).__name__}")
     if overrides:
         data = merge_overrides(data, overrides)
         source = f"{source} (with overrides)"
+    return load_dataclass(EnvConfig, _wall_file_from(data, Path.cwd()), source)
+
+
+def _wall_file_from(data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """`data` with a relative `wall_file` made absolute against `base` (whether it exists or not:
+    a missing file is then named where it was looked for)."""
     wall_file = data.get("wall_file")
     if isinstance(wall_file, str) and not Path(wall_file).is_absolute():
-        candidate = base / wall_file
-        data["wall_file"] = str(candidate if candidate.exists() else Path(wall_file).resolve())
-    return load_dataclass(EnvConfig, data, source)
+        data = {**data, "wall_file": str(base / wall_file)}
+    return data

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from climb_env.geometry.wall import Wall, resample_polyline_kernel
+from climb_env.geometry.wall import Wall, check_vertex_count, resample_polyline_kernel
 from climb_env.geometry.generator_kernels import (
     arc_length, corner_ramp, interp, linspace, midpoint_levels, offset_along_normals, unit_tangents,
 )
@@ -108,6 +108,8 @@ class WallParams:
         _positive("min_gap", self.min_gap)
         if 2 * self.end_margin >= self.length:
             raise ValueError(f"length={self.length} must exceed 2 * end_margin={2 * self.end_margin}")
+        # Every segment is at most e long, so a wall spanning `length` has at least length / e + 1 vertices.
+        check_vertex_count(self.length / self.e + 1.0, f"length={self.length} m at e={self.e} m")
         for name in _COUNT_FIELDS:
             n = getattr(self, name)
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:

@@ -23,9 +23,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from climb_env.geometry.segment_grid import DEFAULT_CELL, build_grid, grid_has_crossing, nearest_segment, segments_within
+from climb_env.memory import over_budget
 
 #: Distance below which a point counts as lying on the wall (SPEC: 1e-6 m).
 ON_WALL_TOLERANCE = 1e-6
+#: Rows of the SHS sweep's scratch (x, y, order key of each side's points): (SWEEP_ROWS, 2 m + 4) floats.
+SWEEP_ROWS = 6
+#: Bytes per vertex of a Wall's largest array, the sweep's scratch: what the memory budget bounds.
+BYTES_PER_VERTEX = SWEEP_ROWS * 2 * 8
+#: Resampled pieces are kept this much below e against round-off (`resample_polyline_kernel`).
+_PIECE_SHRINK = 1.0 - 1e-9
 
 
 @dataclass(frozen=True)
@@ -63,6 +70,7 @@ class Wall:
             raise ValueError(f"points must be an (m, 2) array, got shape {pts.shape}")
         if pts.shape[0] < 2:
             raise ValueError(f"points must hold at least 2 vertices, got {pts.shape[0]}")
+        check_vertex_count(pts.shape[0], "points")
         finite = np.isfinite(pts)
         if not finite.all():
             bad = ~finite.all(axis=1)
@@ -95,7 +103,7 @@ class Wall:
         self._stamp = np.zeros(len(pts) - 1, np.int8)
         self._near_buf = np.empty(len(pts) - 1, np.int64)
         # Scratch for the SHS sweep (x, y, order key of each side's points).
-        self._sweep_buf = np.empty((6, 2 * len(pts) + 4))
+        self._sweep_buf = np.empty((SWEEP_ROWS, 2 * len(pts) + 4))
         if check_simple:
             crossing = self.find_self_intersection()
             if crossing is not None:
@@ -223,9 +231,11 @@ class Wall:
 
         Raises:
             ValueError: naming the file and the line: a line that does not
-                parse, a NaN/inf, fewer than 2 points, a repeated point, a gap
-                above `max_spacing` (the line of the point after it), or a
-                self-intersection (the lines of both segments).
+                parse or is not UTF-8, a NaN/inf, fewer than 2 points, a repeated
+                point, a gap above `max_spacing` (the line of the point after it),
+                a self-intersection (the lines of both segments), or, with
+                `resample`, more vertices than the memory budget holds (the line
+                of the longest segment).
         """
         if not (isinstance(max_spacing, (int, float)) and np.isfinite(max_spacing) and max_spacing > 0):
             raise ValueError(f"max_spacing must be a finite number > 0, got {max_spacing!r}")
@@ -248,6 +258,13 @@ class Wall:
                 f"crosses the segment of lines {lines[j]}-{lines[j + 1]}"
             )
         if resample:
+            pieces = _resampled_pieces(seg_len, max_spacing)
+            longest = int(np.argmax(seg_len))
+            check_vertex_count(
+                pieces.sum() + 1.0,
+                f"{path}:{lines[longest + 1]}: resampled to max_spacing={max_spacing} m (the segment from "
+                f"line {lines[longest]} is {seg_len[longest]:.4g} m long)",
+            )
             pts = resample_polyline(pts, max_spacing)
         return cls(pts, max_spacing=max_spacing)
 
@@ -330,6 +347,19 @@ def segments_intersect(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nd
     return proper
 
 
+def check_vertex_count(vertices: float, what: str) -> None:
+    """Raise ValueError (prefixed by `what`) if a wall of `vertices` vertices does not fit the
+    per-array memory budget (`climb_env.memory`) at `BYTES_PER_VERTEX`."""
+    clause = over_budget(float(vertices) * BYTES_PER_VERTEX)
+    if clause is not None:
+        raise ValueError(f"{what}: a wall of {float(vertices):.3g} vertices {clause}")
+
+
+def _resampled_pieces(seg_len: np.ndarray, e: float) -> np.ndarray:
+    """The pieces `resample_polyline_kernel` cuts each segment into, as floats (no overflow)."""
+    return np.ceil(seg_len / (e * _PIECE_SHRINK))
+
+
 def as_wall(wall: "Wall | np.ndarray") -> Wall:
     """A `Wall` as it is, or an (m, 2) array validated into one."""
     return wall if isinstance(wall, Wall) else Wall(wall)
@@ -344,9 +374,14 @@ def _read_csv_rows(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """The (m, 2) points of a wall file and the 1-based line number of each."""
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as exc:
-        raise ValueError(f"cannot read wall file {path}: {exc}") from exc
+        raise ValueError(f"cannot read wall file {path}: {exc.strerror}") from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ValueError(f"{path}:{line}: not UTF-8 text (byte {exc.start}): not a wall CSV") from None
     rows: list[tuple[float, float]] = []
     lines: list[int] = []
     header_seen = False
@@ -392,6 +427,8 @@ def resample_polyline(points: np.ndarray, e: float) -> np.ndarray:
         raise ValueError("points must be finite")
     if isinstance(e, bool) or not (isinstance(e, (int, float)) and np.isfinite(e) and e > 0):
         raise ValueError(f"e must be a finite number > 0, got {e!r}")
+    seg_len = np.hypot(*np.diff(pts, axis=0).T)
+    check_vertex_count(_resampled_pieces(seg_len, float(e)).sum() + 1.0, f"points resampled to e={e}")
     return resample_polyline_kernel(pts, float(e))
 
 
@@ -404,7 +441,7 @@ def resample_polyline_kernel(pts: np.ndarray, e: float) -> np.ndarray:
     j < k (none if L = 0: a repeated vertex); the last vertex ends the output.
     """
     # The 1e-9 shrink keeps every piece strictly below e despite round-off.
-    limit = e * (1.0 - 1e-9)
+    limit = e * _PIECE_SHRINK
     m = pts.shape[0]
     pieces = np.empty(m - 1, np.int64)
     for i in range(m - 1):

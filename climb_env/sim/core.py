@@ -20,7 +20,7 @@ from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.sim import safety
 from climb_env.geometry.climber import climber_trajectory
-from climb_env.config.limits import StartPlacementError
+from climb_env.config.limits import StartPlacementError, check_episode_length
 from climb_env.config.loading import ConfigError
 from climb_env.config.schema import EnvConfig
 from climb_env.geometry.bank_queries import ray_table
@@ -82,6 +82,10 @@ class ClimbCore:
     def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        try:
+            check_episode_length(config, int(num_envs))  # before the (B, T + 1, 2) arrays below
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         self.config = config
         self.num_envs = num_envs
         self.n_agents = config.n_agents
