@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -65,16 +66,42 @@ def test_missing_agent_is_named(short_env) -> None:
 
 def test_step_before_reset_and_after_end(short_env) -> None:
     env = short_env(episode_seconds=0.2)
-    with pytest.raises(RuntimeError, match="reset"):
+    with pytest.raises(RuntimeError, match=r"^step\(\) before reset\(\): call reset\(\) first$"):
         env.step({a: np.zeros(4) for a in env.possible_agents})
     env.reset(seed=0)
     while env.agents:
         env.step({a: np.zeros(4) for a in env.agents})
-    with pytest.raises(RuntimeError, match="reset"):
+    with pytest.raises(RuntimeError, match="after the episode ended: call reset"):
         env.step({a: np.zeros(4) for a in env.possible_agents})
     core = env.core
     with pytest.raises(RuntimeError, match="environment 0"):
         core.step(np.zeros((1, 5, 4)))
+
+
+@pytest.mark.parametrize(("actions", "kind"), [(np.zeros((5, 4)), "ndarray"), ([np.zeros(4)] * 5, "list"),
+                                             (None, "NoneType")])
+def test_step_takes_a_dict_and_names_what_it_got(actions: object, kind: str, short_env) -> None:
+    env = short_env()
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match=rf"^step\(\) takes a dict {{agent: action}}, got {kind}$"):
+        env.step(actions)
+
+
+@pytest.mark.parametrize(("seed", "error", "shown"), [(True, TypeError, "True (bool)"), (1.0, TypeError, "1.0 (float)"),
+                                                      ("3", TypeError, "'3' (str)"), (-1, ValueError, "-1")])
+def test_reset_refuses_a_seed_that_is_not_an_integer_from_0(seed: object, error: type, shown: str, short_env) -> None:
+    env = short_env()
+    with pytest.raises(error, match=re.escape(f"reset(seed=...) must be an integer >= 0 or None, got {shown}")):
+        env.reset(seed=seed)
+
+
+@pytest.mark.parametrize("seed", [0, np.int64(7), np.uint64(2**64 - 1), 2**64, 10**30])
+def test_reset_takes_any_integer_from_0(seed: object, short_env) -> None:
+    env = short_env()
+    obs, _ = env.reset(seed=seed)
+    again, _ = short_env().reset(seed=int(seed))  # the same episode as its Python int
+    for name in obs:
+        np.testing.assert_array_equal(obs[name], again[name])
 
 
 def test_core_checks_actions(short_config) -> None:
