@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from climb_env.config.loading import parse_yaml
+from climb_env.config.loading import read_yaml
 from climb_env.config.packaged import packaged_file, packaged_names
 
 POS = slice(0, 3)
@@ -140,7 +140,7 @@ def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> Quadroto
     if path is None or not path.is_file():
         known = packaged_names("quadrotors")
         raise ValueError(f"name_or_path: no quadrotor preset {str(name_or_path)!r} (known: {known})")
-    data = parse_yaml(path.read_text()) or {}
+    data = read_yaml(path)  # errors name the file and line (a duplicated key, a YAML syntax error)
     allowed = {f.name for f in fields(QuadrotorParams)}
     unknown = set(data) - allowed
     if unknown:

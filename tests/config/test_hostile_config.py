@@ -15,8 +15,6 @@ from hypothesis import strategies as st
 
 import climb_env.memory as memory
 from climb_env.config.limits import check_episode_length
-import yaml
-
 from climb_env.config.loading import ConfigError, parse_yaml
 from climb_env.config.schema import load_config
 from climb_env.geometry.generator import WallParams, generate_wall
@@ -230,14 +228,18 @@ def test_a_merge_may_be_overridden_and_distinct_keys_pass() -> None:
     assert parse_yaml("1: x\n'1': y\n") == {1: "x", "1": "y"}  # an int and a string are two keys
 
 
-def test_every_yaml_the_project_reads_refuses_a_duplicated_key(tmp_path: Path) -> None:
+def test_every_yaml_the_project_reads_refuses_a_duplicated_key(tmp_path: Path, capsys) -> None:
     from climb_env.flight.dynamics import load_quadrotor_params
     from train.config import load_train_config
 
     preset = tmp_path / "quad.yaml"
     preset.write_text("mass: 1.0\nIxx: 0.01\nmass: 2.0\n")
-    with pytest.raises(yaml.YAMLError, match=r"duplicate key 'mass': on line 1 and again on line 3"):
+    with pytest.raises(ConfigError, match=r"quad\.yaml:3: .*duplicate key 'mass': on line 1 and again on line 3"):
         load_quadrotor_params(preset)
+    out = tmp_path / "X"
+    assert eval_cli.main(["--policy", "baseline", "--set", f"quadrotor={preset}", "--out", str(out)]) == 2
+    assert "duplicate key 'mass'" in one_error_line(capsys.readouterr().err, "climb-eval")
+    assert not out.exists()
     train = tmp_path / "ppo.yaml"
     train.write_text("n_envs: 4\nn_steps: 8\nn_envs: 8\n")
     with pytest.raises(ConfigError, match=r"ppo\.yaml:3: .*duplicate key 'n_envs'"):
