@@ -155,7 +155,7 @@ class EnvConfig:
     action_type: str = "waypoint"  #: a row of the action table, `climb_env.sim.task.ACTION_TYPES`
     control_rate: float = 25.0  #: Hz, policy steps per second
     physics_rate: float = 500.0  #: Hz, RK4 steps per second; a multiple of control_rate
-    episode_seconds: float = 60.0  #: time limit (truncation)
+    episode_seconds: float = 60.0  #: time limit (truncation); at least one control step (limits.check_episode_length)
     wall_file: str | None = None  #: a CSV profile instead of a generated wall
     wall_pool_size: int = 0  #: > 0: draw walls from this many seeds only (cached: fast resets)
     wall_seed_offset: int = 0  #: added to every wall seed: training and held-out walls differ by it
