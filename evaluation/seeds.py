@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import sys
 
-#: The smallest seed numpy's SeedSequence accepts; there is no largest.
-MIN_SEED = 0
+from climb_env.config.limits import MIN_SEED  # the API's range: numpy's SeedSequence has no largest
 #: The most episodes one run can ask for (the largest length of a Python range).
 MAX_EPISODES = sys.maxsize
 SEED_RANGE = f"an integer >= {MIN_SEED} (any size: numpy's SeedSequence)"

@@ -139,14 +139,14 @@ def check_scenario_limits(config: Any) -> None:
 
 
 #: The least seed an episode takes; there is no greatest: numpy's SeedSequence takes any integer >= 0.
-SEED_MIN = 0
+MIN_SEED = 0
 
 
 def check_seed(seed: object, argument: str = "seed") -> int:
-    """`seed` as an int if it is an integer >= SEED_MIN (a Python or numpy integer, not a bool),
+    """`seed` as an int if it is an integer >= MIN_SEED (a Python or numpy integer, not a bool),
     else a TypeError or ValueError naming `argument`."""
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise TypeError(f"{argument} must be an integer >= {SEED_MIN} or None, got {seed!r} ({type(seed).__name__})")
-    if seed < SEED_MIN:
-        raise ValueError(f"{argument} must be an integer >= {SEED_MIN} or None, got {seed}")
+        raise TypeError(f"{argument} must be an integer >= {MIN_SEED} or None, got {seed!r} ({type(seed).__name__})")
+    if seed < MIN_SEED:
+        raise ValueError(f"{argument} must be an integer >= {MIN_SEED} or None, got {seed}")
     return int(seed)

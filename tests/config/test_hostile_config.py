@@ -210,10 +210,12 @@ def test_climb_train_refuses_a_huge_wall_csv_before_its_folder(tmp_path: Path, c
 # ------------------------------------------------------------ duplicated keys
 @pytest.mark.parametrize(
     ("text", "message"),
-    [("n_agents: 5\ncontrol_rate: 25\nn_agents: 3\n", r"s\.yaml:3: .*duplicate key 'n_agents': on line 1 and again on line 3"),
+    [("n_agents: 5\ncontrol_rate: 25\nn_agents: 3\n",
+      r"s\.yaml:3: .*duplicate key 'n_agents': on line 1 and again on line 3"),
      ("geometry:\n  dc: 4\n  da: 2\n  dc: 6\n", r"s\.yaml:4: .*duplicate key 'dc': on line 2 and again on line 4"),
      ("geometry: {dc: 4, dc: 6}\n", r"duplicate key 'dc': on line 1 column 12 and again on line 1 column 19"),
-     ("reward:\n  separation: 1\nreward:\n  separation: 2\n", r"duplicate key 'reward': on line 1 and again on line 3")],
+     ("reward:\n  separation: 1\nreward:\n  separation: 2\n",
+      r"duplicate key 'reward': on line 1 and again on line 3")],
 )
 def test_a_duplicated_key_is_refused_naming_both_lines(text: str, message: str, tmp_path: Path) -> None:
     path = tmp_path / "s.yaml"
