@@ -44,6 +44,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agents.formation import formation_positions, plan_formation
+from climb_env.config.presets import load_quadrotor_params
 from climb_env.flight import cascade
 from climb_env.flight import dynamics
 from climb_env.env import ClimbParallelEnv
@@ -139,7 +140,7 @@ class FormationBaseline:
         self.config = cfg
         self.n = cfg.n_agents
         self.rotor_level = cfg.action_type == "rotor"
-        self.quad = dynamics.load_quadrotor_params(cfg.quadrotor)
+        self.quad = load_quadrotor_params(cfg.quadrotor)
         self.scales = ActionScales.of(cfg, self.quad)
         self.obs_slices = env.core.obs_slices
         self.reset()

@@ -55,6 +55,7 @@ from agents.set_points import (
     sector_intersection,
     sector_polar,
 )
+from climb_env.config.presets import load_quadrotor_params
 from climb_env.env import ClimbParallelEnv
 from climb_env.flight import dynamics
 from climb_env.geometry.shs import SHS, compute_shs
@@ -199,7 +200,7 @@ class BaselinePlus:
         gains = cfg.control
         self.k1 = np.array([gains.xy_k1, gains.xy_k1, gains.z_k1])
         self.k2 = np.array([gains.xy_k2, gains.xy_k2, gains.z_k2])
-        self.quad = dynamics.load_quadrotor_params(cfg.quadrotor)
+        self.quad = load_quadrotor_params(cfg.quadrotor)
         self.obs_slices = env.core.obs_slices
         self._free: FreeSpace | None = None
         self._free_wall = None

@@ -17,7 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from climb_env.flight.dynamics import appendix_validation_errors, load_quadrotor_params  # noqa: E402
+from climb_env.config.presets import load_quadrotor_params  # noqa: E402
+from climb_env.flight.dynamics import appendix_validation_errors  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,7 +1,27 @@
 """The layout's rules, read from the source: no import cycle among the project's modules (imports at
-module level and inside functions alike), and the wings' direction climb_env <- agents <- evaluation
+module level and inside functions alike), the wings' direction climb_env <- agents <- evaluation
 <- train (climb_env imports none of the others, agents neither evaluation nor train, evaluation not
-train)."""
+train), and inside climb_env the direction of its packages, lowest first:
+
+    geometry <- flight <- config <- sim <- skins (env, vec_env, rllib, render, threads, climb_env/__init__)
+
+each importing only from itself and the ones before it. Why this order:
+
+- geometry (walls, their segment index and queries, the climber's path, the SHS) is plane geometry:
+  it knows nothing of quadrotors, scenarios or steps, and everything above uses it.
+- flight (the rigid-body model, the cascade controller) is a quadrotor alone: it takes its
+  parameters as plain dataclasses (`QuadrotorParams`, `CascadeGains`) and reads no file.
+- config is the scenario as validated data: its sections are geometry's and flight's parameter
+  dataclasses plus its own (the reward weights and the action-type names live here, so that a
+  scenario is checked without the simulation), and it loads the YAML files (the scenarios and the
+  quadrotor presets, `config.presets`).
+- sim (the batched core, the task's actions, rewards and ends, the safety filter) is built from a
+  config and flies flight's model in geometry's walls.
+- the skins (the PettingZoo env, the SB3 VecEnv, RLlib, the renderer) wrap the core.
+
+So the scenario is plain data below the simulation that reads it, and no package imports one
+above it: not at module level, and not inside a function (a deferred import is still a dependency).
+"""
 
 from __future__ import annotations
 
@@ -19,6 +39,8 @@ ALLOWED = {
     "evaluation": {"climb_env", "agents"},
     "train": {"climb_env", "evaluation"},
 }
+#: climb_env's packages, lowest first: a module imports only from its own and earlier ones (docstring).
+CLIMB_ENV_LAYERS = ("geometry", "flight", "config", "sim", "skins")
 
 
 def _module_name(path: Path) -> str:
@@ -107,3 +129,65 @@ def test_no_private_name_imported_across_modules() -> None:
                 bad += [f"{name}: {node.module}.{a.name}" for a in node.names
                         if a.name.startswith("_") and not a.name.startswith("__")]
     assert not bad, bad
+
+
+def _climb_env_layer(module: str) -> int:
+    """The index in CLIMB_ENV_LAYERS of a climb_env module: its sub-package's, or the skins' for the
+    modules directly under climb_env (env, vec_env, ...) and the package's own __init__."""
+    parts = module.split(".")
+    sub = parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in CLIMB_ENV_LAYERS) else "skins"
+    return CLIMB_ENV_LAYERS.index(sub)
+
+
+def _upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """The imports inside climb_env that reach a higher layer than the importing module's."""
+    return sorted(
+        f"{module} imports {target}"
+        for module, targets in graph.items() if module.split(".")[0] == "climb_env"
+        for target in targets
+        if target.split(".")[0] == "climb_env" and _climb_env_layer(target) > _climb_env_layer(module)
+    )
+
+
+def test_climb_env_packages_import_in_one_direction() -> None:
+    bad = _upward_imports(_graph())
+    assert not bad, bad
+
+
+def test_every_climb_env_module_has_a_layer() -> None:
+    """A new sub-package must be placed in the order (it would otherwise count as a skin)."""
+    subpackages = {p.parent.name for p in (ROOT / "climb_env").glob("*/__init__.py")}
+    assert subpackages == set(CLIMB_ENV_LAYERS) - {"skins"}
+
+
+def test_layer_check_catches_an_upward_import() -> None:
+    graph = {
+        "climb_env.geometry.wall": set(),
+        "climb_env.flight.dynamics": {"climb_env.geometry.wall"},
+        "climb_env.config.schema": {"climb_env.flight.dynamics", "climb_env.geometry.wall"},
+        "climb_env.sim.core": {"climb_env.config.schema"},
+        "climb_env.env": {"climb_env.sim.core", "climb_env.render"},
+        "climb_env": {"climb_env.env"},
+    }
+    assert _upward_imports(graph) == []
+    graph["climb_env.flight.dynamics"] |= {"climb_env.config.schema"}
+    graph["climb_env.config.schema"] |= {"climb_env.sim.task"}
+    graph["climb_env.geometry.wall"] |= {"climb_env.env"}
+    assert _upward_imports(graph) == [
+        "climb_env.config.schema imports climb_env.sim.task",
+        "climb_env.flight.dynamics imports climb_env.config.schema",
+        "climb_env.geometry.wall imports climb_env.env",
+    ]
+
+
+def test_imports_inside_functions_count(tmp_path: Path) -> None:
+    source = tmp_path / "deferred.py"
+    source.write_text(
+        "from __future__ import annotations\n\n\n"
+        "def load():\n"
+        "    from climb_env.config.loading import parse_yaml\n"
+        "    import climb_env.sim.task\n"
+        "    return parse_yaml, climb_env.sim.task\n"
+    )
+    modules = _modules()
+    assert _imports(source, modules) == {"climb_env.config.loading", "climb_env.sim.task"}

@@ -8,9 +8,11 @@ keys and bad values, naming the key and the file.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
+
+import numpy as np
 
 from climb_env.geometry.climber import ClimberParams
 from climb_env.config.limits import check_scenario_limits
@@ -19,7 +21,10 @@ from climb_env.config.packaged import scenario_file
 from climb_env.flight.cascade import CascadeGains
 from climb_env.flight.dynamics import substeps_per_control
 from climb_env.geometry.generator import WallParams
-from climb_env.sim.task import ACTION_TYPES, RewardWeights
+
+#: The action types, the rows of the action table (`climb_env.sim.task.ACTION_TYPES` spells how each
+#: decodes, in this order): named here so that a scenario is checked without importing the simulation.
+ACTION_TYPE_NAMES = ("waypoint", "velocity", "attitude", "rotor")
 
 def _positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -148,11 +153,40 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the named reward terms (`climb_env.sim.task.reward_terms`), each >= 0; the field
+    order is the terms' order."""
+
+    line_of_sight: float = 1.0
+    field_of_view: float = 0.5
+    separation: float = 2.0
+    target_distance: float = 2.0
+    wall_contact: float = 20.0
+    compactness: float = 0.5
+    spread: float = 0.5
+    smoothness: float = 0.05
+    filter_activity: float = 0.0  #: off by default: a policy trained with it learns to need the filter less
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"reward.{f.name} must be a finite number >= 0, got {value!r}")
+
+    def pack(self) -> np.ndarray:
+        return np.array([getattr(self, name) for name in REWARD_TERMS], dtype=np.float64)
+
+
+#: The named reward terms, in the order they are reported (the weights' field order).
+REWARD_TERMS = tuple(f.name for f in fields(RewardWeights))
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """One scenario. See `configs/paper.yaml` for the paper's."""
 
     n_agents: int = 5
-    action_type: str = "waypoint"  #: a row of the action table, `climb_env.sim.task.ACTION_TYPES`
+    action_type: str = "waypoint"  #: one of ACTION_TYPE_NAMES (the action table, `climb_env.sim.task.ACTION_TYPES`)
     control_rate: float = 25.0  #: Hz, policy steps per second
     physics_rate: float = 500.0  #: Hz, RK4 steps per second; a multiple of control_rate
     episode_seconds: float = 60.0  #: time limit (truncation); at least one control step (limits.check_episode_length)
@@ -175,8 +209,8 @@ class EnvConfig:
     def __post_init__(self) -> None:
         if not _is_int(self.n_agents) or self.n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {self.n_agents}")
-        if self.action_type not in ACTION_TYPES:
-            raise ValueError(f"action_type must be one of {list(ACTION_TYPES)}, got {self.action_type!r}")
+        if self.action_type not in ACTION_TYPE_NAMES:
+            raise ValueError(f"action_type must be one of {list(ACTION_TYPE_NAMES)}, got {self.action_type!r}")
         for name in ("control_rate", "physics_rate", "episode_seconds"):
             _positive(name, getattr(self, name))
         try:

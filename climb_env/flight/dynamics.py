@@ -30,12 +30,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 
-from climb_env.config.loading import read_yaml
-from climb_env.config.packaged import packaged_file, packaged_names
 
 POS = slice(0, 3)
 VEL = slice(3, 6)
@@ -58,13 +55,11 @@ COS_THETA_FLOOR = 1e-6
 #: semantics kept (a NaN must never be optimised away).
 KERNEL_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-DEFAULT_PRESET = "hummingbird"
-
-
 @dataclass(frozen=True)
 class QuadrotorParams:
     """Physical parameters of one quadrotor (eqs. 18-20). Defaults: AscTec
-    Hummingbird as modelled in ETH's RotorS (preset ``hummingbird``).
+    Hummingbird as modelled in ETH's RotorS (preset ``hummingbird``; the presets are loaded by
+    ``climb_env.config.presets``).
 
     Raises ValueError naming the field if a value is non-finite or out of range.
     """
@@ -127,26 +122,6 @@ class QuadrotorParams:
     def pack(self) -> np.ndarray:
         """The float64 vector the numba kernels take (see ``P_*``)."""
         return self.packed
-
-
-def load_quadrotor_params(name_or_path: str | Path = DEFAULT_PRESET) -> QuadrotorParams:
-    """Load a packaged preset (``climb_env/config/quadrotors/<name>.yaml``) or a YAML file path.
-
-    The YAML holds the fields of ``QuadrotorParams`` (unknown keys are an error).
-    """
-    path: Path | None = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = packaged_file("quadrotors", str(name_or_path))
-    if path is None or not path.is_file():
-        known = packaged_names("quadrotors")
-        raise ValueError(f"name_or_path: no quadrotor preset {str(name_or_path)!r} (known: {known})")
-    data = read_yaml(path)  # errors name the file and line (a duplicated key, a YAML syntax error)
-    allowed = {f.name for f in fields(QuadrotorParams)}
-    unknown = set(data) - allowed
-    if unknown:
-        raise ValueError(f"{path.name}: unknown QuadrotorParams field(s) {sorted(unknown)}")
-    data.setdefault("name", path.stem)
-    return QuadrotorParams(**data)
 
 
 def substeps_per_control(control_dt: float, physics_dt: float) -> int:

@@ -22,6 +22,7 @@ from climb_env.sim import safety
 from climb_env.geometry.climber import climber_trajectory
 from climb_env.config.limits import StartPlacementError, check_episode_length
 from climb_env.config.loading import ConfigError
+from climb_env.config.presets import load_quadrotor_params
 from climb_env.config.schema import EnvConfig
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.sim.task import (
@@ -89,7 +90,7 @@ class ClimbCore:
         self.config = config
         self.num_envs = num_envs
         self.n_agents = config.n_agents
-        self.params = dynamics.load_quadrotor_params(config.quadrotor)
+        self.params = load_quadrotor_params(config.quadrotor)
         self.gains = config.control
         self._packed_params, self._packed_gains = self.params.pack(), self.gains.pack()
         self.substeps = config.substeps

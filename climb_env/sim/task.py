@@ -7,9 +7,10 @@ mirror the functions below one for one (`decode_actions` ~ `_decode`, `reward_te
 `episode_ends` ~ `_ends`, `observation_slices` ~ `_observe`); tests/sim/test_step_kernels.py holds
 each kernel to its numpy spelling here.
 
-Adding a reward term: a field of `RewardWeights` (its weight; the name list and the indices
-follow), its numpy spelling in `reward_terms`, and its line in `kernels._terms`. Adding an action
-type: an `ActionType` in `ACTION_TYPES` with its decode and encode here, and its branch in
+Adding a reward term: a field of `RewardWeights` in `climb_env.config.schema` (its weight; the
+name list `REWARD_TERMS` and the indices below follow), its numpy spelling in `reward_terms`, and
+its line in `kernels._terms`. Adding an action type: its name in `config.schema.ACTION_TYPE_NAMES`,
+an `ActionType` in `ACTION_TYPES` with its decode and encode here, and its branch in
 `kernels._decode`.
 """
 
@@ -21,7 +22,9 @@ from typing import Callable
 
 import numpy as np
 
+from climb_env.config.schema import REWARD_TERMS, EnvConfig, RewardWeights
 from climb_env.flight import cascade
+from climb_env.flight.dynamics import QuadrotorParams
 
 # ------------------------------------------------------------------------------------ actions
 #: An action per UAV: four numbers in [-1, 1] (the action table of `env.py`).
@@ -43,7 +46,7 @@ class ActionScales:
     w_max: float  #: rad/s, the rotors' top speed
 
     @classmethod
-    def of(cls, config, params) -> ActionScales:  # noqa: ANN001 (an EnvConfig, QuadrotorParams)
+    def of(cls, config: EnvConfig, params: QuadrotorParams) -> ActionScales:
         act = config.action
         return cls(act.waypoint_range, act.altitude_range, config.geometry.climber_height,
                    math.radians(act.max_yaw_offset_deg), act.max_speed, math.radians(act.max_tilt_deg),
@@ -164,32 +167,7 @@ def decode_actions(action_type: str, a: np.ndarray, ctx: ActionContext, scales: 
 
 
 # ------------------------------------------------------------------------------------ rewards
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the named reward terms, each >= 0; the field order is the terms' order."""
-
-    line_of_sight: float = 1.0
-    field_of_view: float = 0.5
-    separation: float = 2.0
-    target_distance: float = 2.0
-    wall_contact: float = 20.0
-    compactness: float = 0.5
-    spread: float = 0.5
-    smoothness: float = 0.05
-    filter_activity: float = 0.0  #: off by default: a policy trained with it learns to need the filter less
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"reward.{f.name} must be a finite number >= 0, got {value!r}")
-
-    def pack(self) -> np.ndarray:
-        return np.array([getattr(self, name) for name in REWARD_TERMS], dtype=np.float64)
-
-
-#: The named reward terms, in the order they are reported (the weights' field order).
-REWARD_TERMS = tuple(f.name for f in fields(RewardWeights))
+#: Each term's row in REWARD_TERMS (the weights and the names are the scenario's: `config.schema.RewardWeights`).
 (T_LINE_OF_SIGHT, T_FIELD_OF_VIEW, T_SEPARATION, T_TARGET_DISTANCE, T_WALL_CONTACT, T_COMPACTNESS,
  T_SPREAD, T_SMOOTHNESS, T_FILTER_ACTIVITY) = (REWARD_TERMS.index(name) for name in (
     "line_of_sight", "field_of_view", "separation", "target_distance", "wall_contact", "compactness",
@@ -222,7 +200,7 @@ class TermScales:
     spread_unit: float  #: pi / (n + 1): a straight wall's sector split evenly
 
     @classmethod
-    def of(cls, config) -> TermScales:  # noqa: ANN001 (an EnvConfig)
+    def of(cls, config: EnvConfig) -> TermScales:
         g = config.geometry
         return cls(g.da, g.dc, max(g.shs_radius - g.dc, 1e-9), np.pi / (config.n_agents + 1))
 
@@ -289,7 +267,7 @@ def episode_ends(q: StepQuantities, flipped: np.ndarray, time_up: np.ndarray
 
 
 # -------------------------------------------------------------------------------- observation
-def observation_slices(config) -> dict[str, slice]:  # noqa: ANN001 (an EnvConfig; config imports this module)
+def observation_slices(config: EnvConfig) -> dict[str, slice]:
     """The named slices of one UAV's observation, in order (the table of `env.py`).
 
     "shs" is empty unless `observation.include_shs`; its stop is the observation's size.

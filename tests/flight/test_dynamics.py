@@ -11,11 +11,12 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
+from climb_env.config.presets import load_quadrotor_params
 from climb_env.flight.cascade import LEVEL_ROTOR, CascadeGains, simulate
 from climb_env.flight.dynamics import (
     EULER, POS, RATES, ROTORS, STATE_DIM, VEL, QuadrotorParams, appendix_validation_errors,
     approx_euler_accel, body_accel_from_euler, body_rates_from_euler, euler_rates_from_body,
-    hover_state, inverse_dynamics_torque, load_quadrotor_params, rk4_step, rotation_matrix,
+    hover_state, inverse_dynamics_torque, rk4_step, rotation_matrix,
     rotor_wrench, state_derivative, substeps_per_control,
 )
 

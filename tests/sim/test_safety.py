@@ -13,6 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import LinearConstraint, minimize, nnls
 
+from climb_env.config.presets import load_quadrotor_params
 from climb_env.config.schema import load_config
 from climb_env.flight import dynamics
 from climb_env.geometry.queries import signed_distance
@@ -244,7 +245,7 @@ def test_far_from_rock_bound_is_a_lower_bound(core: ClimbCore) -> None:
 ])
 def test_climber_reserve_known_answers(steps: str, turn: float | None, expected: float) -> None:
     cfg = load_config(RUGGED)
-    params = dynamics.load_quadrotor_params(cfg.quadrotor)
+    params = load_quadrotor_params(cfg.quadrotor)
     dt = cfg.control_dt
     velocity = np.tile([1.0, 0.0], (400, 1))
     if steps == "stop":
