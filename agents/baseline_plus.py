@@ -40,9 +40,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from agents.baseline import act_per_agent, reconstruct_state
+from agents.baseline import act_per_agent, assign_slots, reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot, next_vertex
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
 from agents.reference_fence import FenceParams, RockIndex, envelope
@@ -306,11 +305,7 @@ class BaselinePlus:
         sector = self._planning_sector(shs, c, vc)
         plan = self._plan(sector)
         slots = np.c_[plan.positions, z_c + plan.altitudes]
-        cost = ((here[:, None, :] - slots[None, :, :]) ** 2).sum(axis=-1)
-        rows, cols = linear_sum_assignment(cost)
-        perm = np.empty(self.n, dtype=np.intp)
-        perm[rows] = cols
-        slots = slots[perm]
+        slots = slots[assign_slots(here, slots)]
         self._goals = slots
         vel = np.tile(np.r_[vc, 0.0], (self.n, 1))
         if not self.params.smooth:

@@ -130,8 +130,9 @@ from climb_env.flight import dynamics
 from climb_env.config.limits import check_seed
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.core import ACTION_DIM, ClimbCore
+from climb_env.geometry.angles import wrap_angle
 from climb_env.geometry.queries import segment_blocked, signed_distance
-from climb_env.sim.task import E_NONE, REWARD_TERMS, bearing, pairwise_distances, wrap_angle
+from climb_env.sim.task import E_NONE, REWARD_TERMS, bearing, pairwise_distances
 from climb_env.geometry.wall import Wall
 
 #: Half-width of the strip of wall drawn around the climber, m.

@@ -33,6 +33,7 @@ import numba
 import numpy as np
 
 from climb_env.flight.dynamics import N_PARAMS, STATE_DIM, QuadrotorParams, coupling_coefficients
+from climb_env.geometry.angles import wrap_angle
 # The command levels and the controller's constants live with the kernel that reads them
 # (flight.py, with the gain vector's indices G_*); the levels are part of this module's interface.
 from climb_env.flight.simd import (  # noqa: F401
@@ -131,11 +132,6 @@ class CascadeGains:
     def pack(self) -> np.ndarray:
         """The float64 vector the numba kernel takes (see ``flight.G_*``)."""
         return self.packed
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """a mapped to [-pi, pi)."""
-    return a - 2.0 * math.pi * np.floor((a + math.pi) / (2.0 * math.pi))
 
 
 # ----------------------------------------------------------------------------- numpy reference

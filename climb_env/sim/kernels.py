@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 from climb_env.flight.cascade import COMMAND_WIDTH, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_VELOCITY
+from climb_env.geometry.angles import wrap_angle as _wrap
 from climb_env.geometry.bank_queries import bank_blocked, bank_ray, nearest_segment_pruned
 from climb_env.geometry.queries import PARALLEL_MIN_QUERIES, side_sign
 from climb_env.sim.task import (
@@ -70,12 +71,6 @@ def pack_constants(config, max_tilt: float, standoff: float) -> np.ndarray:  # n
     out[K_CLIMBER_CONTACT] = s.uav_radius + s.climber_radius
     out[K_WEIGHTS:] = config.reward.pack()
     return out
-
-
-@nb.njit(cache=True, inline="always")
-def _wrap(a):
-    """As task.wrap_angle: [-pi, pi)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @nb.njit(cache=True, inline="always")

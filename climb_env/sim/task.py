@@ -25,6 +25,7 @@ import numpy as np
 from climb_env.config.schema import REWARD_TERMS, EnvConfig, RewardWeights
 from climb_env.flight import cascade
 from climb_env.flight.dynamics import QuadrotorParams
+from climb_env.geometry.angles import wrap_angle
 
 # ------------------------------------------------------------------------------------ actions
 #: An action per UAV: four numbers in [-1, 1] (the action table of `env.py`).
@@ -305,11 +306,6 @@ OBSERVED_BY_KERNEL = ("relative_position", "velocity", "roll_pitch", "sin_cos_ya
 
 
 # ------------------------------------------------------------------------------------ helpers
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def bearing(from_xy: np.ndarray, to_xy: np.ndarray) -> np.ndarray:
     """Heading of `to - from` in the xy-plane (the camera yaw of eq. 17)."""
     d = to_xy - from_xy

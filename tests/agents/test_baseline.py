@@ -14,7 +14,8 @@ import climb_env
 from agents import baseline as bl
 from agents.baseline import BaselineParams, FormationBaseline, assign_slots, reconstruct_state
 from agents.formation import plan_formation
-from climb_env.sim.task import bearing, wrap_angle
+from climb_env.geometry.angles import wrap_angle
+from climb_env.sim.task import bearing
 
 numba.set_num_threads(1)  # one small env: threads only contend
 

@@ -11,9 +11,10 @@ from hypothesis import strategies as st
 
 from climb_env.config.presets import load_quadrotor_params
 from climb_env.flight import reference
+from climb_env.geometry.angles import wrap_angle
 from climb_env.flight.cascade import (
     COUPLING_MODELS, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_ROTOR, LEVEL_VELOCITY, PARALLEL_MIN_DRONES,
-    CascadeGains, advance_range, mix, simulate, wrap_angle,
+    CascadeGains, advance_range, mix, simulate,
 )
 from climb_env.flight.dynamics import (
     EULER, RATES, ROTORS, VEL, QuadrotorParams, hover_state, rotor_wrench,
