@@ -71,6 +71,7 @@ def mpe_parallel(steps: int) -> Callable[[], int]:
 def climb_batched(B: int, steps: int, pool: int = 256, **overrides: float) -> Callable[[], int]:
     """`pool` walls drawn from seeds 0..pool-1; 0: a fresh wall every episode."""
     from climb_env.config.schema import load_config
+    from climb_env.sim.autoreset import reset_ended
     from climb_env.sim.core import ClimbCore
 
     core = ClimbCore(load_config(CONFIG, wall_pool_size=pool, **overrides), num_envs=B)
@@ -80,9 +81,7 @@ def climb_batched(B: int, steps: int, pool: int = 256, **overrides: float) -> Ca
 
     def run() -> int:
         for _ in range(steps):
-            ended = np.flatnonzero(core.needs_reset)
-            if len(ended):
-                core.reset(ended, [None] * len(ended))
+            reset_ended(core)
             core.step(rng.uniform(-1.0, 1.0, shape))
         return steps * B * core.n_agents
 
@@ -112,6 +111,7 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
     from climb_env.flight import cascade
     from climb_env.sim import kernels
     from climb_env.config.schema import load_config
+    from climb_env.sim.autoreset import reset_ended
     from climb_env.sim.core import ClimbCore
 
     spent = {"resets": 0.0, "flight kernel": 0.0, "post-step kernel": 0.0}
@@ -135,10 +135,8 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
             spent.update(dict.fromkeys(spent, 0.0))
             t = time.perf_counter()
             for _ in range(steps):
-                ended = np.flatnonzero(core.needs_reset)
                 t_reset = time.perf_counter()
-                if len(ended):
-                    core.reset(ended, [None] * len(ended))
+                ended = reset_ended(core).env_ids
                 spent["resets"] += time.perf_counter() - t_reset
                 n_resets += len(ended) * (not warm)
                 core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))

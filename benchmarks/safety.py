@@ -54,12 +54,12 @@ def _restore(core, snapshot: dict) -> None:
 def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple[list[float], list[float]]:
     """Seconds of each of `steps` random-action `core.step`s with the filter on and off, both from the
     same state (resets excluded); the run continues from the filtered step."""
+    from climb_env.sim.autoreset import reset_ended
+
     shape = (core.num_envs, core.n_agents, 4)
     spent: dict[bool, list[float]] = {True: [], False: []}
     for n in range(steps):
-        ended = np.flatnonzero(core.needs_reset)
-        if len(ended):
-            core.reset(ended, [None] * len(ended))
+        reset_ended(core)
         actions = rng.uniform(-1.0, 1.0, shape)
         before = _snapshot(core)
         for filtered in ((False, True) if n % 2 else (True, False)):

@@ -6,7 +6,8 @@ environment's episode ends, all its slots are done together: their infos
 carry `terminal_observation`, and `TimeLimit.truncated` is True for the slots
 that were truncated (time limit, or another UAV of the env failed) rather than
 terminated, so SB3 bootstraps their value. The environment is then reset
-in place (auto-reset), as SB3 expects.
+in place (auto-reset, `climb_env.sim.autoreset`), as SB3 expects; `last_result` keeps the step's
+own observations (the terminal ones of the environments that ended).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from climb_env.config.schema import EnvConfig, load_config
+from climb_env.sim.autoreset import reset_ended
 from climb_env.sim.core import ACTION_DIM, ClimbCore, StepResult
 
 
@@ -69,21 +71,17 @@ class ClimbVecEnv(VecEnv):
         result = self.core.step(self._actions.reshape(self.num_worlds, N, ACTION_DIM))
         self._actions = None
         self.last_result = result
-        obs = result.observations.reshape(self.num_envs, -1)
+        terminal = result.observations.reshape(self.num_envs, -1)
         terminated = result.terminated.reshape(-1)
         truncated = result.truncated.reshape(-1)
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        ended = np.flatnonzero(self.core.needs_reset)
-        if len(ended):
-            for b in ended:
-                for slot in range(b * N, (b + 1) * N):
-                    infos[slot]["terminal_observation"] = obs[slot].copy()
-                    infos[slot]["TimeLimit.truncated"] = bool(truncated[slot] and not terminated[slot])
-            self.core.reset(ended, [None] * len(ended))
-            fresh = self.core.observe(ended).reshape(len(ended) * N, -1)
-            slots = (ended[:, None] * N + np.arange(N)).reshape(-1)
-            obs[slots] = fresh
+        restarted = reset_ended(self.core, result.observations)
+        for b in restarted.env_ids:
+            for slot in range(b * N, (b + 1) * N):
+                infos[slot]["terminal_observation"] = terminal[slot].copy()
+                infos[slot]["TimeLimit.truncated"] = bool(truncated[slot] and not terminated[slot])
+        obs = restarted.observations.reshape(self.num_envs, -1)
         return obs, result.rewards.reshape(-1).astype(np.float32), dones, infos
 
     def close(self) -> None:

@@ -29,6 +29,7 @@ from climb_env.config.schema import EnvConfig
 from climb_env.flight import dynamics
 from climb_env.geometry.shs_batch import safe_hovering_spaces
 from climb_env.memory import over_budget
+from climb_env.sim.autoreset import reset_ended
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.task import E_ROCK_CONTACT
 from evaluation.metrics import METRIC_KEYS, REPORTED_TERMS, EpisodeRecord, episode_metrics
@@ -174,16 +175,21 @@ def run_episodes(
     episode_of = np.full(B, -1, dtype=np.int64)  # the seed-list index each slot runs, -1: none left
     seed_of = [0] * B  # Python ints: a seed of any size (numpy's SeedSequence takes it) never overflows
 
-    def start(slots: np.ndarray) -> None:
+    def next_seeds(slots: np.ndarray) -> list[int]:
+        """The seeds the slots start next: the list's next ones (a slot with none left idles on its last)."""
         for b in slots:
             # None left: idle (-1), it steps on from its last seed (the core steps every slot), unrecorded.
             index, seed = next(queue, (-1, seed_of[b]))
             episode_of[b], seed_of[b] = index, int(seed)
-        core.reset(slots, [int(seed_of[b]) for b in slots])
+        return [int(seed_of[b]) for b in slots]
+
+    def started(slots: np.ndarray) -> None:
         policy.reset(slots, [int(seed_of[b]) for b in slots])
         recorder.restart(slots)
 
-    start(np.arange(B))
+    every_slot = np.arange(B)
+    core.reset(every_slot, next_seeds(every_slot))
+    started(every_slot)
     obs = core.observe()
     while (episode_of >= 0).any():
         active = episode_of >= 0
@@ -198,16 +204,14 @@ def run_episodes(
             recorder.has_set_points[live] = False
         if on_step is not None:
             on_step(recorder.steps.copy(), set_points)
-        ended = np.flatnonzero(core.needs_reset)
-        obs = result.observations
-        if ended.size == 0:
-            continue
-        for b in ended:
+        # Yielded before the slots restart: a failure to start the next episodes loses none that finished.
+        for b in np.flatnonzero(core.needs_reset):
             if episode_of[b] >= 0:
                 yield FinishedEpisode(int(episode_of[b]), int(seed_of[b]), recorder.episode(int(b)))
-        start(ended)
-        obs = obs.copy()
-        obs[ended] = core.observe(ended)
+        restarted = reset_ended(core, result.observations, next_seeds)
+        if restarted.env_ids.size:
+            started(restarted.env_ids)
+        obs = restarted.observations
 
 
 def _world_set_points(core: ClimbCore, offsets: np.ndarray) -> np.ndarray:

@@ -14,19 +14,15 @@ climber_radius`), the episodes with any contact, the filter's activity and braki
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 
 import numpy as np
 
 from climb_env.config.loading import parse_set_option
 from climb_env.config.schema import load_config
+from climb_env.sim.autoreset import reset_ended
 from climb_env.sim.core import ClimbCore
-
-
-def reset_from(core: ClimbCore, envs: np.ndarray, first_seed: int) -> int:
-    """Reset `envs` from seeds first_seed, first_seed + 1, ...; returns the next seed."""
-    core.reset(envs, list(range(first_seed, first_seed + len(envs))))
-    return first_seed + len(envs)
 
 
 def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, overrides: dict) -> dict:
@@ -34,8 +30,13 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
     cfg = load_config(config_path, action_type=level, **overrides)
     core = ClimbCore(cfg, envs)
     rng = np.random.default_rng(seed)
-    next_seed = seed * 1_000_003
-    next_seed = reset_from(core, np.arange(envs), next_seed)
+    # Episode k of the run (the first `envs`, then in the order they start) is seeded seed * 1_000_003 + k.
+    stream = itertools.count(seed * 1_000_003)
+
+    def next_seeds(ended: np.ndarray) -> list[int]:
+        return [next(stream) for _ in ended]
+
+    core.reset(np.arange(envs), next_seeds(np.arange(envs)))
     episode_contact = np.zeros(envs, dtype=bool)
     counts = dict(env_steps=0, episodes_finished=0, episodes_with_contact=0, rock_contact_uav_steps=0,
                   uav_contact_uav_steps=0, climber_contact_uav_steps=0, filter_active_uav_steps=0, filter_braking_uav_steps=0,
@@ -58,13 +59,11 @@ def run(config_path: str, level: str, env_steps: int, envs: int, seed: int, over
         counts["filter_active_uav_steps"] += int(res.filter_active.sum())
         counts["filter_braking_uav_steps"] += int(res.filter_braking.sum())
         episode_contact |= (rock | uav | q.climber_contact).any(axis=1)
-        ended = np.flatnonzero(core.needs_reset)
-        if len(ended):
-            counts["episodes_finished"] += len(ended)
-            counts["terminated_episodes"] += int(res.terminated[ended].any(axis=1).sum())
-            counts["episodes_with_contact"] += int(episode_contact[ended].sum())
-            episode_contact[ended] = False
-            next_seed = reset_from(core, ended, next_seed)
+        ended = reset_ended(core, seeds=next_seeds).env_ids
+        counts["episodes_finished"] += len(ended)
+        counts["terminated_episodes"] += int(res.terminated[ended].any(axis=1).sum())
+        counts["episodes_with_contact"] += int(episode_contact[ended].sum())
+        episode_contact[ended] = False
     counts["episodes_running"] = envs
     counts["episodes_with_contact"] += int(episode_contact.sum())
     counts["crashes_per_episode"] = counts["episodes_with_contact"] / (counts["episodes_finished"] + envs)
