@@ -44,7 +44,7 @@ import numpy as np
 from agents.baseline import act_per_agent, assign_slots, reconstruct_state
 from agents.entry_paths import EntryParams, FreeSpace, carrot, next_vertex
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
-from agents.reference_fence import FenceParams, RockIndex, envelope
+from agents.reference_fence import FenceParams, envelope
 from agents.set_points import (
     SlotPlan,
     arc_goal,
@@ -223,13 +223,7 @@ class BaselinePlus:
         wall = self.env.known_map().wall
         if self._free is None or self._free_wall is not wall:
             self._free, self._free_wall = FreeSpace(wall, self.params.entry_params), wall
-            self._rock = RockIndex(wall)
         return self._free
-
-    def rock_index(self) -> RockIndex:
-        """The current wall's vertices for the braking envelope (rebuilt with `free_space`)."""
-        self.free_space()
-        return self._rock
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions for every live agent from their observations."""
@@ -270,7 +264,7 @@ class BaselinePlus:
         """The references' braking envelope now: from the rock where outside the planning sector or
         with the SHS gone (the sector's arcs are free air), from each other always."""
         rock_rows = outside | (self.shs.empty or not self.shs.alpha > 0)
-        return envelope(self.reference, self.rock_index(), outside, rock_rows, self.params.fence_params)
+        return envelope(self.reference, self.env.known_map().wall, outside, rock_rows, self.params.fence_params)
 
     def _climber_next(self, c: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The climber's position and velocity one control period ahead, along the wall at its speed now.

@@ -31,12 +31,12 @@ bounds (|v| <= V, |a| <= A, |j| <= J) hold as before.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from scipy.spatial import cKDTree
 
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
 from climb_env.geometry.wall import Wall
@@ -125,15 +125,50 @@ def _project_rows(out: np.ndarray, normals: np.ndarray, caps: np.ndarray, sweeps
             out[i, x] *= scale
 
 
-class RockIndex:
-    """The wall's vertices in a k-d tree (scipy's), for the rock near each reference; build one per wall."""
+def nearest_rock_by_sector(wall: Wall, positions: np.ndarray, reach: float = ROCK_REACH
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """((K, SECTORS) distance, (K, SECTORS) vertex id) of the nearest wall vertex within `reach` in each
+    of SECTORS bearings round each of the (K, >= 2) positions (inf and -1 where a bearing has none).
 
-    def __init__(self, wall: Wall) -> None:
-        self.points = wall.points
-        self.tree = cKDTree(self.points)
+    Bearing sector m holds the directions atan2(dy, dx) in [-pi + m w, -pi + (m + 1) w), w = 2 pi / SECTORS;
+    a tie in distance goes to the lower vertex id. The search runs on the wall's own segment grid
+    (`Wall.grid`, the index the core's `WallBank` rows are binned from): the cells within `reach`,
+    both ends of each segment listed in them.
+    """
+    g = wall.grid
+    pos = np.ascontiguousarray(positions[:, :2], dtype=np.float64)
+    return _sector_search(wall.points, g.origin, g.cell, g.shape[0], g.shape[1], g.start, g.items, pos,
+                          float(reach), SECTORS)
 
 
-def rock_constraints(rock: RockIndex, positions: np.ndarray, standoff: float, decel: np.ndarray, lag: np.ndarray
+@nb.njit(cache=True)
+def _sector_search(pts, origin, cell, nx, ny, start, items, pos, reach, sectors):  # noqa: ANN001, ANN202
+    k = pos.shape[0]
+    gaps = np.full((k, sectors), np.inf)
+    ids = np.full((k, sectors), -1, np.int64)
+    width = sectors / (2.0 * np.pi)
+    for r in range(k):
+        px, py = pos[r, 0], pos[r, 1]
+        i0 = min(max(int((px - reach - origin[0]) / cell), 0), nx - 1)
+        i1 = min(max(int((px + reach - origin[0]) / cell), 0), nx - 1)
+        j0 = min(max(int((py - reach - origin[1]) / cell), 0), ny - 1)
+        j1 = min(max(int((py + reach - origin[1]) / cell), 0), ny - 1)
+        for ix in range(i0, i1 + 1):
+            for iy in range(j0, j1 + 1):
+                c = ix * ny + iy
+                for q in range(start[c], start[c + 1]):
+                    for v in (items[q], items[q] + 1):  # a segment's two ends: every vertex near is one of them
+                        dx, dy = pts[v, 0] - px, pts[v, 1] - py
+                        d = np.hypot(dx, dy)
+                        if d > reach:
+                            continue
+                        m = int((math.atan2(dy, dx) + np.pi) * width) % sectors
+                        if d < gaps[r, m] or (d == gaps[r, m] and v < ids[r, m]):
+                            gaps[r, m], ids[r, m] = d, v
+    return gaps, ids
+
+
+def rock_constraints(wall: Wall, positions: np.ndarray, standoff: float, decel: np.ndarray, lag: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
     """((K, SECTORS, 3) unit directions to the nearest wall vertex in each of SECTORS bearings round
     each reference, (K, SECTORS) their speed caps; a bearing without rock within `ROCK_REACH` is
@@ -143,25 +178,13 @@ def rock_constraints(rock: RockIndex, positions: np.ndarray, standoff: float, de
     rock while the reference runs along the face beside it (rugged dev seed 33). The wall's
     vertices are `e` (0.1 m) apart, so the nearest vertex stands for the face.
     """
-    k = positions.shape[0]
-    normals = np.zeros((k * SECTORS, 3))
-    gaps = np.full(k * SECTORS, np.inf)
-    near = rock.tree.query_ball_point(positions[:, :2], ROCK_REACH)
-    counts = np.array([len(found) for found in near])
-    if counts.sum():
-        ref = np.repeat(np.arange(k), counts)
-        rel = rock.points[np.concatenate([np.asarray(found, dtype=np.intp) for found in near])] - positions[ref, :2]
-        dist = np.hypot(rel[:, 0], rel[:, 1])
-        bearing = ((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) * (SECTORS / (2 * np.pi))).astype(np.intp) % SECTORS
-        key = ref * SECTORS + bearing
-        order = np.lexsort((dist, key))  # by (reference, bearing), nearest first
-        first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
-        gaps[key[first]] = dist[first]
-        normals[key[first], :2] = rel[first] / np.maximum(dist[first], 1e-9)[:, None]
-    gaps = gaps.reshape(k, SECTORS)
-    caps = np.where(np.isfinite(gaps), stopping_speed(np.where(np.isfinite(gaps), gaps, 0.0), standoff,
-                                                      decel[:, None], lag[:, None]), np.inf)
-    return normals.reshape(k, SECTORS, 3), caps
+    gaps, ids = nearest_rock_by_sector(wall, positions)
+    found = ids >= 0
+    normals = np.zeros(gaps.shape + (3,))
+    rel = wall.points[ids[found]] - positions[np.nonzero(found)[0], :2]
+    normals[found, :2] = rel / np.maximum(gaps[found], 1e-9)[:, None]
+    caps = np.where(found, stopping_speed(np.where(found, gaps, 0.0), standoff, decel[:, None], lag[:, None]), np.inf)
+    return normals, caps
 
 
 def pair_constraints(positions: np.ndarray, velocities: np.ndarray, standoff: float, decel: np.ndarray,
@@ -184,13 +207,13 @@ def pair_constraints(positions: np.ndarray, velocities: np.ndarray, standoff: fl
     return normals, np.maximum(0.5 * closing + (mean * normals).sum(axis=-1), 0.0)
 
 
-def envelope(reference: JerkLimitedReference, rock: RockIndex, hurry: np.ndarray, rock_rows: np.ndarray,
+def envelope(reference: JerkLimitedReference, wall: Wall, hurry: np.ndarray, rock_rows: np.ndarray,
              params: FenceParams) -> Callable[[np.ndarray], np.ndarray]:
     """The `aim` of `JerkLimitedReference.step` that holds each reference's v_d in its half-spaces
     as the references are now: the rock's where `rock_rows`, every other reference's always;
     `hurry` says which rows brake with the fast bounds."""
     decel, lag = braking(reference.limits, reference.fast, hurry)
-    normals, caps = rock_constraints(rock, reference.position, params.rock_standoff, decel, lag)
+    normals, caps = rock_constraints(wall, reference.position, params.rock_standoff, decel, lag)
     caps[~np.asarray(rock_rows, dtype=bool)] = np.inf
     pair_normals, pair_caps = pair_constraints(reference.position, reference.velocity, params.pair_standoff,
                                                decel, lag)

@@ -12,13 +12,16 @@ from shapely.geometry import LineString, Point
 from agents.jerk_limited import JerkLimitedReference, JerkLimits
 from agents.reference_fence import (
     FenceParams,
-    RockIndex,
+    ROCK_REACH,
+    SECTORS,
     braking,
+    nearest_rock_by_sector,
     pair_constraints,
     project_into,
     rock_constraints,
     stopping_speed,
 )
+from climb_env.geometry.generator import WallParams, generate_wall
 from climb_env.geometry.wall import Wall, resample_polyline
 
 from walls import ridge_wall
@@ -72,17 +75,48 @@ def test_a_safe_velocity_passes_unchanged_and_one_half_space_is_an_exact_project
     assert np.allclose(out, [[0.5, 2.0, -1.0]])
 
 
+def _sector_search_by_brute_force(wall: Wall, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`nearest_rock_by_sector` over every vertex of the wall, with no index."""
+    rel = wall.points[None, :, :] - positions[:, None, :2]
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    sector = ((np.arctan2(rel[..., 1], rel[..., 0]) + np.pi) * (SECTORS / (2 * np.pi))).astype(np.intp) % SECTORS
+    gaps, ids = np.full((len(positions), SECTORS), np.inf), np.full((len(positions), SECTORS), -1)
+    for r in range(len(positions)):
+        for m in range(SECTORS):
+            near = np.flatnonzero((sector[r] == m) & (dist[r] <= ROCK_REACH))
+            if near.size:
+                best = near[np.argmin(dist[r, near])]  # argmin: the lowest id among equals
+                gaps[r, m], ids[r, m] = dist[r, best], best
+    return gaps, ids
+
+
+WALLS = [ridge_wall(), generate_wall(3, WallParams())]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, len(WALLS) - 1), st.integers(0, 2**32 - 1))
+def test_the_sector_search_on_the_walls_grid_finds_what_a_search_of_every_vertex_finds(which: int, seed: int) -> None:
+    wall = WALLS[which]
+    rng = np.random.default_rng(seed)
+    lo, hi = wall.points.min(axis=0) - 10.0, wall.points.max(axis=0) + 10.0
+    positions = np.c_[rng.uniform(lo, hi, (12, 2)), rng.uniform(-2.0, 2.0, 12)]
+    positions[:4, :2] = wall.points[rng.integers(len(wall.points), size=4)] + rng.normal(scale=1.0, size=(4, 2))
+    gaps, ids = nearest_rock_by_sector(wall, positions)
+    want_gaps, want_ids = _sector_search_by_brute_force(wall, positions)
+    np.testing.assert_array_equal(gaps, want_gaps)
+    np.testing.assert_array_equal(ids, want_ids)
+
+
 def _fenced_run(wall: Wall, start: np.ndarray, goal: np.ndarray, limits: JerkLimits, steps: int,
                 fence: FenceParams = FenceParams()) -> np.ndarray:
     """(steps, 3) positions of one reference aimed at `goal` with the rock envelope."""
     ref = JerkLimitedReference(limits, DT)
     ref.start(start[None], np.zeros((1, 3)))
     hurry = np.zeros(1, dtype=bool)
-    rock = RockIndex(wall)
     out = []
     for _ in range(steps):
         decel, lag = braking(limits, None, hurry)
-        normals, caps = rock_constraints(rock, ref.position, fence.rock_standoff, decel, lag)
+        normals, caps = rock_constraints(wall, ref.position, fence.rock_standoff, decel, lag)
         ref.step(goal[None], np.zeros(3), aim=lambda v: project_into(v, normals, caps))
         out.append(ref.position[0].copy())
     return np.array(out)
