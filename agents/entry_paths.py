@@ -11,6 +11,16 @@ on the graph of the start, the goal and the obstacle's vertices, an edge
 joining two nodes when the segment between them stays out of the obstacle's
 interior. The obstacle is simplified (Douglas-Peucker) after a buffer larger
 by the tolerance, so it still contains the rock grown by `clearance`.
+
+Why a second index of the wall (shapely's, of the inflated obstacle) beside the wall's own segment
+grid (`Wall.grid`, which the core's WallBank and the braking envelope's rock search use): the graph's
+nodes are the inflated obstacle's vertices, which only the buffer makes, and testing the edges on the
+buffered polygon is faster than asking the raw wall's grid the same question. Measured
+(`benchmarks/free_space_index.py --walls 4`, rugged walls, 2026-12-24, a loaded 2-core host): the
+obstacle keeps 113 of the wall's 3,157 vertices; a graph round a point of the wall has ~320 edges;
+shapely's prepared test takes 0.75 us per edge, a numba clearance test on `Wall.grid` (segments within
+the clearance, exact segment-segment distances) 1.27 us (1.7x), and it agrees on 95 % of the edges
+only (the simplification's 0.1 m), so paths would change too.
 """
 
 from __future__ import annotations

@@ -27,6 +27,12 @@ Every s_k >= 0, so v_d = 0 lies in every half-space: the cyclic projection
 (`project_into`) always has a point to go to, and a reference held at a
 standoff hovers there. The envelope only changes the aim of the reference; its
 bounds (|v| <= V, |a| <= A, |j| <= J) hold as before.
+
+The rock near a reference is found on the wall's own segment grid (`Wall.grid`, the index the
+core's WallBank rows are binned from), not a second index: the same constraints as the scipy k-d
+tree of the wall's vertices it replaced, bit for bit, in 0.38 ms a step for 5 references against
+0.70 ms plus 1.5 ms to build the tree per wall (8 rugged walls of ~3,170 vertices, 2026-12-24, a
+loaded 2-core host).
 """
 
 from __future__ import annotations
