@@ -26,6 +26,7 @@ from climb_env.geometry.generator import WallParams
 #: decodes, in this order): named here so that a scenario is checked without importing the simulation.
 ACTION_TYPE_NAMES = ("waypoint", "velocity", "attitude", "rotor")
 
+
 def _positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")

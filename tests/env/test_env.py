@@ -12,7 +12,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 import climb_env
 from climb_env.flight import dynamics
 from climb_env import env as env_module
-from climb_env.config.schema import load_config
+from climb_env.config.schema import ACTION_TYPE_NAMES, load_config
 from climb_env.sim.core import CLIMBER_STANDOFF, ClimbCore
 from climb_env.sim.task import observation_slices
 from climb_env.sim import reference
@@ -67,6 +67,11 @@ def test_docstring_action_table_matches_the_registry() -> None:
     assert [r[0] for r in rows] == list(ACTION_TYPES)
     for name, *columns in rows:
         assert tuple(columns) == ACTION_TYPES[name].columns, name
+
+
+def test_the_scenarios_action_names_are_the_action_tables_rows() -> None:
+    """config names the action types (to check a scenario without the simulation); task decodes them."""
+    assert tuple(ACTION_TYPES) == ACTION_TYPE_NAMES
 
 
 def test_docstring_table_matches_slices() -> None:
