@@ -3,10 +3,13 @@ module level and inside functions alike), the wings' direction climb_env <- agen
 <- train (climb_env imports none of the others, agents neither evaluation nor train, evaluation not
 train), and inside climb_env the direction of its packages, lowest first:
 
-    geometry <- flight <- config <- sim <- skins (env, vec_env, rllib, render, threads, climb_env/__init__)
+    base (memory, threads) <- geometry <- flight <- config <- sim <- skins (env, vec_env, rllib, render,
+    climb_env/__init__)
 
 each importing only from itself and the ones before it. Why this order:
 
+- base: the modules directly under climb_env that use the standard library only (`memory`'s per-array
+  budget, `threads`' OpenMP settings), so that every layer may import them.
 - geometry (walls, their segment index and queries, the climber's path, the SHS) is plane geometry:
   it knows nothing of quadrotors, scenarios or steps, and everything above uses it.
 - flight (the rigid-body model, the cascade controller) is a quadrotor alone: it takes its
@@ -39,8 +42,10 @@ ALLOWED = {
     "evaluation": {"climb_env", "agents"},
     "train": {"climb_env", "evaluation"},
 }
-#: climb_env's packages, lowest first: a module imports only from its own and earlier ones (docstring).
-CLIMB_ENV_LAYERS = ("geometry", "flight", "config", "sim", "skins")
+#: climb_env's layers, lowest first: a module imports only from its own and earlier ones (docstring).
+CLIMB_ENV_LAYERS = ("base", "geometry", "flight", "config", "sim", "skins")
+#: The modules directly under climb_env in the base layer (standard library only); the others there are skins.
+CLIMB_ENV_BASE = ("climb_env.memory", "climb_env.threads")
 
 
 def _module_name(path: Path) -> str:
@@ -132,9 +137,11 @@ def test_no_private_name_imported_across_modules() -> None:
 
 
 def _climb_env_layer(module: str) -> int:
-    """The index in CLIMB_ENV_LAYERS of a climb_env module: its sub-package's, or the skins' for the
-    modules directly under climb_env (env, vec_env, ...) and the package's own __init__."""
+    """The index in CLIMB_ENV_LAYERS of a climb_env module: its sub-package's; for the modules directly
+    under climb_env and the package's own __init__, base if in CLIMB_ENV_BASE, else the skins'."""
     parts = module.split(".")
+    if module in CLIMB_ENV_BASE:
+        return CLIMB_ENV_LAYERS.index("base")
     sub = parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in CLIMB_ENV_LAYERS) else "skins"
     return CLIMB_ENV_LAYERS.index(sub)
 
@@ -157,12 +164,14 @@ def test_climb_env_packages_import_in_one_direction() -> None:
 def test_every_climb_env_module_has_a_layer() -> None:
     """A new sub-package must be placed in the order (it would otherwise count as a skin)."""
     subpackages = {p.parent.name for p in (ROOT / "climb_env").glob("*/__init__.py")}
-    assert subpackages == set(CLIMB_ENV_LAYERS) - {"skins"}
+    assert subpackages == set(CLIMB_ENV_LAYERS) - {"base", "skins"}
+    assert {m for m in CLIMB_ENV_BASE if m in _modules()} == set(CLIMB_ENV_BASE), "a base module is gone"
 
 
 def test_layer_check_catches_an_upward_import() -> None:
     graph = {
-        "climb_env.geometry.wall": set(),
+        "climb_env.memory": set(),
+        "climb_env.geometry.wall": {"climb_env.memory"},
         "climb_env.flight.dynamics": {"climb_env.geometry.wall"},
         "climb_env.config.schema": {"climb_env.flight.dynamics", "climb_env.geometry.wall"},
         "climb_env.sim.core": {"climb_env.config.schema"},
@@ -173,10 +182,12 @@ def test_layer_check_catches_an_upward_import() -> None:
     graph["climb_env.flight.dynamics"] |= {"climb_env.config.schema"}
     graph["climb_env.config.schema"] |= {"climb_env.sim.task"}
     graph["climb_env.geometry.wall"] |= {"climb_env.env"}
+    graph["climb_env.memory"] |= {"climb_env.geometry.wall"}
     assert _upward_imports(graph) == [
         "climb_env.config.schema imports climb_env.sim.task",
         "climb_env.flight.dynamics imports climb_env.config.schema",
         "climb_env.geometry.wall imports climb_env.env",
+        "climb_env.memory imports climb_env.geometry.wall",
     ]
 
 

@@ -231,7 +231,7 @@ def test_a_merge_may_be_overridden_and_distinct_keys_pass() -> None:
 
 
 def test_every_yaml_the_project_reads_refuses_a_duplicated_key(tmp_path: Path, capsys) -> None:
-    from climb_env.flight.dynamics import load_quadrotor_params
+    from climb_env.config.presets import load_quadrotor_params
     from train.config import load_train_config
 
     preset = tmp_path / "quad.yaml"
