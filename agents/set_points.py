@@ -32,7 +32,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.formation import heuristic_distances
-from climb_env.geometry.angles import wrap_angle
 from climb_env.geometry.shs import SHS
 
 #: rad: two sectors sharing a narrower arc only touch (`sector_intersection` keeps the SHS now).
@@ -81,7 +80,7 @@ def sector_polar(shs: SHS, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ccw = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(u[1], u[0])
     mid = 0.5 * shs.alpha
     cw = -ccw
-    cw = mid + wrap_angle(cw - mid)
+    cw = mid + (cw - mid + np.pi) % (2 * np.pi) - np.pi
     return cw, np.hypot(rel[:, 0], rel[:, 1])
 
 
