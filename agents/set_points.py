@@ -80,6 +80,8 @@ def sector_polar(shs: SHS, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ccw = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(u[1], u[0])
     mid = 0.5 * shs.alpha
     cw = -ccw
+    # Folded here, not by geometry.angles.wrap_angle: the two round an ulp apart, and
+    # baseline-plus's published held-out figures rest on this order of additions.
     cw = mid + (cw - mid + np.pi) % (2 * np.pi) - np.pi
     return cw, np.hypot(rel[:, 0], rel[:, 1])
 
