@@ -88,11 +88,25 @@ def _check_fits(config: Any) -> None:
                        lambda: check_record_memory(config.eval_env(), config.eval.episodes)))
     if env.wall_file is not None:
         checks.append(("", lambda: Wall.from_csv(env.wall_file, max_spacing=env.wall.e, resample=True)))
+    if config.algorithm == "sac":
+        checks.append((f"sac.buffer_size={config.sac.buffer_size}: ", lambda: _check_replay_buffer(config)))
     for culprit, check in checks:
         try:
             check()
         except ValueError as exc:
             raise ConfigError(f"{culprit}{exc}") from None
+
+
+def _check_replay_buffer(config: Any) -> None:
+    """SB3's replay buffer allocates its observations at once: buffer_size rows of float32 (4-byte)
+    observations (and as many next observations), the buffer's largest arrays."""
+    from climb_env.memory import over_budget
+    from climb_env.sim.task import observation_slices
+
+    obs_dim = observation_slices(config.env())["shs"].stop
+    need = over_budget(config.sac.buffer_size * obs_dim * 4)
+    if need is not None:
+        raise ValueError(f"the replay buffer's observations ({obs_dim} floats a transition) {need}")
 
 
 def _run(args: argparse.Namespace) -> dict[str, float]:

@@ -18,7 +18,7 @@ from stable_baselines3 import PPO
 
 from climb_env.config.loading import ConfigError
 from evaluation.policy_file import interface
-from tests.train.test_train_faults import new_run, one_error_line, snapshot
+from tests.train.test_train_faults import ROOT, new_run, one_error_line, snapshot
 from train.checkpoint import CHECKPOINT_DIR, MODEL_FILE
 from train.cli import main
 from train.config import TrainConfig, check_sizes_against_slots, resolve_device
@@ -78,6 +78,24 @@ def test_bad_sizes_are_refused_before_the_folder(tmp_path: Path, capsys: pytest.
                                                   options: list[str], pattern: str) -> None:
     out = tmp_path / "never"
     refused(capsys, new_run(out, *options), pattern)
+    assert not out.exists()
+
+
+def test_a_replay_buffer_beyond_the_memory_budget_is_refused_before_the_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    """SB3 allocates buffer_size float32 observations at once: on a 1 GiB budget, one transition
+    more than budget / (4 obs_dim) is refused naming the key, before any folder exists."""
+    import climb_env.memory as memory
+    from climb_env.sim.task import observation_slices
+    from train.config import load_train_config
+
+    monkeypatch.setattr(memory, "array_budget_bytes", lambda: 2**30)
+    obs_dim = observation_slices(load_train_config(ROOT / "configs/train/ppo.yaml").env())["shs"].stop
+    too_many = 2**30 // (4 * obs_dim) + 1
+    out = tmp_path / "never"
+    refused(capsys, new_run(out, "algorithm=sac", "sac.learning_starts=100", f"sac.buffer_size={too_many}"),
+            rf"sac\.buffer_size={too_many}: the replay buffer's observations \({obs_dim} floats a "
+            r"transition\) would need 1 GiB, more than the per-array memory budget of 1 GiB")
     assert not out.exists()
 
 
