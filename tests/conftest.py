@@ -59,3 +59,9 @@ def short_config() -> Callable[..., EnvConfig]:
 def coarse_config() -> Callable[..., EnvConfig]:
     """`coarse_config(**overrides)`: the paper's scenario with `COARSE_PHYSICS`."""
     return lambda **overrides: climb_env.load_config("paper", **{**COARSE_PHYSICS, **overrides})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests marked `early` first (otherwise in order): `pytest -n 2` hands tests out in this order,
+    so a long one (the fresh-venv wheel test) runs on one worker beside the rest, not after it."""
+    items.sort(key=lambda item: item.get_closest_marker("early") is None)
