@@ -10,7 +10,10 @@ Episode k runs with seed `seed + k`; `--envs` episodes run together on the batch
 (`evaluation.runner`; the results do not depend on it). With several `--policy` flags (options
 per policy: `evaluation.policy_specs`) every policy runs the same seeds, one policy after the
 other, and the table and metrics.json compare each with the first (`evaluation.paired`); an
-interrupted paired run compares the episodes both policies finished. The output folder is
+interrupted paired run compares the episodes both policies finished. A trained policy runs in
+the scenario with the interface settings its file records (action type, command scales,
+observation options, sensors: `evaluation.policy_interface`), said in one line on stderr; a
+`--set` that contradicts them, or another number of UAVs, is refused. The output folder is
 refused if it holds a run (unless `--overwrite`) and locked while running
 (`evaluation.run_folder`). After every finished episode, `steps.csv` (one row per UAV-step)
 and `metrics.json` (per-episode metrics and end causes, their means under "metrics" and 95%
@@ -94,13 +97,15 @@ def _pairs(items: list[str], flag: str) -> dict[str, Any]:
     return out
 
 
-def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
-    """Check every input, build the env (B = 1, for the video) and the policies by label (in the
-    order given); UsageError naming the culprit."""
+def prepare(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Check every input, build each policy's env (B = 1, for the video: the scenario with the
+    interface settings the policy needs, `evaluation.policy_interface`) and the policies, both
+    by label in the order given; UsageError naming the culprit."""
     import climb_env
     from climb_env.config.packaged import looks_like_name
+    from evaluation.policy_interface import fit_scenario
     from evaluation.policy_specs import parse_policy_specs
-    from evaluation.registry import known_policy_names, make_policy
+    from evaluation.registry import known_policy_names, make_policy, policy_interface
     from evaluation.runner import DEFAULT_ENVS, check_record_memory
 
     try:
@@ -120,18 +125,25 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         check_record_memory(env.config, min(args.episodes, args.envs or DEFAULT_ENVS))
     except (ValueError, TypeError, OSError) as exc:
         raise UsageError(f"--config {config}: {exc}") from None
-    policies = {}
+    given = {k.replace("__", ".") for k in overrides}
+    envs, policies, notes = {}, {}, []
     try:
         specs = parse_policy_specs(args.policy, args.policy_option, known_policy_names())
         for spec in specs:
-            policy = make_policy(spec.name, env.config, spec.options)
-            policy.bind(env.core)  # a planner that cannot drive this scenario says so now
-            policies[spec.label] = policy
+            fitted = fit_scenario(policy_interface(spec.name), env.config, given, f"policy {spec.label}")
+            if fitted.applied:
+                notes.append(f"climb-eval: policy {spec.label} flies at {fitted.describe()}: applied")
+            own = climb_env.parallel_env(fitted.config) if fitted.applied else env
+            policy = make_policy(spec.name, own.config, spec.options)
+            policy.bind(own.core)  # a planner that cannot drive this scenario says so now
+            envs[spec.label], policies[spec.label] = own, policy
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from None
+    for note in notes:  # once every input is good: a refused run prints its error line only
+        print(note, file=sys.stderr)
     if len(policies) == 1:  # a run of one policy is labelled as it was given (its metrics.json "policy")
-        policies = {args.policy[0]: policy}
-    return env, policies
+        envs, policies = {args.policy[0]: own}, {args.policy[0]: policy}
+    return envs, policies
 
 
 class Output:
@@ -202,16 +214,17 @@ class Output:
             self.json.write(text)
 
 
-def evaluate(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: RunFolder) -> int:
-    """Run the episodes of every policy (by label) into `folder`, one policy after the other;
-    0, or 130 when interrupted."""
+def evaluate(args: argparse.Namespace, envs: dict[str, Any], policies: dict[str, Any], folder: RunFolder) -> int:
+    """Run the episodes of every policy (by label, each in its env) into `folder`, one policy
+    after the other; 0, or 130 when interrupted."""
     from evaluation.output import print_table
 
-    out = Output(folder, args, env.config.control_dt, list(policies))
+    first = next(iter(envs.values()))  # the control rate is no interface setting: every env has it
+    out = Output(folder, args, first.config.control_dt, list(policies))
     bars: list = []
     try:
         with interrupts_at_safe_points() as check:
-            _run(args, env, policies, folder, out, bars, check)
+            _run(args, envs, policies, folder, out, bars, check)
     except KeyboardInterrupt:
         for bar in bars:
             bar.close()
@@ -226,16 +239,16 @@ def evaluate(args: argparse.Namespace, env: Any, policies: dict[str, Any], folde
     return 0
 
 
-def _run(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: RunFolder, out: Output,
-         bars: list, check: Callable[[], None]) -> None:
-    """The episodes, the table, the plots and the video; `check()` after every step is where an
-    interrupt may land."""
+def _run(args: argparse.Namespace, envs: dict[str, Any], policies: dict[str, Any], folder: RunFolder,
+         out: Output, bars: list, check: Callable[[], None]) -> None:
+    """The episodes, the table, the plots and the video (of the first policy, in its env);
+    `check()` after every step is where an interrupt may land."""
     from tqdm import tqdm
 
     from evaluation.output import print_table, write_plots
     from evaluation.runner import metrics_of, run_episodes
 
-    cfg = env.config
+    env = next(iter(envs.values()))
     seeds = episode_seeds(args.seed, args.episodes)
     frames: list = []
     first = None
@@ -255,6 +268,7 @@ def _run(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: R
             frames.append(renderer[0].render(env.top_view_frame(set_points=sp)))
 
     for number, (label, policy) in enumerate(policies.items()):
+        cfg = envs[label].config
         bars.append(tqdm(total=args.episodes, desc=label, unit="ep", disable=args.no_progress, file=sys.stderr))
         batches = [(seeds, dict(num_envs=args.envs, on_step=after_step))]
         if args.video and number == 0:  # the first policy's first episode, on the env's own core (B = 1)
@@ -269,7 +283,7 @@ def _run(args: argparse.Namespace, env: Any, policies: dict[str, Any], folder: R
     doc = out.document()
     print_table(doc)
     out.printed = True
-    write_plots(folder, first, doc["episodes"], cfg)
+    write_plots(folder, first, doc["episodes"], env.config)
     if frames:
         import imageio.v2 as imageio
 
@@ -306,10 +320,10 @@ def main(argv: list[str] | None = None) -> int:
     numba.set_num_threads(1)
     try:
         with interrupts_at_safe_points():  # numba compiles while a policy binds: no interrupt inside
-            env, policies = prepare(args)
+            envs, policies = prepare(args)
         with RunFolder(args.out, MARKERS, overwrite=args.overwrite, resumable=False,
                        products=(*PLOT_FILES, VIDEO_FILE)) as folder:
-            return evaluate(args, env, policies, folder)
+            return evaluate(args, envs, policies, folder)
     except (UsageError, RunFolderError) as exc:
         lines = str(exc).strip().splitlines() or [""]
         # One line: a library's multi-line message keeps its first line only.

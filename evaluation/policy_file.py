@@ -16,9 +16,15 @@ obs_dim        the per-UAV observation size
 action_dim     4
 action_type    the command level it was trained for
 n_agents, uav_rays, climber_rays, include_shs: what shapes the observation
+interface      the env interface it was trained with, by `--set` key
+               (`evaluation.policy_interface`): n_agents, action_type, action.*,
+               observation.*, sensors.*
 env_config     the full scenario it was trained on (JSON)
 sha256         SHA-256 of every other entry (`payload_digest`), checked at load
 ============== =====================================================================
+
+A file written before `interface` was recorded has its interface read from what it holds
+(`recorded_interface`: its env_config); `upgrade` adds the record, the weights unchanged.
 
 `load_policy` refuses, with one `PolicyFileError` (a ValueError) naming the file: a missing
 or unreadable file, a truncated or damaged one, a missing entry, a digest that does not match
@@ -43,6 +49,7 @@ from torch import nn
 from climb_env.config.loading import to_plain_dict
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.task import ACTION_DIM, observation_slices
+from evaluation.policy_interface import interface_record
 from evaluation.run_folder import atomic_write_bytes
 
 POLICY_FORMAT = "climb-formation-policy/2"
@@ -57,6 +64,7 @@ REQUIRED_ENTRIES = (
     "env_config", "sha256",
 )
 DIGEST_KEY = "sha256"
+INTERFACE_KEY = "interface"
 
 
 class PolicyFileError(ValueError):
@@ -64,7 +72,8 @@ class PolicyFileError(ValueError):
 
 
 def interface(config: EnvConfig) -> dict[str, Any]:
-    """What a policy's input and output depend on, as stored in its file."""
+    """The header entries: what shapes a policy's input and output (checked at every load; the
+    whole interface a policy needs is `interface_record`'s)."""
     return {
         "n_agents": int(config.n_agents),
         "uav_rays": int(config.sensors.uav_rays),
@@ -73,6 +82,19 @@ def interface(config: EnvConfig) -> dict[str, Any]:
         "action_type": str(config.action_type),
         "obs_dim": observation_slices(config)["shs"].stop,
     }
+
+
+def recorded_interface(payload: dict[str, Any], file: str = "<policy>") -> dict[str, Any]:
+    """A policy file's interface record (`evaluation.policy_interface`); for a file without one,
+    read from its env_config, which also fills in what a record of fewer settings lacks."""
+    derived = interface_record(load_config(json.loads(payload["env_config"])))
+    record = payload.get(INTERFACE_KEY)
+    if record is None:
+        return derived
+    if not isinstance(record, dict) or set(record) - set(derived):
+        unknown = sorted(set(record) - set(derived)) if isinstance(record, dict) else [type(record).__name__]
+        raise PolicyFileError(f"policy file {file}: interface entry {unknown[0]!r} is not a setting of this version")
+    return {**derived, **record}
 
 
 def _feed(h: Any, value: Any) -> None:
@@ -114,6 +136,7 @@ def build_payload(
         "format": POLICY_FORMAT,
         **interface(env_config),
         "action_dim": ACTION_DIM,
+        INTERFACE_KEY: interface_record(env_config),
         "env_config": json.dumps(to_plain_dict(env_config)),
         "activation": activation,
         "squash": bool(squash),
@@ -213,6 +236,12 @@ def read_payload(path: str | Path) -> tuple[dict[str, Any], Path]:
     return payload, file
 
 
+def read_interface(path: str | Path) -> dict[str, Any]:
+    """The env interface recorded in the policy file at `path` (verified; PolicyFileError otherwise)."""
+    payload, file = read_payload(path)
+    return recorded_interface(payload, str(file))
+
+
 def load_policy(path: str | Path, env_config: EnvConfig | str | Path | None = None) -> Policy:
     """The deterministic policy saved at `path` (a policy.pt, or a run / checkpoint folder).
 
@@ -285,15 +314,23 @@ def policy_from_payload(payload: dict[str, Any], env_config: EnvConfig | str | P
 
 
 def upgrade_policy_file(path: str | Path) -> None:
-    """Rewrite a trusted `LEGACY_FORMAT` file in the current format (adds the interface and digest)."""
+    """Rewrite a trusted `LEGACY_FORMAT` file in the current format (adds the interface and digest),
+    or add the interface record to a current one without it (verified first); the tensors and the
+    env_config are kept as they are, byte for byte."""
     file = resolve_policy_path(path)
     old = torch.load(file, map_location="cpu", weights_only=True)
-    if not isinstance(old, dict) or old.get("format") != LEGACY_FORMAT:
-        raise PolicyFileError(f"{file} is not a {LEGACY_FORMAT} policy file")
-    config = load_config(json.loads(old["env_config"]))
-    payload = build_payload(old["layers"], old["activation"], old["squash"], old["obs_mean"].numpy(),
-                            old["obs_var"].numpy(), old["clip_obs"], old["epsilon"], config)
-    payload["env_config"] = old["env_config"]  # as trained, byte for byte
+    if isinstance(old, dict) and old.get("format") == POLICY_FORMAT:
+        payload, _ = read_payload(file)
+        if INTERFACE_KEY in payload:
+            raise PolicyFileError(f"{file} already records its interface")
+        payload = {**payload, INTERFACE_KEY: recorded_interface(payload, str(file))}
+    elif isinstance(old, dict) and old.get("format") == LEGACY_FORMAT:
+        config = load_config(json.loads(old["env_config"]))
+        payload = build_payload(old["layers"], old["activation"], old["squash"], old["obs_mean"].numpy(),
+                                old["obs_var"].numpy(), old["clip_obs"], old["epsilon"], config)
+        payload["env_config"] = old["env_config"]  # as trained, byte for byte
+    else:
+        raise PolicyFileError(f"{file} is not a {LEGACY_FORMAT} or {POLICY_FORMAT} policy file")
     policy_from_payload(payload, None, str(file))  # refuses a file whose tensors do not fit its header
     save_policy(file, payload)
 
@@ -302,4 +339,4 @@ if __name__ == "__main__":
     if len(sys.argv) != 3 or sys.argv[1] != "upgrade":
         sys.exit("usage: python -m evaluation.policy_file upgrade POLICY.pt")
     upgrade_policy_file(sys.argv[2])
-    print(f"upgraded {sys.argv[2]} to {POLICY_FORMAT}")
+    print(f"upgraded {sys.argv[2]} to {POLICY_FORMAT} with its interface record")

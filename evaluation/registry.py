@@ -2,7 +2,8 @@
 
 A name resolves, in order, to: an entry of `POLICIES` (the scripted policies and `random`),
 a shipped trained policy (`evaluation.shipped`), or a policy file path (`evaluation.policy_file`).
-Anything else fails listing the known names.
+Anything else fails listing the known names. `policy_interface` gives the env interface a
+trained policy records (`evaluation.policy_interface`), None for a scripted one.
 """
 
 from __future__ import annotations
@@ -56,6 +57,20 @@ POLICIES: dict[str, PolicyFactory] = {
 def known_policy_names() -> list[str]:
     """The registry's names, then the shipped policies'."""
     return [*POLICIES, *shipped_policy_names()]
+
+
+def policy_interface(name: str) -> dict[str, Any] | None:
+    """The env interface the trained policy `name` records (`evaluation.policy_interface`), or
+    None: a scripted policy reads any scenario, and a name that is no policy is `make_policy`'s
+    to refuse. PolicyFileError (a ValueError) for a damaged file."""
+    if name in POLICIES:
+        return None
+    path = shipped_policy(name) if name in shipped_policy_names() else Path(name)
+    if not path.exists():
+        return None
+    from evaluation.policy_file import read_interface  # torch: only for learned policies
+
+    return read_interface(path)
 
 
 def learned_policy(path: str | Path, config: EnvConfig) -> BatchPolicy:

@@ -240,9 +240,10 @@ def test_a_sound_policy_file_runs(tmp_path):
         ("flip", "SHA-256 mismatch, the file was changed or damaged after saving"),
         ("truncate", "is not a readable policy file (truncated or damaged"),
         ("no_epsilon", "missing entry 'epsilon'"),
-        ("n_agents", "policy was trained for another scenario: n_agents (policy 5, scenario 4)"),
-        ("action_type", "policy was trained for action_type 'waypoint', the env config uses 'velocity' "
-                        "(set action_type: waypoint; climb-eval: --set action_type=waypoint)"),
+        ("n_agents", "--set n_agents=4 contradicts policy {path}, which was trained with n_agents=5: "
+                     "a policy cannot adapt to it"),
+        ("action_type", "--set action_type=velocity contradicts policy {path}, which was trained with "
+                        "action_type=waypoint (without the --set, the policy's is applied)"),
     ],
 )
 def test_a_damaged_or_unfit_policy_file_is_one_error_line(tmp_path, capsys, damage, message):
@@ -267,7 +268,8 @@ def test_a_damaged_or_unfit_policy_file_is_one_error_line(tmp_path, capsys, dama
     out = tmp_path / "out"
     assert eval_in_process(out, *extra, policy=str(path), episodes=1) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("climb-eval: error: ") and str(path) in err[0] and message in err[0]
+    assert len(err) == 1 and err[0].startswith("climb-eval: error: ") and str(path) in err[0]
+    assert message.format(path=path) in err[0]
     assert not (out / "metrics.json").exists()
 
 

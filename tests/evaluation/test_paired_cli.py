@@ -144,3 +144,97 @@ def test_bad_policy_lists_are_one_line_before_any_episode(tmp_path, capsys, args
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and culprit in err and err.startswith("climb-eval: error:")
     assert not (out / "metrics.json").exists()
+
+
+# ------------------------------------------------------------------ a policy brings its interface
+APPLIED = "climb-eval: policy ppo_velocity_filter flies at action_type=velocity: applied"
+
+
+def _rows(path) -> list[dict]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_velocity_policy_flies_at_its_level_on_the_paper_scenario_and_says_so(tmp_path, capsys):
+    applied, explicit = tmp_path / "applied", tmp_path / "explicit"
+    assert cli.main(["--policy", "ppo_velocity_filter", "--episodes", "1", "--out", str(applied), *SHORT]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert [line for line in err if line.startswith("climb-eval:")] == [APPLIED]
+    assert cli.main(["--policy", "ppo_velocity_filter", "--episodes", "1", "--out", str(explicit), *SHORT,
+                     "--set", "action_type=velocity"]) == 0
+    assert APPLIED not in capsys.readouterr().err  # nothing to apply: the scenario already fits
+    # The applied run is the run the user would have asked for by hand, step for step.
+    assert (applied / "steps.csv").read_bytes() == (explicit / "steps.csv").read_bytes()
+    assert verify_run(applied)["policy"] == "ppo_velocity_filter"
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("action_type=waypoint", "--set action_type=waypoint contradicts policy ppo_velocity_filter, which was trained "
+                             "with action_type=velocity (without the --set, the policy's is applied)"),
+    ("n_agents=4", "--set n_agents=4 contradicts policy ppo_velocity_filter, which was trained with n_agents=5: "
+                   "a policy cannot adapt to it"),
+])
+def test_a_setting_that_contradicts_the_policy_is_refused_naming_both_values(tmp_path, capsys, setting, message):
+    out = tmp_path / "out"
+    assert cli.main(["--policy", "ppo_velocity_filter", "--episodes", "1", "--out", str(out), *SHORT,
+                     "--set", setting]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"climb-eval: error: {message}")
+    assert not (out / "metrics.json").exists()
+
+
+def test_a_refused_run_prints_its_error_line_only(tmp_path, capsys):
+    assert cli.main(["--policy", "ppo_velocity_filter", "--policy-option", "buffer=0.5", "--episodes", "1",
+                     "--out", str(tmp_path / "out"), *SHORT]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["climb-eval: error: --policy-option buffer: a trained policy (ppo_velocity_filter) takes no options"]
+
+
+def test_a_scenario_file_with_another_number_of_uavs_is_refused(tmp_path, capsys):
+    scenario = tmp_path / "three.yaml"
+    scenario.write_text("n_agents: 3\n")
+    assert cli.main(["--policy", "ppo_waypoint", "--episodes", "1", "--out", str(tmp_path / "out"),
+                     "--no-progress", "--config", str(scenario)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("climb-eval: error: policy ppo_waypoint was trained for n_agents=5, the scenario has n_agents=3: "
+                   "a policy cannot adapt to it")
+
+
+def test_policies_of_different_interfaces_pair_on_the_same_seeds(tmp_path, monkeypatch, capsys):
+    from evaluation import runner
+
+    starts: list[dict] = []
+    real_make, real_run = registry.make_policy, runner.run_episodes
+    action_types = []
+
+    def spied(name, config, options=None):
+        starts.append({})
+        return Spy(real_make(name, config, options), starts[-1])
+
+    def noting(config, *a, **k):
+        action_types.append(config.action_type)
+        return real_run(config, *a, **k)
+
+    monkeypatch.setattr(registry, "make_policy", spied)
+    monkeypatch.setattr(runner, "run_episodes", noting)
+    out = tmp_path / "out"
+    assert cli.main(["--policy", "ppo_waypoint", "--policy", "ppo_velocity_filter", "--episodes", "2",
+                     "--out", str(out), *SHORT]) == 0
+    assert APPLIED in capsys.readouterr().err
+    assert action_types == ["waypoint", "velocity"]  # each policy in its own env config
+    first, second = starts
+    assert sorted(first) == sorted(second) == [40, 41]
+    for seed in first:  # the same walls, climbers and starting states
+        for a, b in zip(first[seed], second[seed], strict=True):
+            np.testing.assert_array_equal(a, b)
+    doc = verify_run(out)
+    assert doc["paired"]["pairs"] == {"ppo_velocity_filter": 2}
+    assert [(e["policy"], e["seed"]) for e in doc["episodes"]] == [
+        ("ppo_waypoint", 40), ("ppo_waypoint", 41), ("ppo_velocity_filter", 40), ("ppo_velocity_filter", 41)]
+
+    monkeypatch.setattr(runner, "run_episodes", real_run)
+    solo = tmp_path / "solo"
+    assert cli.main(["--policy", "ppo_velocity_filter", "--episodes", "2", "--out", str(solo), *SHORT,
+                     "--set", "action_type=velocity"]) == 0
+    paired_rows = [{k: v for k, v in r.items() if k != "policy"} for r in _rows(out / "steps.csv") if r["policy"] == "1"]
+    assert paired_rows == _rows(solo / "steps.csv")  # its episodes are the ones it flies alone

@@ -15,6 +15,7 @@ from climb_env.config.schema import load_config
 from climb_env.sim.task import observation_slices
 from evaluation import policy_file as pf
 from evaluation.policy_file import PolicyFileError, build_payload, load_policy, payload_digest, save_policy
+from evaluation.policy_interface import interface_record
 
 CONFIG = load_config("paper")
 OBS_DIM = observation_slices(CONFIG)["shs"].stop
@@ -173,3 +174,79 @@ def test_saved_env_config_is_the_full_scenario(saved):
     assert json.loads(payload["env_config"]) == to_plain_dict(CONFIG)
     raw = torch.load(io.BytesIO(path.read_bytes()), weights_only=True)
     assert raw["sha256"] == payload_digest(raw) and raw["format"] == pf.POLICY_FORMAT
+
+
+# ------------------------------------------------------------------ the interface record
+#: A scenario whose interface differs from the paper's in every recorded section.
+OTHER_INTERFACE = load_config("paper", action_type="velocity", action__max_speed=3.0, sensors__ray_range=18.0)
+
+
+def _payload_for(config) -> dict:
+    obs_dim = observation_slices(config)["shs"].stop
+    g = torch.Generator().manual_seed(4)
+    layers = [(torch.randn(8, obs_dim, generator=g), torch.randn(8, generator=g)),
+              (torch.randn(4, 8, generator=g), torch.randn(4, generator=g))]
+    return build_payload(layers, "tanh", False, np.zeros(obs_dim), np.ones(obs_dim), 10.0, 1e-8, config)
+
+
+def _without_record(path, config) -> dict:
+    """A policy file as written before the interface was recorded (sealed by the same writer)."""
+    old = {k: v for k, v in _payload_for(config).items() if k != pf.INTERFACE_KEY}
+    save_policy(path, old)
+    return old
+
+
+def test_a_new_file_records_the_interface_it_was_trained_with(tmp_path):
+    path = tmp_path / "policy.pt"
+    save_policy(path, _payload_for(OTHER_INTERFACE))
+    raw = torch.load(path, weights_only=True)
+    assert raw[pf.INTERFACE_KEY] == interface_record(OTHER_INTERFACE)
+    assert raw[pf.INTERFACE_KEY]["action.max_speed"] == 3.0 and raw[pf.INTERFACE_KEY]["action_type"] == "velocity"
+    assert pf.read_interface(path) == interface_record(OTHER_INTERFACE)
+
+
+def test_a_file_without_the_record_reads_its_interface_from_what_it_holds(tmp_path):
+    path = tmp_path / "policy.pt"
+    _without_record(path, OTHER_INTERFACE)
+    assert pf.read_interface(path) == interface_record(OTHER_INTERFACE)
+    assert load_policy(path, OTHER_INTERFACE).action_type == "velocity"
+
+
+def test_upgrade_adds_the_record_and_keeps_every_other_entry_bit_for_bit(tmp_path):
+    path = tmp_path / "policy.pt"
+    _without_record(path, OTHER_INTERFACE)
+    before = torch.load(path, weights_only=True)
+    pf.upgrade_policy_file(path)
+    after = torch.load(path, weights_only=True)
+    assert set(after) == set(before) | {pf.INTERFACE_KEY}
+    assert after[pf.INTERFACE_KEY] == interface_record(OTHER_INTERFACE)
+    assert after["sha256"] == payload_digest(after) != before["sha256"]
+    for (w0, b0), (w1, b1) in zip(before["layers"], after["layers"], strict=True):
+        for t0, t1 in ((w0, w1), (b0, b1)):
+            assert t0.dtype == t1.dtype and t0.numpy().tobytes() == t1.numpy().tobytes()
+    for key in ("obs_mean", "obs_var"):
+        assert before[key].numpy().tobytes() == after[key].numpy().tobytes()
+    rest = [k for k in before if k not in ("layers", "obs_mean", "obs_var", "sha256")]
+    assert {k: after[k] for k in rest} == {k: before[k] for k in rest}
+    with pytest.raises(PolicyFileError, match="already records its interface"):
+        pf.upgrade_policy_file(path)
+
+
+def test_an_interface_entry_this_version_does_not_know_is_refused_naming_it(tmp_path):
+    path = tmp_path / "policy.pt"
+    payload = _payload_for(CONFIG)
+    payload[pf.INTERFACE_KEY] = {**payload[pf.INTERFACE_KEY], "sensors.lidar_beams": 64}
+    save_policy(path, payload)
+    with pytest.raises(PolicyFileError, match=rf"policy file {re.escape(str(path))}: interface entry "
+                                              r"'sensors.lidar_beams' is not a setting of this version"):
+        pf.read_interface(path)
+
+
+@pytest.mark.parametrize("name, action_type", [("ppo_waypoint", "waypoint"), ("ppo_velocity_filter", "velocity")])
+def test_the_shipped_policies_record_the_interface_they_were_trained_with(name, action_type):
+    from evaluation.shipped import shipped_policy
+
+    raw = torch.load(shipped_policy(name), weights_only=True)
+    trained_on = load_config(json.loads(raw["env_config"]))
+    assert raw[pf.INTERFACE_KEY] == interface_record(trained_on)
+    assert raw[pf.INTERFACE_KEY]["action_type"] == action_type == raw["action_type"]

@@ -96,6 +96,14 @@ def test_policy_acts_on_parallel_env(run_dir: Path) -> None:
             break
 
 
+def test_the_policy_file_records_the_training_env_interface(run_dir: Path) -> None:
+    from evaluation.policy_file import read_interface
+    from evaluation.policy_interface import interface_record
+
+    config = load_train_config(run_dir / "config.yaml")
+    assert read_interface(run_dir) == interface_record(config.env())
+
+
 def test_policy_rejects_other_observation_size(run_dir: Path) -> None:
     trained = load_policy(run_dir).env_config
     other = load_config(trained, sensors__uav_rays=8)
