@@ -9,7 +9,9 @@ it (`evaluation.policy_file`), as rl-baselines3-zoo saves a model's env settings
 (its YAML and the defaults) yield to the policy's, which `climb-eval` says in one line; a
 setting given on the command line (`--set`) that contradicts the policy is refused naming both
 values, and so is another number of UAVs from anywhere (a policy shared by N UAVs observes the
-N - 1 others: it cannot adapt to another N).
+N - 1 others: it cannot adapt to another N). The range sensors are the policy's: the safety
+filter reads them too, so a policy's `sensors.*` set its readings as well. The scenario's
+geometry stays the scenario's, though the observation scales positions by its `shs_radius`.
 """
 
 from __future__ import annotations
