@@ -78,6 +78,20 @@ def run_tree(tree: Path, single_steps: int, batched_steps: int, overrides: dict[
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _overrides(parser: argparse.ArgumentParser, items: list[str], flag: str) -> dict[str, object]:
+    """KEY=JSON items as a dict; a malformed one is a usage error naming it."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            if not sep or not key:
+                raise ValueError
+            out[key] = json.loads(value)
+        except ValueError:
+            parser.error(f"{flag} {item!r}: expected KEY=JSON, e.g. safety__filter=false")
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("tree_a", type=Path, help="the reference tree (e.g. the older commit)")
@@ -85,17 +99,20 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--single-steps", type=int, default=3000)
     p.add_argument("--batched-steps", type=int, default=30)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                   help="a scenario override for both trees, e.g. safety__filter=false")
     p.add_argument("--b-set", action="append", default=[], metavar="KEY=JSON",
-                   help="a scenario override for tree B only, e.g. safety__filter=false (a key tree A lacks)")
+                   help="a scenario override for tree B only (a key tree A lacks)")
     args = p.parse_args()
-    b_overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.b_set)}
+    both = _overrides(p, args.set, "--set")
+    b_overrides = {**both, **_overrides(p, args.b_set, "--b-set")}
     a_runs: list[dict[str, float]] = []
     b_runs: list[dict[str, float]] = []
     for r in range(args.repeats):
-        order = [(args.tree_a, a_runs, {}), (args.tree_b, b_runs, b_overrides)]
+        order = [(args.tree_a, a_runs, both), (args.tree_b, b_runs, b_overrides)]
         for tree, runs, overrides in order if r % 2 == 0 else order[::-1]:
             runs.append(run_tree(tree.resolve(), args.single_steps, args.batched_steps, overrides))
-    print(f"{args.repeats} interleaved repeats; A = {args.tree_a}, B = {args.tree_b} {b_overrides or ''}")
+    print(f"{args.repeats} interleaved repeats; A = {args.tree_a} {both or ''}, B = {args.tree_b} {b_overrides or ''}")
     for key, unit in (("single", "env-steps/s, one env, ParallelEnv"), ("batched", "agent-steps/s, B = 1,024")):
         a = [run[key] for run in a_runs]
         b = [run[key] for run in b_runs]

@@ -42,13 +42,12 @@ def make_core(config: Path, level: str, envs: int, filtered: bool):
 
 def _snapshot(core) -> dict:
     """The core's mutable step state (what a step reads and writes), copied."""
-    names = ("state", "integral", "step_count", "last_action", "needs_reset", "_nearest_noted")
-    return {name: getattr(core, name).copy() for name in names}
+    return {name: value.copy() for name, value in core.step_state._asdict().items()}
 
 
 def _restore(core, snapshot: dict) -> None:
     for name, value in snapshot.items():
-        getattr(core, name)[...] = value
+        getattr(core.step_state, name)[...] = value
 
 
 def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple[list[float], list[float]]:
@@ -64,14 +63,14 @@ def paired_seconds_per_step(core, steps: int, rng: np.random.Generator) -> tuple
         before = _snapshot(core)
         for filtered in ((False, True) if n % 2 else (True, False)):
             _restore(core, before)
-            core._filter_on = filtered
+            core.filter_on = filtered
             t = time.perf_counter()
             core.step(actions)
             spent[filtered].append(time.perf_counter() - t)
             if filtered:
                 after = _snapshot(core)
         _restore(core, after)
-        core._filter_on = True  # a reset computes the climber's reserve only with the filter on
+        core.filter_on = True  # a reset computes the climber's reserve only with the filter on
     return spent[True], spent[False]
 
 
@@ -80,18 +79,15 @@ def filter_seconds(core, steps: int, rng: np.random.Generator, all_rays: bool = 
     at the core's state (`all_rays`: every ray cast, not only those that can bind)."""
     from climb_env.sim import kernels, safety
 
-    constants = core._filter_constants.copy()
+    constants = core.run.filter.copy()
     constants[safety.S_ALL_RAYS] = float(all_rays)
     shape = (core.num_envs, core.n_agents, 4)
     spent = []
     for _ in range(steps):
-        _, _, _, command = kernels.pre_step(rng.uniform(-1.0, 1.0, shape), core.state, core.climber_xy,
-                                            core.climber_velocity, core.step_count, core.max_steps, core.level,
-                                            core._command_scales)
+        _, _, _, command = kernels.pre_step(rng.uniform(-1.0, 1.0, shape), core.run, core.episode, core.step_state)
         t = time.perf_counter()
-        safety.filter_commands(core.bank.arrays(), core.coarse_walls(), core.state, core.integral, command,
-                               constants, core._filter_rays, core.climber_xy, core.step_count, core.climber_reserve,
-                               core._nearest_noted)
+        safety.filter_commands(core.run._replace(filter=constants), core.wall_record(), core.coarse_walls(),
+                               core.episode, core.step_state, command)
         spent.append(time.perf_counter() - t)
     return spent
 

@@ -119,7 +119,6 @@ measurements `occluded`, `in_fov` (bool), `distance_to_climber`,
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -130,29 +129,15 @@ from climb_env.flight import dynamics
 from climb_env.config.limits import check_seed
 from climb_env.config.schema import EnvConfig, load_config
 from climb_env.sim.core import ACTION_DIM, ClimbCore
-from climb_env.geometry.angles import wrap_angle
-from climb_env.geometry.queries import segment_blocked, signed_distance
-from climb_env.sim.task import E_NONE, REWARD_TERMS, bearing, pairwise_distances
+from climb_env.sim.known_map import KnownMap
+from climb_env.geometry.queries import segment_blocked
+from climb_env.sim.task import E_NONE, REWARD_TERMS
 from climb_env.geometry.wall import Wall
 
 #: Half-width of the strip of wall drawn around the climber, m.
 RENDER_HALF_SPAN = 40.0
 #: The StepQuantities fields reported in every agent's infos, besides the reward terms.
 MEASUREMENT_KEYS = ("occluded", "in_fov", "distance_to_climber", "nearest_uav", "wall_clearance")
-
-
-@dataclass(frozen=True)
-class KnownMap:
-    """What the paper assumes a UAV crew knows: the cartography and the climber's position.
-
-    A read-only snapshot (the `Wall` is immutable; the arrays are copies).
-    """
-
-    wall: Wall  #: the current episode's wall
-    climber: np.ndarray  #: (2,) the climber's position c on the wall
-    climber_velocity: np.ndarray  #: (2,) its velocity, m/s
-    climber_height: float  #: z_c, m
-    time: float  #: seconds since the episode started
 
 
 def validate_actions(actions: np.ndarray, names: list[str]) -> None:
@@ -211,7 +196,9 @@ class ClimbParallelEnv(ParallelEnv):
         obs = self.core.observe()[0]
         n = len(self.agents)
         no_step = {name: np.zeros((1, n)) for name in REWARD_TERMS}
-        return self._per_agent(obs), self._infos(no_step, self._measured_now(), np.full((1, n), E_NONE))
+        measured = self.core.measure_now(np.zeros(1, np.intp))
+        return self._per_agent(obs), self._infos(no_step, {k: getattr(measured, k) for k in MEASUREMENT_KEYS},
+                                                 np.full((1, n), E_NONE))
 
     def step(self, actions: dict[str, np.ndarray]):
         if not isinstance(actions, Mapping):
@@ -254,26 +241,6 @@ class ClimbParallelEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _measured_now(self) -> dict[str, np.ndarray]:
-        """The MEASUREMENT_KEYS of the current state, (1, N) each, as the step kernel measures them
-        (after reset, when no step has measured anything yet)."""
-        core, cfg = self.core, self.config
-        pos = core.state[:, dynamics.POS]
-        eye = core.climber_eye()
-        slots = np.zeros(len(pos), dtype=np.intp)
-        rel = pos - np.r_[eye[0], cfg.geometry.climber_height]
-        yaw = core.state[:, dynamics.EULER][:, 2]
-        look = np.abs(wrap_angle(bearing(pos[:, :2], eye) - yaw))
-        nearest = pairwise_distances(pos[None]).min(axis=2)[0] if len(pos) > 1 else np.full(len(pos), np.inf)
-        measured = {
-            "occluded": segment_blocked(core.bank, slots, np.repeat(eye, len(pos), axis=0), pos[:, :2]),
-            "in_fov": look <= 0.5 * np.deg2rad(cfg.camera.fov_deg),
-            "distance_to_climber": np.linalg.norm(rel, axis=1),
-            "nearest_uav": nearest,
-            "wall_clearance": signed_distance(core.bank, slots, pos[:, :2], cfg.sensors.ray_range),
-        }
-        return {key: value[None] for key, value in measured.items()}
-
     def _infos(self, terms: dict[str, np.ndarray], measured: dict[str, np.ndarray], end_cause: np.ndarray
                ) -> dict[str, dict[str, Any]]:
         """The flat per-agent infos (see "Infos" above) of env 0's terms, measurements and end causes."""
@@ -290,17 +257,7 @@ class ClimbParallelEnv(ParallelEnv):
 
     def known_map(self) -> KnownMap:
         """The wall and the climber's state now: the known map a scripted planner may use."""
-        core = self.core
-        if core.walls[0] is None:
-            raise RuntimeError("known_map() before reset(): there is no wall yet")
-        c, v = core.climber_now()
-        return KnownMap(
-            wall=core.walls[0],
-            climber=c[0].copy(),
-            climber_velocity=v[0].copy(),
-            climber_height=self.config.geometry.climber_height,
-            time=float(core.step_count[0] * self.config.control_dt),
-        )
+        return self.core.known_map(0)
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
         """A top view: rock, wall, climber, SHS, UAVs with their camera wedges and sight lines.

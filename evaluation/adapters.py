@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from climb_env.env import KnownMap
+from climb_env.sim.known_map import KnownMap
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.task import ACTION_DIM
 
@@ -79,15 +79,7 @@ class SlotView:
 
     def known_map(self) -> KnownMap:
         """The slot's wall and climber now (`ClimbParallelEnv.known_map` of this slot)."""
-        core, b = self.core, self.slot
-        if core.walls[b] is None:
-            raise RuntimeError("known_map() before reset(): there is no wall yet")
-        c, v = core.climber_now()
-        return KnownMap(
-            wall=core.walls[b], climber=c[b].copy(), climber_velocity=v[b].copy(),
-            climber_height=self.config.geometry.climber_height,
-            time=float(core.step_count[b] * self.config.control_dt),
-        )
+        return self.core.known_map(self.slot)
 
 
 class ScriptedPolicy:

@@ -1,4 +1,4 @@
-"""Single wall queries on a `WallBank`'s flat arrays (`WallBank.arrays()`), for use inside other
+"""Single wall queries on a `WallBank`'s record (`WallBank.arrays()`, a `BankArrays`), for use inside other
 numba kernels: the step's sight lines, clearances and range readings, the reset's start positions.
 
 They call the same routines as `climb_env.geometry.queries` (`cast_ray`, `side_sign`; the
@@ -11,18 +11,22 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from climb_env.geometry.queries import cast_ray, cast_ray_inv, side_sign
+from climb_env.geometry.queries import cast_ray_inv, side_sign
 from climb_env.geometry.segment_grid import point_segment
 
 
 @nb.njit(cache=True, inline="always")
-def bank_ray(bank, s, ox, oy, direction, reach):
-    """As queries.ray_cast for one query: distance to the first hit, capped at reach.
-    `direction` is a row of a `ray_table`: a unit vector and its reciprocals."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    s = slot_row[s]
-    t = cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
-                  skip, s * nk_, ox, oy, direction[0], direction[1], direction[2], direction[3], reach, 0.0)
+def bank_hit(bank, b, ox, oy, dx, dy, inv_dx, inv_dy, reach, t_open):
+    """queries.cast_ray_inv on the wall of slot b: the first hit t in [t_open, reach] of the ray from
+    (ox, oy) along the unit (dx, dy) (reciprocals inv_dx, inv_dy), inf if none."""
+    return cast_ray_inv(bank, bank.slot_row[b], ox, oy, dx, dy, inv_dx, inv_dy, reach, t_open)
+
+
+@nb.njit(cache=True, inline="always")
+def bank_ray(bank, b, ox, oy, rays, r, reach):
+    """As queries.ray_cast for one query: distance to the first hit, capped at reach, along row r of
+    the `ray_table` `rays` (a unit vector and its reciprocals; indexed, not sliced: no view)."""
+    t = bank_hit(bank, b, ox, oy, rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], reach, 0.0)
     return min(t, reach)
 
 
@@ -37,17 +41,17 @@ def ray_table(directions: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, inline="always")
-def bank_blocked(bank, s, px, py, qx, qy):
+def bank_blocked(bank, b, px, py, qx, qy):
     """As queries.segment_blocked for one query: the open segment p-q meets the wall."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    s = slot_row[s]
     dx = qx - px
     dy = qy - py
     length = np.hypot(dx, dy)
     if length == 0.0:
         return False
-    t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_,
-              skip, s * nk_, px, py, dx / length, dy / length, length, 1e-12 * max(length, 1.0))
+    dx, dy = dx / length, dy / length
+    inv_dx = 1.0 / dx if dx != 0.0 else np.inf
+    inv_dy = 1.0 / dy if dy != 0.0 else np.inf
+    t = bank_hit(bank, b, px, py, dx, dy, inv_dx, inv_dy, length, 1e-12 * max(length, 1.0))
     return t < length * (1.0 - 1e-12)
 
 
@@ -137,11 +141,24 @@ def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, 
 
 
 @nb.njit(cache=True, inline="always")
-def bank_clearance(bank, s, x, y, reach):
+def bank_nearest(bank, b, x, y):
+    """The wall point of slot b nearest to (x, y): (segment j, its parameter t, the squared distance,
+    the side of the wall (x, y) is on (`queries.side_sign`), the point qx, qy), by
+    `nearest_segment_pruned`."""
+    s = bank.slot_row[b]
+    pb = s * bank.point_stride
+    j, t, d2 = nearest_segment_pruned(bank.points, bank.origin[s], bank.cells[s], bank.shape[s, 0], bank.shape[s, 1],
+                                      bank.start, bank.items, x, y, pb, s * bank.start_stride, s * bank.item_stride,
+                                      bank.skip, s * bank.skip_stride)
+    sign = side_sign(bank.points, pb, bank.n_points[s] - 1, j, t, x, y)
+    p = bank.points
+    qx = p[pb + j, 0] + t * (p[pb + j + 1, 0] - p[pb + j, 0])
+    qy = p[pb + j, 1] + t * (p[pb + j + 1, 1] - p[pb + j, 1])
+    return j, t, d2, sign, qx, qy
+
+
+@nb.njit(cache=True, inline="always")
+def bank_clearance(bank, b, x, y, reach):
     """As queries.signed_distance for one query: signed distance to the wall, capped at +-reach."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    s = slot_row[s]
-    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
-                                      x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
-    sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
+    _, _, d2, sign, _, _ = bank_nearest(bank, b, x, y)
     return sign * min(np.sqrt(d2), reach)

@@ -17,12 +17,30 @@ as strict as the same row made on the wall.
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba as nb
 import numpy as np
 import shapely
 
+from climb_env.geometry.records import check_record
 from climb_env.geometry.segment_grid import point_segment
 from climb_env.geometry.wall import Wall
+from climb_env.geometry.wall_bank import BankArrays
+
+
+class CoarseWalls(namedtuple("CoarseWalls", (*BankArrays._fields, "circles", "counts"))):
+    """The coarse copies' bank record (every field of `BankArrays`, read by the same queries) with each
+    slot's `chunk_circles` (B, capacity, 3) and their counts (B,): one flat record, as numba's
+    parallel kernels take no nested tuples."""
+
+    __slots__ = ()
+    SPEC = {**BankArrays.SPEC, "circles": (np.float64, 3), "counts": (np.int64, 1)}
+    ROWS = {**BankArrays.ROWS, "circles": "slots", "counts": "slots"}
+
+    def check(self, name: str = "coarse", slots: int | None = None) -> None:
+        """ValueError naming the field of a record of the wrong kind (`records.check_record`)."""
+        check_record(self, name, **({} if slots is None else {"slots": slots}))
 
 #: m, the grid cell of the coarse copies' bank: 2 m cells hold a few of its segments each, and a ray
 #: or a nearest search visits a quarter of the 1 m cells it would (5 % off the filter, measured).

@@ -59,32 +59,34 @@ def _slab(o, d, inv_d, lo, hi, t0, t1):
 
 
 @nb.njit(cache=True, inline="always")
-def cast_ray(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, tmax, t_open):
-    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none
-    (`cast_ray_inv` with the direction's reciprocals)."""
+def cast_ray(bank, row, ox, oy, dx, dy, tmax, t_open):
+    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through row `row`'s grid of the
+    `BankArrays` `bank`, inf if none (`cast_ray_inv` with the direction's reciprocals)."""
     inv_dx = 1.0 / dx if dx != 0.0 else np.inf
     inv_dy = 1.0 / dy if dy != 0.0 else np.inf
-    return cast_ray_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy,
-                     tmax, t_open)
+    return cast_ray_inv(bank, row, ox, oy, dx, dy, inv_dx, inv_dy, tmax, t_open)
 
 
 @nb.njit(cache=True)
-def cast_ray_inv(pts, pb, origin, cell, nx, ny, start, sb, items, ib, skip, kb, ox, oy, dx, dy, inv_dx, inv_dy, tmax,
-              t_open):
-    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through the grid, inf if none;
-    inv_dx, inv_dy are 1 / dx, 1 / dy (inf for a zero component).
+def cast_ray_inv(bank, row, ox, oy, dx, dy, inv_dx, inv_dy, tmax, t_open):
+    """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through row `row`'s grid of the
+    `BankArrays` `bank`, inf if none; inv_dx, inv_dy are 1 / dx, 1 / dy (inf for a zero component).
 
     Amanatides-Woo traversal; stops at the first cell whose exit lies beyond
     the best hit found so far. `t_open` > 0 excludes contacts at the origin.
-    `pb`, `sb`, `ib`, `kb` offset a slot's rows in the bank's flat arrays.
     Empty space is crossed in jumps: `skip[c]` is the chessboard distance (in
     cells) from cell c to the nearest non-empty cell, so a ray can advance
     (skip - 1) cells' length without missing a segment. The traversal runs on
     multiplications (the reciprocals given, and the cell's): a fixed table of
-    sensor directions carries its reciprocals, computed once.
+    sensor directions carries its reciprocals, computed once. The row's blocks are read by offset
+    (no view of a row, which numba reference-counts). Not inlined: its callers' per-UAV loops are
+    compiled without reference counting (`_nrt=False`), and inlined into each of them it made their
+    compilation several times slower.
     """
-    gx0 = origin[0]
-    gy0 = origin[1]
+    pts, start, items, skip = bank.points, bank.start, bank.items, bank.skip
+    pb, sb, ib, kb = row * bank.point_stride, row * bank.start_stride, row * bank.item_stride, row * bank.skip_stride
+    gx0, gy0, cell = bank.origin[row, 0], bank.origin[row, 1], bank.cells[row]
+    nx, ny = bank.shape[row, 0], bank.shape[row, 1]
     inv_cell = 1.0 / cell
     # Clip the ray to the grid's box (slab method).
     t0, t1 = _slab(ox, dx, inv_dx, gx0, gx0 + nx * cell, 0.0, tmax)
@@ -218,13 +220,11 @@ def check_range(max_range: float) -> float:
 
 
 @nb.njit(cache=True, parallel=True)
-def _ray_cast_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row, slots,
-                     o, d, max_range, out):
+def _ray_cast_kernel(bank, slots, o, d, max_range, out):
     for q in nb.prange(slots.shape[0]):
-        s = slot_row[slots[q]]
+        s = bank.slot_row[slots[q]]
         n = np.hypot(d[q, 0], d[q, 1])
-        t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
-                  o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
+        t = cast_ray(bank, s, o[q, 0], o[q, 1], d[q, 0] / n, d[q, 1] / n, max_range, 0.0)
         out[q] = min(t, max_range)
 
 
@@ -241,23 +241,21 @@ def ray_cast(bank: WallBank, slots: np.ndarray, origins: np.ndarray, directions:
     s, (o, d) = check_queries(bank, slots, nonzero_second=True, origins=origins, directions=directions)
     out = np.empty(s.size)
     kernel = _ray_cast_kernel if s.size >= PARALLEL_MIN_QUERIES else _ray_cast_kernel_serial
-    kernel(*bank.arrays(), s, o, d, check_range(max_range), out)
+    kernel(bank.arrays(), s, o, d, check_range(max_range), out)
     return out
 
 
 @nb.njit(cache=True, parallel=True)
-def _blocked_kernel(points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row, slots,
-                    p, q, out):
+def _blocked_kernel(bank, slots, p, q, out):
     for k in nb.prange(slots.shape[0]):
-        s = slot_row[slots[k]]
+        s = bank.slot_row[slots[k]]
         dx = q[k, 0] - p[k, 0]
         dy = q[k, 1] - p[k, 1]
         length = np.hypot(dx, dy)
         if length == 0.0:
             out[k] = False
             continue
-        t = cast_ray(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items, s * ni_, skip, s * nk_,
-                  p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
+        t = cast_ray(bank, s, p[k, 0], p[k, 1], dx / length, dy / length, length, 1e-12 * max(length, 1.0))
         out[k] = t < length * (1.0 - 1e-12)
 
 
@@ -273,7 +271,7 @@ def segment_blocked(bank: WallBank, slots: np.ndarray, p: np.ndarray, q: np.ndar
     s, (pp, qq) = check_queries(bank, slots, p=p, q=q)
     out = np.empty(s.size, np.bool_)
     kernel = _blocked_kernel if s.size >= PARALLEL_MIN_QUERIES else _blocked_kernel_serial
-    kernel(*bank.arrays(), s, pp, qq, out)
+    kernel(bank.arrays(), s, pp, qq, out)
     return out
 
 

@@ -11,11 +11,44 @@ private copies (~64 MB) did not, and the queries spent a third of their time wai
 from __future__ import annotations
 
 from collections import OrderedDict
+from typing import NamedTuple
+
 import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
+from climb_env.geometry.records import check_record
 from climb_env.geometry.segment_grid import DEFAULT_CELL, SegmentGrid, build_grid, grid_shape_for
 from climb_env.geometry.wall import Wall, as_wall
+
+class BankArrays(NamedTuple):
+    """A `WallBank`'s arrays as the kernels read them: each row's block of a flat array starts at
+    row * its stride, so a query indexes by offsets rather than slicing a row out (a view, which
+    numba reference-counts)."""
+
+    points: np.ndarray  #: (rows * point_stride, 2) the walls' vertices
+    n_points: np.ndarray  #: (rows,) int64 vertices in each row
+    origin: np.ndarray  #: (rows, 2) each row's grid origin
+    cells: np.ndarray  #: (rows,) each row's grid cell edge, m
+    shape: np.ndarray  #: (rows, 2) int64 each row's grid cells along x, y
+    start: np.ndarray  #: (rows * start_stride,) int32 each cell's first entry in `items` (CSR)
+    items: np.ndarray  #: (rows * item_stride,) int32 the segment ids listed per cell
+    skip: np.ndarray  #: (rows * skip_stride,) int32 chessboard distance to the nearest listed cell
+    point_stride: int
+    start_stride: int
+    item_stride: int
+    skip_stride: int
+    slot_row: np.ndarray  #: (slots,) int64 the row each slot (environment) reads
+
+    SPEC = {"points": (np.float64, 2), "n_points": (np.int64, 1), "origin": (np.float64, 2),
+            "cells": (np.float64, 1), "shape": (np.int64, 2), "start": (np.int32, 1), "items": (np.int32, 1),
+            "skip": (np.int32, 1), "point_stride": int, "start_stride": int, "item_stride": int, "skip_stride": int,
+            "slot_row": (np.int64, 1)}
+    ROWS = {"slot_row": "slots"}
+
+    def check(self, name: str = "bank", slots: int | None = None) -> None:
+        """ValueError naming the field of a record of the wrong kind (`records.check_record`)."""
+        check_record(self, name, **({} if slots is None else {"slots": slots}))
+
 
 #: Walls whose grids a WallBank keeps (by identity) for repeated set_wall calls.
 GRID_CACHE_SIZE = 256
@@ -145,8 +178,8 @@ class WallBank:
         skip = distance_transform_cdt(empty, metric="chessboard").reshape(-1) if (~empty).any() else np.zeros(nx * ny)
         return grid, skip.astype(np.int32)
 
-    def arrays(self) -> tuple:
-        # Flat views: the kernels index a row by offsets rather than slicing per query.
-        return (self.points.reshape(-1, 2), self.n_points, self.origin, self.cells, self.shape,
-                self.start.reshape(-1), self.items.reshape(-1), self.skip.reshape(-1),
-                self.max_points, self.max_cells + 1, self.max_items, self.max_cells, self.slot_row)
+    def arrays(self) -> BankArrays:
+        """The bank as one named record for the kernels (flat views of its arrays, no copy)."""
+        return BankArrays(self.points.reshape(-1, 2), self.n_points, self.origin, self.cells, self.shape,
+                          self.start.reshape(-1), self.items.reshape(-1), self.skip.reshape(-1),
+                          self.max_points, self.max_cells + 1, self.max_items, self.max_cells, self.slot_row)

@@ -4,6 +4,12 @@ The PettingZoo `ParallelEnv` (`env.py`) is its B = 1 view and the SB3 VecEnv
 (`vec_env.py`) its B * N-slot view, so training pays no Python per agent or
 per environment in `step`. Per-environment Python runs only at reset (a new
 wall, the climber's trajectory, the start positions).
+
+The core's state is data: `run` (a run's constants), `episode` (the climbers' trajectories),
+`step_state` (flight state, integrators, step counts, last actions, reset flags, the nearest-rock
+record of `nearest`) and the walls' records (`wall_record()`, `coarse_walls()`), the named groups of
+`step_data` its kernels take; `advance` reads as decode -> filter -> fly -> measure, rewards, ends,
+observe (one kernel) -> the step counts move.
 """
 
 from __future__ import annotations
@@ -19,6 +25,9 @@ from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.sim import safety
+from climb_env.sim.known_map import KnownMap, KnownMaps
+from climb_env.sim.nearest_record import NearestRecord
+from climb_env.sim.step_data import Episode, Moved, RunConstants, StepState
 from climb_env.geometry.climber import climber_trajectory
 from climb_env.config.limits import StartPlacementError, check_episode_length
 from climb_env.config.loading import ConfigError
@@ -38,9 +47,9 @@ from climb_env.sim.task import (
 from climb_env.geometry.shs import SHS, compute_shs
 from climb_env.geometry.shs_batch import safe_hovering_spaces
 from climb_env.geometry.queries import ray_cast
-from climb_env.geometry.coarse import COARSE_CELL, chunk_circles, coarse_wall
+from climb_env.geometry.coarse import COARSE_CELL, CoarseWalls, chunk_circles, coarse_wall
 from climb_env.geometry.segment_grid import DEFAULT_CELL
-from climb_env.geometry.wall_bank import GRID_CACHE_SIZE, WallBank
+from climb_env.geometry.wall_bank import GRID_CACHE_SIZE, BankArrays, WallBank
 from climb_env.geometry.generator import generate_wall
 from climb_env.geometry.wall import Wall
 
@@ -108,47 +117,71 @@ class ClimbCore:
         self._coarse_walls: OrderedDict[int, tuple[Wall, Wall, np.ndarray]] = OrderedDict()  # id(wall) -> entry
         self.walls: list[Wall | None] = [None] * B
         self.wall_seeds = np.zeros(B, dtype=np.int64)
-        self.state = np.zeros((B * N, dynamics.STATE_DIM))
-        self.integral = np.zeros((B * N, 3))
-        self.climber_xy = np.zeros((B, T + 1, 2))
-        self.climber_velocity = np.zeros((B, T + 1, 2))
-        self.climber_normal = np.zeros((B, T + 1, 2))
-        self.step_count = np.zeros(B, dtype=np.int64)
-        self.last_action = np.zeros((B, N, ACTION_DIM))
-        self.needs_reset = np.ones(B, dtype=bool)
-        self._times = np.arange(T + 1) * config.control_dt  # the control steps' times, s
+        self.times = np.arange(T + 1) * config.control_dt  #: the control steps' times, s
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(B)]
         self._wall_cache: OrderedDict[int, Wall] = OrderedDict()
         self._env_index = np.arange(B)
-        self._others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
-        self._uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
-        self._climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
-        self._uav_ray_table = ray_table(self._uav_ray_dirs)
-        self._climber_ray_table = ray_table(self._climber_ray_dirs)
+        #: The unit directions of the UAVs' and the climber's range sensors, (R, 2) and (Rc, 2).
+        self.uav_ray_dirs = _unit_circle(config.sensors.uav_rays)
+        self.climber_ray_dirs = _unit_circle(config.sensors.climber_rays)
         #: Named slices of the observation vector (the table in `env.py`).
         self.obs_slices = observation_slices(config)
         self.obs_dim = self.obs_slices["shs"].stop
-        self._obs_start = np.array([self.obs_slices[name].start for name in OBSERVED_BY_KERNEL], dtype=np.int64)
-        self._constants = kernels.pack_constants(config, MAX_TILT, CLIMBER_STANDOFF)
-        self._command_scales = ActionScales.of(config, self.params).pack()
         # The climber's rays for all environments, for `global_state` (made once: it is called every step).
-        self._climber_ray_slots = np.repeat(self._env_index, len(self._climber_ray_dirs))
-        self._climber_ray_dirs_all = np.tile(self._climber_ray_dirs, (B, 1))
+        self._climber_ray_slots = np.repeat(self._env_index, len(self.climber_ray_dirs))
+        self._climber_ray_dirs_all = np.tile(self.climber_ray_dirs, (B, 1))
         self.state_dim = self._state_size()
-        # The safety filter (sim/safety.py): its constants (checked: ValueError naming the keys) and rays.
-        self._filter_on = config.safety.filter and self.level in safety.FILTERED_LEVELS
-        self._filter_constants = safety.pack_filter(config, self.params, CLIMBER_STANDOFF) if self._filter_on else None
-        self.climber_reserve = np.zeros(B)  #: r_c of each environment's climber (`safety.climber_reserve`), m/s
-        self._filter_rays = safety.filter_rays(config, self._uav_ray_table)
-        #: Each UAV's nearest rock as the last step's measurement found it (kernels.NR_*): the filter reuses it
-        #: where the UAV is still at that point (a reset or a new bank forgets it).
-        self._nearest_noted = safety.no_nearest_noted(B * N, len(self._uav_ray_dirs))
-        self._noted_bank: WallBank | None = None  #: the bank and slot versions the record was made against
-        self._noted_versions = np.zeros(B, np.int64)
+        #: The safety filter (sim/safety.py) acts on this run's commands.
+        self.filter_on = config.safety.filter and self.level in safety.FILTERED_LEVELS
+        #: The run's constants, the episodes' data and the step state: the named groups the kernels take
+        #: (`step_data`); their arrays are updated in place, so these records stay the core's live state.
+        self.run = self._run_constants()
+        self.episode = Episode(np.zeros((B, T + 1, 2)), np.zeros((B, T + 1, 2)), np.zeros((B, T + 1, 2)), np.zeros(B))
+        #: Each UAV's nearest rock as the last step's measurement found it: the filter reuses it where the
+        #: UAV is still at that point (a reset or a new bank forgets it).
+        self.nearest = NearestRecord(B * N, len(self.uav_ray_dirs))
+        self.step_state = StepState(np.zeros((B * N, dynamics.STATE_DIM)), np.zeros((B * N, 3)),
+                                    np.zeros(B, dtype=np.int64), np.zeros((B, N, ACTION_DIM)), np.ones(B, dtype=bool),
+                                    self.nearest.array)
+        self._walls_record: BankArrays | None = None
+        self._coarse_record: CoarseWalls | None = None
         self._check_start_room()
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
             self._wall_cache["file"] = Wall.from_csv(config.wall_file, max_spacing=config.wall.e, resample=True)
+
+    def _run_constants(self) -> RunConstants:
+        cfg, N = self.config, self.n_agents
+        uav_rays = ray_table(self.uav_ray_dirs)
+        others = np.array([[(i + k) % N for k in range(1, N)] for i in range(N)], dtype=np.intp).reshape(N, N - 1)
+        # The filter's constants are checked here (ValueError naming the keys).
+        filter_constants = (safety.pack_filter(cfg, self.params, CLIMBER_STANDOFF) if self.filter_on
+                            else np.zeros(safety.N_FILTER_CONSTANTS))
+        return RunConstants(
+            level=int(self.level), max_steps=int(self.max_steps), obs_dim=int(self.obs_dim),
+            command_scales=ActionScales.of(cfg, self.params).pack(),
+            task=kernels.pack_constants(cfg, MAX_TILT, CLIMBER_STANDOFF), filter=filter_constants,
+            uav_rays=uav_rays, climber_rays=ray_table(self.climber_ray_dirs),
+            filter_rays=np.ascontiguousarray(safety.filter_rays(cfg, uav_rays)), others=others,
+            obs_start=np.array([self.obs_slices[name].start for name in OBSERVED_BY_KERNEL], dtype=np.int64),
+        )
+
+    # The step state's arrays under their usual names (the same objects as in `step_state`, `episode`).
+    state = property(lambda self: self.step_state.state, doc="(B*N, STATE_DIM) flight state")
+    integral = property(lambda self: self.step_state.integral, doc="(B*N, 3) the position loop's integrators")
+    step_count = property(lambda self: self.step_state.step_count, doc="(B,) control steps taken")
+    last_action = property(lambda self: self.step_state.last_action, doc="(B, N, 4) the previous clipped action")
+    needs_reset = property(lambda self: self.step_state.needs_reset, doc="(B,) ended or never started")
+    climber_xy = property(lambda self: self.episode.climber_xy, doc="(B, T + 1, 2) the climber's wall points")
+    climber_velocity = property(lambda self: self.episode.climber_velocity, doc="(B, T + 1, 2)")
+    climber_normal = property(lambda self: self.episode.climber_normal, doc="(B, T + 1, 2) normals into the air")
+    climber_reserve = property(lambda self: self.episode.climber_reserve, doc="(B,) r_c, m/s")
+
+    def wall_record(self) -> BankArrays:
+        """The wall bank's record for the kernels (`WallBank.arrays()`, remade when the bank is)."""
+        if self._walls_record is None:
+            self._walls_record = self.bank.arrays()
+        return self._walls_record
 
     # ------------------------------------------------------------------ reset
     def reset(self, env_ids: np.ndarray, seeds: list[int | None]) -> None:
@@ -164,12 +197,12 @@ class ClimbCore:
         rng = np.random.default_rng(seed)
         self._rngs[b] = rng
         wall_seed = cfg.wall_seed_offset + int(rng.integers(cfg.wall_pool_size or 2**31 - 1))
-        wall = self._wall(wall_seed)
+        wall = self.wall_of_seed(wall_seed)
         self.walls[b] = wall
         self.wall_seeds[b] = wall_seed
         self._place_wall(b, wall)
 
-        times = self._times
+        times = self.times
         # A climber deep in a narrow spot may leave no room for the UAVs: draw another start.
         for _ in range(START_DRAWS if cfg.random_start else 1):
             climber = cfg.climber
@@ -190,7 +223,7 @@ class ClimbCore:
                 f"could not place {self.n_agents} UAVs in the air around the climber of wall seed "
                 f"{wall_seed} (too little free space for da={cfg.geometry.da})"
             )
-        if self._filter_on:
+        if self.filter_on:
             self.climber_reserve[b] = safety.climber_reserve(self.climber_xy[b], cfg, self.params)
         z = np.full((self.n_agents, 1), cfg.geometry.climber_height)
         yaw = bearing(start_xy, self.climber_xy[b, 0])
@@ -203,8 +236,9 @@ class ClimbCore:
 
     def _place_wall(self, b: int, wall: Wall) -> None:
         """Put the wall in slot b of the bank (and its coarse copy in the coarse bank, with its circles)."""
+        self._walls_record = self._coarse_record = None  # a new bank or a regrown circle table: new records
         self.bank = self._placed(self.bank, b, wall, lambda w: w)
-        if not self._filter_on:
+        if not self.filter_on:
             self.coarse_bank = self.bank
             return
         if self.config.safety.filter_tolerance == 0.0:
@@ -221,11 +255,13 @@ class ClimbCore:
         self.coarse_circles[b, : len(circles)] = circles
         self.coarse_circle_count[b] = len(circles)
 
-    def coarse_walls(self) -> tuple:
-        """What the filter queries its velocity ray and look-ahead on: the coarse bank's arrays
-        (`WallBank.arrays()`), then each slot's circles over its runs of segments and their counts
-        (one flat tuple: numba's parallel kernels take no nested tuples)."""
-        return (*self.coarse_bank.arrays(), self.coarse_circles, self.coarse_circle_count)
+    def coarse_walls(self) -> CoarseWalls:
+        """What the filter queries its velocity ray and look-ahead on: the coarse bank's record with
+        each slot's circles over its runs of segments and their counts."""
+        if self._coarse_record is None:
+            self._coarse_record = CoarseWalls(*self.coarse_bank.arrays(), self.coarse_circles,
+                                              self.coarse_circle_count)
+        return self._coarse_record
 
     def _placed(self, bank: WallBank | None, b: int, wall: Wall, copy: Callable[[Wall], Wall],
                 cell: float = DEFAULT_CELL, max_cells: int | None = None) -> WallBank:
@@ -259,7 +295,8 @@ class ClimbCore:
         self._coarse_walls.move_to_end(id(wall))
         return entry
 
-    def _wall(self, wall_seed: int) -> Wall:
+    def wall_of_seed(self, wall_seed: int) -> Wall:
+        """The wall of `wall_seed` (the scenario's file if it has one), cached."""
         if self.config.wall_file is not None:
             return self._wall_cache["file"]
         wall = self._wall_cache.get(wall_seed)
@@ -291,7 +328,7 @@ class ClimbCore:
         the rock (None: no room)."""
         g = self.config.geometry
         n = self.n_agents
-        clearance = 2.0 * (self.config.safety.uav_radius + self.config.safety.contact_margin) + 0.5
+        clearance = safety.start_clearance(self.config)
         attempts = 8
         for attempt in range(attempts):
             # Few candidates first. Later attempts reach out to the SHS radius, for climbers
@@ -331,56 +368,54 @@ class ClimbCore:
     def advance(self, actions: np.ndarray) -> StepResult:
         """`step` without its checks, for a caller that made them (the ParallelEnv, naming the
         agent): `actions` (B, N, 4) finite float64, every environment running."""
-        # One kernel call for the clip, the step index and `_command` (its numpy reference).
-        a, t_next, prev_state, command = kernels.pre_step(
-            actions, self.state, self.climber_xy, self.climber_velocity, self.step_count, self.max_steps,
-            self.level, self._command_scales,
-        )
-        if self._filter_on:
-            filter_active, filter_braking = safety.filter_commands(
-                self.bank.arrays(), self.coarse_walls(), self.state, self.integral, command,
-                self._filter_constants, self._filter_rays,
-                self.climber_xy, self.step_count, self.climber_reserve, self.nearest_noted())
+        run, walls, episode, step = self.run, self.wall_record(), self.episode, self.step_state
+        action, t_next, prev_state, command = kernels.pre_step(actions, run, episode, step, checked=False)  # decode
+        if self.filter_on:  # filter, reusing the nearest-rock record where its wall is unchanged
+            self.nearest.for_bank(self.bank, self.n_agents)
+            filtered, braking = safety.filter_commands(run, walls, self.coarse_walls(), episode, step, command,
+                                                       checked=False)
         else:
-            filter_active = filter_braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)
-        cascade.advance(self.state, self.integral, command, self.level, self._packed_params, self._packed_gains,
-                        self.config.physics_dt, self.substeps)
-        self.step_count = t_next
-        # The rest in one kernel call: measure, reward terms, episode ends (updating needs_reset) and
-        # observe, as task.py spells them; a UAV whose state diverged inside the step (a tumble through
-        # the Euler singularity) keeps its last finite state and is terminated.
-        obs, f, flags, cause, term_rows, rewards = kernels.post_step(
-            self.bank.arrays(), self.state, self.integral, prev_state, self.climber_xy, self.climber_normal,
-            self.climber_velocity, self.step_count, self.max_steps, a, self.last_action, self._others,
-            self._uav_ray_table, self._climber_ray_table, self._obs_start, self._constants, self.obs_dim,
-            self.needs_reset, self._nearest_noted, filter_active,
-        )
-        self.last_action = a
+            filtered = braking = np.zeros((self.num_envs, self.n_agents), dtype=bool)
+        cascade.advance(step.state, step.integral, command, self.level, self._packed_params, self._packed_gains,
+                        self.config.physics_dt, self.substeps)  # fly
+        # Measure, rewards, ends (setting needs_reset) and observe in one kernel call, as task.py spells
+        # them; a UAV whose state diverged inside the step keeps its last finite state and is terminated.
+        out = kernels.post_step(run, walls, episode, step, Moved(action, prev_state, t_next, filtered), checked=False)
+        step.step_count[:] = t_next
+        step.last_action[:] = action
         if self.config.observation.include_shs:
-            obs[..., self.obs_slices["shs"]] = self._shs_features(self._env_index)[:, None, :]
-        q = StepQuantities(
-            f[kernels.F_DISTANCE], flags[kernels.B_OCCLUDED], flags[kernels.B_IN_FOV], f[kernels.F_NEAREST],
-            f[kernels.F_CLEARANCE], flags[kernels.B_CONTACT], flags[kernels.B_LOST], f[kernels.F_GAP],
-            flags[kernels.B_UAV_CONTACT], flags[kernels.B_CLIMBER_CONTACT],
-        )
-        terms = dict(zip(REWARD_TERMS, term_rows))
-        return StepResult(obs, rewards, flags[kernels.B_TERMINATED], flags[kernels.B_TRUNCATED], cause, terms, q,
-                          filter_active, filter_braking)
+            out.obs[..., self.obs_slices["shs"]] = self.shs_features(self._env_index)[:, None, :]
+        return StepResult(out.obs, out.rewards, out.flags[kernels.B_TERMINATED], out.flags[kernels.B_TRUNCATED],
+                          out.cause, dict(zip(REWARD_TERMS, out.terms)), kernels.quantities(out.f, out.flags),
+                          filtered, braking)
 
     # ------------------------------------------------------------ measurement
     def nearest_noted(self) -> np.ndarray:
-        """The nearest-rock record `post_step` left (kernels.NR_*), with the rows of every environment
-        whose wall changed since (a new bank, or `WallBank.set_wall` on its slot) forgotten: the
-        filter reuses a row only for its UAV at the very same x, y, which says nothing of the wall."""
-        N = self.n_agents
-        if self._noted_bank is not self.bank:
-            self._nearest_noted[:] = np.nan
-            self._noted_bank = self.bank
-        else:
-            for b in np.flatnonzero(self.bank.slot_version != self._noted_versions):
-                self._nearest_noted[b * N:(b + 1) * N] = np.nan
-        self._noted_versions[:] = self.bank.slot_version
-        return self._nearest_noted
+        """The nearest-rock record (`nearest_record.NearestRecord.for_bank`: the rows of an environment
+        whose wall changed since the step that made them forgotten)."""
+        return self.nearest.for_bank(self.bank, self.n_agents)
+
+    def measure_now(self, env_ids: np.ndarray | None = None) -> StepQuantities:
+        """The measurements of the environments `env_ids` (all by default) now, by the step's kernel
+        (`kernels.measure`): what a reset reports before any step measured."""
+        idx = self._env_index if env_ids is None else np.asarray(env_ids, dtype=np.intp)
+        return kernels.measure(idx, self.run, self.wall_record(), self.episode, self.step_state, checked=False)
+
+    def known_map(self, b: int) -> KnownMap:
+        """Environment b's wall and climber now: the known map a scripted planner may use."""
+        if self.walls[b] is None:
+            raise RuntimeError("known_map() before reset(): there is no wall yet")
+        c, v = self.climber_now()
+        return KnownMap(self.walls[b], c[b].copy(), v[b].copy(), self.config.geometry.climber_height,
+                        float(self.step_count[b] * self.config.control_dt))
+
+    def known_maps(self) -> KnownMaps:
+        """Every environment's `known_map`, in arrays (for batched planners)."""
+        if any(w is None for w in self.walls):
+            raise RuntimeError("known_maps() before every environment's reset(): there is no wall yet")
+        c, v = self.climber_now()
+        return KnownMaps(tuple(self.walls), c.copy(), v.copy(), self.config.geometry.climber_height,
+                         self.step_count * self.config.control_dt)
 
     def climber_now(self) -> tuple[np.ndarray, np.ndarray]:
         """(B, 2) climber positions and velocities at the current step."""
@@ -401,13 +436,9 @@ class ClimbCore:
     def observe(self, env_ids: np.ndarray | None = None) -> np.ndarray:
         """(len(env_ids), N, obs_dim) float32 observations (all envs by default), by the step's kernel."""
         idx = self._env_index if env_ids is None else np.asarray(env_ids, dtype=np.intp)
-        out = kernels.observe(
-            idx, self.bank.arrays(), self.state, self.climber_xy, self.climber_normal, self.climber_velocity,
-            self.step_count, self.last_action, self._others, self._uav_ray_table, self._climber_ray_table,
-            self._obs_start, self._constants, self.obs_dim,
-        )
+        out = kernels.observe(idx, self.run, self.wall_record(), self.episode, self.step_state, checked=False)
         if self.config.observation.include_shs:
-            out[..., self.obs_slices["shs"]] = self._shs_features(idx)[:, None, :]
+            out[..., self.obs_slices["shs"]] = self.shs_features(idx)[:, None, :]
         return out
 
     def global_state(self) -> np.ndarray:
@@ -430,13 +461,13 @@ class ClimbCore:
     def _climber_ranges(self) -> np.ndarray:
         """(B, climber_rays) the climber's range readings / ray_range, for every environment."""
         reach = self.config.sensors.ray_range
-        if len(self._climber_ray_dirs) == 0:
+        if len(self.climber_ray_dirs) == 0:
             return np.zeros((self.num_envs, 0))
-        origins = np.repeat(self.climber_eye(), len(self._climber_ray_dirs), axis=0)
+        origins = np.repeat(self.climber_eye(), len(self.climber_ray_dirs), axis=0)
         hits = ray_cast(self.bank, self._climber_ray_slots, origins, self._climber_ray_dirs_all, reach) / reach
         return hits.reshape(self.num_envs, -1)
 
-    def _shs_features(self, idx: np.ndarray) -> np.ndarray:
+    def shs_features(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), 5): alpha / 2 pi, (a0 - c) / l, (a_end - c) / l. Computes the SHS, so only on request."""
         idx = np.asarray(idx, dtype=np.intp)
         l = self.config.geometry.shs_radius
@@ -444,7 +475,7 @@ class ClimbCore:
         return np.column_stack([s.alpha / (2 * np.pi), (s.a0 - s.climber) / l, (s.a_end - s.climber) / l])
 
     def _state_size(self) -> int:
-        return 2 + 10 * self.n_agents + len(self._climber_ray_dirs)
+        return 2 + 10 * self.n_agents + len(self.climber_ray_dirs)
 
 
 def _unit_circle(k: int) -> np.ndarray:

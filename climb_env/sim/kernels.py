@@ -11,28 +11,42 @@ Each piece mirrors one numpy function of the task (tests/sim/test_step_kernels.p
 | `_observe`   | `sim.reference.observe` (the observation table of `env.py`) |
 
 `pre_step` decodes the actions; `post_step` measures, rewards, ends and observes after the
-dynamics moved the UAVs; `observe` makes the first observation after a reset with the same
-`_observe` as the step. At B = 1 the numpy spelling is ~100 small array calls, here one call;
-for large B the environments run in parallel.
+dynamics moved the UAVs; `observe` and `measure` make the first observation and measurement after
+a reset with the same `_observe` and `_measure` as the step. At B = 1 the numpy spelling is ~100
+small array calls, here one call; for large B the environments run in parallel.
+
+The entry points take the step's named groups (`step_data`: `RunConstants`, `Episode`, `StepState`,
+`Moved`; the walls as `wall_bank.BankArrays`) and check them (`checked=True`: ValueError naming the
+field); the per-environment loops are compiled without reference counting (`_nrt=False`: they
+allocate nothing), so the sensor rays' queries pay no atomic counts per ray.
+
+A reward term that needs a new measurement touches three files: `task.py` (its weight in
+`RewardWeights`, its `StepQuantities` field, `reward_terms`), this one (an F_* or B_* row written by
+`_measure`, read by `_terms` and `quantities`) and `reference.py` (the numpy measurement).
 """
 
 from __future__ import annotations
 
 import math
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
 from climb_env.flight.cascade import COMMAND_WIDTH, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_VELOCITY
 from climb_env.geometry.angles import wrap_angle as _wrap
-from climb_env.geometry.bank_queries import bank_blocked, bank_ray, nearest_segment_pruned
-from climb_env.geometry.queries import PARALLEL_MIN_QUERIES, side_sign
+from climb_env.geometry.bank_queries import bank_blocked, bank_nearest, bank_ray
+from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
+from climb_env.geometry.wall_bank import BankArrays
+from climb_env.sim.nearest_record import NR_RAYS, note_nearest, noted_width
+from climb_env.sim.step_data import Episode, Moved, RunConstants, StepState, check_groups
 from climb_env.sim.task import (
     E_CLIMBER_CONTACT, E_FLIPPED, E_LOST, E_MATE_ENDED, E_NONE, E_ROCK_CONTACT, E_TIME_LIMIT, E_UAV_CONTACT,
     O_ACTION, O_CLIMBER_RANGES, O_CV, O_LOOK, O_OTHERS, O_REL, O_RATES, O_RP, O_UAV_RANGES, O_VEL, O_YAW,
     REWARD_TERMS, S_ALTITUDE, S_MAX_SPEED, S_THRUST, S_TILT, S_W_MAX, S_WAYPOINT, S_WEIGHT, S_YAW_OFFSET, S_ZC,
     T_COMPACTNESS, T_FIELD_OF_VIEW, T_FILTER_ACTIVITY, T_LINE_OF_SIGHT, T_SEPARATION, T_SMOOTHNESS, T_SPREAD,
-    T_TARGET_DISTANCE, T_WALL_CONTACT, TermScales,
+    T_TARGET_DISTANCE, T_WALL_CONTACT, StepQuantities, TermScales,
 )
 
 # Indices of the packed float constants (`pack_constants`).
@@ -106,10 +120,11 @@ def _decode(a, b, i, k, state, cx, cy, vx, vy, level, S, cmd):
 
 
 @nb.njit(cache=True)
-def _pre_step(actions, state, climber, velocity, step_count, max_steps, level, S, a, t_next, prev_state, cmd):
+def _pre_step(actions, run, episode, step, a, t_next, prev_state, cmd):
     B, N, D = actions.shape
+    state, climber, velocity = step.state, episode.climber_xy, episode.climber_velocity
     for b in range(B):
-        t = min(step_count[b] + 1, max_steps)
+        t = min(step.step_count[b] + 1, run.max_steps)
         t_next[b] = t
         for i in range(N):
             k = b * N + i
@@ -118,22 +133,23 @@ def _pre_step(actions, state, climber, velocity, step_count, max_steps, level, S
             for j in range(state.shape[1]):
                 prev_state[k, j] = state[k, j]
             _decode(a, b, i, k, state, climber[b, t, 0], climber[b, t, 1], velocity[b, t, 0], velocity[b, t, 1],
-                    level, S, cmd)
+                    run.level, run.command_scales, cmd)
 
 
-def pre_step(
-    actions: np.ndarray, state: np.ndarray, climber: np.ndarray, velocity: np.ndarray, step_count: np.ndarray,
-    max_steps: int, level: int, scales: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def pre_step(actions: np.ndarray, run: RunConstants, episode: Episode, step: StepState,
+             checked: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The control inputs of one step: clipped actions (B, N, 4), the next step indices (B,), a copy
-    of `state`, and the commands (B*N, width) for the climber at the next step
-    (`scales` is `task.ActionScales.pack()`)."""
+    of the flight state, and the commands (B*N, width) for the climber at the next step. `checked`:
+    validate the groups first (`step_data.check_groups`; the core's own groups are valid by
+    construction)."""
     B, N, D = actions.shape
+    if checked:
+        check_groups(B, N, run=run, episode=episode, step=step)
     a = np.empty((B, N, D))
     t_next = np.empty(B, np.int64)
-    prev_state = np.empty_like(state)
-    cmd = np.empty((B * N, COMMAND_WIDTH[level]))
-    _pre_step(actions, state, climber, velocity, step_count, max_steps, level, scales, a, t_next, prev_state, cmd)
+    prev_state = np.empty_like(step.state)
+    cmd = np.empty((B * N, COMMAND_WIDTH[run.level]))
+    _pre_step(actions, run, episode, step, a, t_next, prev_state, cmd)
     return a, t_next, prev_state, cmd
 
 
@@ -156,36 +172,12 @@ def _restore_diverged(b, N, state, integral, prev_state, flags):
                 integral[k, j] = 0.0
 
 
-#: Columns of the record `post_step` leaves for the next step's safety filter: the UAV's x, y, the
-#: answer there of `bank_queries.nearest_segment_pruned` (segment, t, squared distance), the side of
-#: the wall it is on (`queries.side_sign`) and the nearest point, then from NR_RAYS on the first hit
-#: of each of its range sensors' rays (capped at sensors.ray_range).
-(NR_X, NR_Y, NR_SEGMENT, NR_T, NR_D2, NR_SIDE, NR_QX, NR_QY, NR_RAYS) = range(9)
-
-
-@nb.njit(cache=True, inline="always")
-def point_on_segment(points, pb, t):
-    """The point at parameter t of the segment from points[pb] to points[pb + 1]."""
-    return (points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0]),
-            points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1]))
-
-
-def noted_width(n_rays: int) -> int:
-    """Columns of the record for UAVs with `n_rays` range sensors."""
-    return NR_RAYS + n_rays
-
-
 @nb.njit(cache=True, inline="always")
 def _clearance_noted(bank, b, k, x, y, reach, noted):
-    """`bank_queries.bank_clearance` at (x, y), noting the nearest segment in noted[k] (NR_*)."""
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    s = slot_row[b]
-    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items,
-                                      x, y, s * np_, s * nc_, s * ni_, skip, s * nk_)
-    sign = side_sign(points, s * np_, n_points[s] - 1, j, t, x, y)
-    qx, qy = point_on_segment(points, s * np_ + j, t)
-    noted[k, NR_X], noted[k, NR_Y], noted[k, NR_SEGMENT], noted[k, NR_T], noted[k, NR_D2] = x, y, j, t, d2
-    noted[k, NR_SIDE], noted[k, NR_QX], noted[k, NR_QY] = sign, qx, qy
+    """`bank_queries.bank_clearance` at (x, y), noting the nearest rock in row k of the record
+    (`nearest_record`)."""
+    j, t, d2, sign, qx, qy = bank_nearest(bank, b, x, y)
+    note_nearest(noted, k, x, y, j, t, d2, sign, qx, qy)
     return sign * min(np.sqrt(d2), reach)
 
 
@@ -282,7 +274,7 @@ def _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs):
     """The climber's range readings, shared by environment b's UAVs."""
     o = obs_start[O_CLIMBER_RANGES]
     for r in range(climber_dirs.shape[0]):
-        h = bank_ray(bank, b, ex, ey, climber_dirs[r], K[K_REACH]) / K[K_REACH]
+        h = bank_ray(bank, b, ex, ey, climber_dirs, r, K[K_REACH]) / K[K_REACH]
         for i in range(N):
             obs[b, i, o + r] = h
 
@@ -318,7 +310,7 @@ def _observe(bank, b, i, N, state, cx, cy, ex, ey, vx, vy, action, others, uav_d
     o_ur = obs_start[O_UAV_RANGES]
     keep = noted.shape[1] > NR_RAYS
     for r in range(uav_dirs.shape[0]):
-        hit = bank_ray(bank, b, x, y, uav_dirs[r], reach)
+        hit = bank_ray(bank, b, x, y, uav_dirs, r, reach)
         obs[b, i, o_ur + r] = hit / reach
         if keep:
             noted[k, NR_RAYS + r] = hit
@@ -333,113 +325,139 @@ def _eye(b, t, climber, normal, K):
     return cx, cy, cx + K[K_STANDOFF] * normal[b, t, 0], cy + K[K_STANDOFF] * normal[b, t, 1]
 
 
-@nb.njit(cache=True)
-def _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
-                   others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms, rewards, needs_reset,
-                   noted, filtered):
-    """Environment b of `post_step` (one row of every output)."""
+def quantities(f: np.ndarray, flags: np.ndarray) -> StepQuantities:
+    """The measurements in the rows of `f` [F_*] and `flags` [B_*] as `task.StepQuantities`."""
+    return StepQuantities(f[F_DISTANCE], flags[B_OCCLUDED], flags[B_IN_FOV], f[F_NEAREST], f[F_CLEARANCE],
+                          flags[B_CONTACT], flags[B_LOST], f[F_GAP], flags[B_UAV_CONTACT], flags[B_CLIMBER_CONTACT])
+
+
+class StepOutputs(NamedTuple):
+    """What `post_step` returns: observations (B, N, obs_dim) float32 (columns past the kernel's slices
+    left for the caller: the SHS), floats (N_FLOATS, B, N) [F_*], flags (N_FLAGS, B, N) [B_*], end
+    causes (B, N) int8 [task.E_*], terms (n_terms, B, N) in REWARD_TERMS order, rewards (B, N)."""
+
+    obs: np.ndarray
+    f: np.ndarray
+    flags: np.ndarray
+    cause: np.ndarray
+    terms: np.ndarray
+    rewards: np.ndarray
+
+
+@nb.njit(cache=True, _nrt=False)
+def _post_step_env(b, run, bank, episode, step, moved, out):
+    """Environment b of `post_step` (one row of every output): measure -> rewards -> ends -> observe.
+    Compiled without reference counting (it allocates nothing; every array belongs to the caller):
+    the per-ray queries are inlined, so their array arguments would be counted per ray."""
+    state, integral, noted = step.state, step.integral, step.noted
+    action, K, obs_start = moved.action, run.task, run.obs_start
+    f, flags = out.f, out.flags
     N = action.shape[1]
-    tb = t[b]
-    _restore_diverged(b, N, state, integral, prev_state, flags)
-    cx, cy, ex, ey = _eye(b, tb, climber, normal, K)
+    tb = moved.t[b]
+    _restore_diverged(b, N, state, integral, moved.prev_state, flags)
+    cx, cy, ex, ey = _eye(b, tb, episode.climber_xy, episode.climber_normal, K)
     for i in range(N):
-        _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags, noted)
+        _measure(bank, b, i, N, state, moved.prev_state, ex, ey, K, f, flags, noted)
     for i in range(N):
-        _terms(b, i, b * N + i, state, action, last_action, K, f, flags, filtered, terms, rewards)
-    _ends(b, N, state, tb, max_steps, K, flags, cause, needs_reset)
-    _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs)
+        _terms(b, i, b * N + i, state, action, step.last_action, K, f, flags, moved.filtered, out.terms, out.rewards)
+    _ends(b, N, state, tb, run.max_steps, K, flags, out.cause, step.needs_reset)
+    _climber_ranges(bank, b, N, ex, ey, run.climber_rays, K, obs_start, out.obs)
+    vx, vy = episode.climber_velocity[b, tb, 0], episode.climber_velocity[b, tb, 1]
     for i in range(N):
-        _observe(bank, b, i, N, state, cx, cy, ex, ey, velocity[b, tb, 0], velocity[b, tb, 1], action, others,
-                 uav_dirs, K, obs_start, obs, noted)
+        _observe(bank, b, i, N, state, cx, cy, ex, ey, vx, vy, action, run.others, run.uav_rays, K, obs_start, out.obs,
+                 noted)
 
 
 @nb.njit(cache=True, parallel=True)
-def _post_step_parallel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
-                        last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                        rewards, needs_reset, noted, filtered):
-    for b in nb.prange(action.shape[0]):
-        _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
-                       last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                       rewards, needs_reset, noted, filtered)
+def _post_step_parallel(run, bank, episode, step, moved, out):
+    for b in nb.prange(moved.action.shape[0]):
+        _post_step_env(b, run, bank, episode, step, moved, out)
 
 
 @nb.njit(cache=True)
-def _post_step_serial(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
-                      last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                      rewards, needs_reset, noted, filtered):
-    for b in range(action.shape[0]):
-        _post_step_env(b, bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action,
-                       last_action, others, uav_dirs, climber_dirs, obs_start, K, obs, f, flags, cause, terms,
-                       rewards, needs_reset, noted, filtered)
+def _post_step_serial(run, bank, episode, step, moved, out):
+    for b in range(moved.action.shape[0]):
+        _post_step_env(b, run, bank, episode, step, moved, out)
 
 
-def post_step(
-    bank: tuple, state: np.ndarray, integral: np.ndarray, prev_state: np.ndarray, climber: np.ndarray,
-    normal: np.ndarray, velocity: np.ndarray, t: np.ndarray, max_steps: int, action: np.ndarray,
-    last_action: np.ndarray, others: np.ndarray, uav_dirs: np.ndarray, climber_dirs: np.ndarray,
-    obs_start: np.ndarray, constants: np.ndarray, obs_dim: int, needs_reset: np.ndarray,
-    noted: np.ndarray | None = None, filtered: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Measurements, reward terms, episode ends and observations of all B environments at step
-    indices `t`, after the dynamics moved the UAVs from `prev_state` to `state` under the clipped
-    `action` (B, N, 4) following `last_action`.
+def post_step(run: RunConstants, bank: BankArrays, episode: Episode, step: StepState, moved: Moved,
+              checked: bool = True) -> StepOutputs:
+    """Measurements, reward terms, episode ends and observations of all B environments at the step
+    indices `moved.t`, after the dynamics moved the UAVs from `moved.prev_state` to `step.state` under
+    the clipped `moved.action` following `step.last_action`.
 
-    `bank` is `WallBank.arrays()`; `uav_dirs` and `climber_dirs` are the sensors'
-    `bank_queries.ray_table`s; `obs_start` the starts of `task.OBSERVED_BY_KERNEL`'s slices.
-    Updates in place: `state` and `integral` (a diverged UAV's rows restored) and `needs_reset`
-    (set for the environments that ended) and `noted` (B*N, `noted_width(len(uav_dirs))`), if given:
-    each UAV's nearest rock segment and range readings (NR_*), which the next step's safety filter reuses. `filtered` (B, N) bool:
-    the safety filter changed the UAV's command this step (None: none did). Returns observations
-    (B, N, obs_dim) float32 (columns
-    past the kernel's slices are left for the caller: the SHS), floats (N_FLOATS, B, N) [F_*],
-    flags (N_FLAGS, B, N) [B_*], end causes (B, N) int8 [task.E_*], terms (n_terms, B, N) in
-    REWARD_TERMS order and rewards (B, N).
+    Updates in place: `step.state` and `step.integral` (a diverged UAV's rows restored),
+    `step.needs_reset` (set for the environments that ended) and `step.noted` (each UAV's nearest rock
+    and range readings, `nearest_record`, which the next step's safety filter reuses). `checked`:
+    validate the groups first (`step_data.check_groups`: ValueError naming the field).
     """
-    B, N = action.shape[:2]
-    obs = np.empty((B, N, obs_dim), np.float32)
-    f = np.empty((N_FLOATS, B, N))
-    flags = np.empty((N_FLAGS, B, N), np.bool_)
-    cause = np.empty((B, N), np.int8)
+    B, N = moved.action.shape[:2]
+    if checked:
+        check_groups(B, N, run=run, bank=bank, episode=episode, step=step, moved=moved)
+        if step.noted.shape[1] != noted_width(len(run.uav_rays)):
+            raise ValueError(f"step.noted has {step.noted.shape[1]} columns, not "
+                             f"{noted_width(len(run.uav_rays))} for {len(run.uav_rays)} sensor rays")
     # NaN, not garbage, in a term the kernel fails to write (the kernel-vs-numpy test then fails).
-    terms = np.full((len(REWARD_TERMS), B, N), np.nan)
-    rewards = np.empty((B, N))
-    queries = B * (N * (len(uav_dirs) + 3) + len(climber_dirs))
-    if noted is None:
-        noted = np.empty((B * N, noted_width(len(uav_dirs))))
-    if filtered is None:
-        filtered = np.zeros((B, N), np.bool_)
+    out = StepOutputs(np.empty((B, N, run.obs_dim), np.float32), np.empty((N_FLOATS, B, N)),
+                      np.empty((N_FLAGS, B, N), np.bool_), np.empty((B, N), np.int8),
+                      np.full((len(REWARD_TERMS), B, N), np.nan), np.empty((B, N)))
+    queries = B * (N * (len(run.uav_rays) + 3) + len(run.climber_rays))
     kernel = _post_step_parallel if queries >= PARALLEL_MIN_QUERIES else _post_step_serial
-    kernel(bank, state, integral, prev_state, climber, normal, velocity, t, max_steps, action, last_action,
-           others, uav_dirs, climber_dirs, obs_start, constants, obs, f, flags, cause, terms, rewards, needs_reset,
-           noted, filtered)
-    return obs, f, flags, cause, terms, rewards
+    kernel(run, bank, episode, step, moved, out)
+    return out
 
 
-@nb.njit(cache=True)
-def _observe_envs(env_ids, bank, state, climber, normal, velocity, t, last_action, others, uav_dirs, climber_dirs,
-                  obs_start, K, obs):
+@nb.njit(cache=True, _nrt=False)
+def _observe_envs(env_ids, run, bank, episode, step, unnoted, obs):
+    """`_observe` for the environments `env_ids` (a reset's observation: `unnoted` has no ray columns,
+    the record is the step's to make)."""
+    K, obs_start, last_action = run.task, run.obs_start, step.last_action
     N = last_action.shape[1]
-    unnoted = np.empty((0, NR_RAYS))  # a reset's observation: the filter's record is made by the step
     for row in range(env_ids.shape[0]):
         b = env_ids[row]
-        tb = t[b]
-        cx, cy, ex, ey = _eye(b, tb, climber, normal, K)
-        _climber_ranges(bank, b, N, ex, ey, climber_dirs, K, obs_start, obs)
+        tb = step.step_count[b]
+        cx, cy, ex, ey = _eye(b, tb, episode.climber_xy, episode.climber_normal, K)
+        _climber_ranges(bank, b, N, ex, ey, run.climber_rays, K, obs_start, obs)
+        vx, vy = episode.climber_velocity[b, tb, 0], episode.climber_velocity[b, tb, 1]
         for i in range(N):
-            _observe(bank, b, i, N, state, cx, cy, ex, ey, velocity[b, tb, 0], velocity[b, tb, 1], last_action,
-                     others, uav_dirs, K, obs_start, obs, unnoted)
+            _observe(bank, b, i, N, step.state, cx, cy, ex, ey, vx, vy, last_action, run.others, run.uav_rays, K,
+                     obs_start, obs, unnoted)
 
 
-def observe(
-    env_ids: np.ndarray, bank: tuple, state: np.ndarray, climber: np.ndarray, normal: np.ndarray,
-    velocity: np.ndarray, t: np.ndarray, last_action: np.ndarray, others: np.ndarray, uav_dirs: np.ndarray,
-    climber_dirs: np.ndarray, obs_start: np.ndarray, constants: np.ndarray, obs_dim: int,
-) -> np.ndarray:
+def observe(env_ids: np.ndarray, run: RunConstants, bank: BankArrays, episode: Episode, step: StepState,
+            checked: bool = True) -> np.ndarray:
     """(len(env_ids), N, obs_dim) float32 observations of the environments `env_ids` now, by the
     step's own `_observe` (columns past the kernel's slices are left for the caller)."""
-    B, N = last_action.shape[:2]
-    obs = np.empty((B, N, obs_dim), np.float32)
+    B, N = step.last_action.shape[:2]
+    if checked:
+        check_groups(B, N, run=run, bank=bank, episode=episode, step=step)
+    obs = np.empty((B, N, run.obs_dim), np.float32)
     ids = np.ascontiguousarray(env_ids, dtype=np.int64)
-    _observe_envs(ids, bank, state, climber, normal, velocity, t, last_action, others, uav_dirs, climber_dirs,
-                  obs_start, constants, obs)
+    _observe_envs(ids, run, bank, episode, step, np.empty((0, NR_RAYS)), obs)
     return obs[ids]
+
+
+@nb.njit(cache=True, _nrt=False)
+def _measure_envs(env_ids, run, bank, episode, step, scratch, f, flags):
+    """`_measure` for the environments `env_ids` where they are now (no motion: nothing crossed), noting
+    into `scratch`, not the step's record (its range readings are the step's to make)."""
+    K, N = run.task, step.last_action.shape[1]
+    for row in range(env_ids.shape[0]):
+        b = env_ids[row]
+        _, _, ex, ey = _eye(b, step.step_count[b], episode.climber_xy, episode.climber_normal, K)
+        for i in range(N):
+            _measure(bank, b, i, N, step.state, step.state, ex, ey, K, f, flags, scratch)
+
+
+def measure(env_ids: np.ndarray, run: RunConstants, bank: BankArrays, episode: Episode, step: StepState,
+            checked: bool = True) -> StepQuantities:
+    """The measurements of the environments `env_ids` at their current step, (len(env_ids), N) each,
+    by the step's own `_measure` (the reset's infos: no step has measured anything yet)."""
+    B, N = step.last_action.shape[:2]
+    if checked:
+        check_groups(B, N, run=run, bank=bank, episode=episode, step=step)
+    ids = np.ascontiguousarray(env_ids, dtype=np.int64)
+    f = np.zeros((N_FLOATS, B, N))
+    flags = np.zeros((N_FLAGS, B, N), np.bool_)
+    _measure_envs(ids, run, bank, episode, step, np.empty((B * N, NR_RAYS)), f, flags)
+    return quantities(f[:, ids], flags[:, ids])

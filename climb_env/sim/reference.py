@@ -75,11 +75,11 @@ def observe(core: ClimbCore) -> np.ndarray:
     out[..., sl["body_rates"]] = rates / np.pi
     out[..., sl["sin_cos_look_error"]] = np.stack([np.sin(look_error), np.cos(look_error)], axis=-1)
     out[..., sl["climber_velocity"]] = (vc / cfg.action.max_speed)[:, None, :]
-    others = pos[:, core._others, :] - pos[:, :, None, :]
+    others = pos[:, core.run.others, :] - pos[:, :, None, :]
     out[..., sl["other_uavs"]] = (others / l).reshape(B, N, 3 * (N - 1))
     reach = cfg.sensors.ray_range
-    for name, origins, dirs in (("uav_ranges", pos[..., :2].reshape(B * N, 2), core._uav_ray_dirs),
-                                ("climber_ranges", eye, core._climber_ray_dirs)):
+    for name, origins, dirs in (("uav_ranges", pos[..., :2].reshape(B * N, 2), core.uav_ray_dirs),
+                                ("climber_ranges", eye, core.climber_ray_dirs)):
         k, R = len(origins), len(dirs)
         if R == 0:
             continue
@@ -89,7 +89,7 @@ def observe(core: ClimbCore) -> np.ndarray:
         out[..., sl[name]] = hits if name == "uav_ranges" else hits.reshape(B, 1, R)
     out[..., sl["last_action"]] = core.last_action
     if cfg.observation.include_shs:
-        out[..., sl["shs"]] = core._shs_features(np.arange(B))[:, None, :]
+        out[..., sl["shs"]] = core.shs_features(np.arange(B))[:, None, :]
     return out
 
 
@@ -112,9 +112,10 @@ def post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray,
     euler = core.state[:, dynamics.EULER].reshape(B, N, 3)
     flipped = (np.abs(euler[..., 0]) > MAX_TILT) | (np.abs(euler[..., 1]) > MAX_TILT) | diverged.reshape(B, N)
     terminated, truncated, cause = episode_ends(q, flipped, core.step_count >= core.max_steps)
-    saved, core.last_action = core.last_action, action
+    saved = core.last_action.copy()
+    core.last_action[:] = action
     obs = observe(core)
-    core.last_action = saved
+    core.last_action[:] = saved
     return StepResult(obs, rewards, terminated, truncated, cause, terms, q), (terminated | truncated).any(axis=1)
 
 

@@ -46,7 +46,7 @@ def _air_normals(cum, pts, seg, seg_len, s, half_chord, out):
 
 def air_normals(wall: Wall, s: np.ndarray, half_chord: float) -> np.ndarray:
     """(T, 2) unit normals into the air (SPEC §1: air on the left) at arc lengths s, from the chord
-    W(s + half_chord) - W(s - half_chord); numpy reference: `core._air_normals`."""
+    W(s + half_chord) - W(s - half_chord); numpy reference: `sim.reference.air_normals`."""
     out = np.empty((len(s), 2))
     _air_normals(wall.cumulative_length, wall.points, wall.segment_vectors, wall.segment_lengths,
                  np.ascontiguousarray(s, dtype=np.float64), float(half_chord), out)

@@ -74,7 +74,7 @@ and is the projection.
 
 The nearest rock (the most expensive query) is the one `kernels.post_step` found for the
 clearance at the end of the last step, and the sensors' readings are the ones it measured for the
-observation: ClimbCore keeps that record (`kernels.NR_*`) and the filter uses it only for a UAV
+observation: `nearest_record.NearestRecord` owns that record and the filter uses it only for a UAV
 still at the very point it was found for (compared bit for bit; a reset or a new wall bank
 forgets it), else searches and casts again: the same queries, the same answers.
 """
@@ -86,12 +86,16 @@ import math
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
+from climb_env.config.limits import START_SLACK
 from climb_env.config.schema import EnvConfig
 from climb_env.flight.cascade import LEVEL_POSITION, LEVEL_VELOCITY
 from climb_env.flight.dynamics import QuadrotorParams
 from climb_env.geometry.bank_queries import ray_table
 from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
-from climb_env.sim.kernels import NR_RAYS, noted_width
+from climb_env.geometry.coarse import CoarseWalls
+from climb_env.geometry.wall_bank import BankArrays
+from climb_env.sim.nearest_record import NR_RAYS
+from climb_env.sim.step_data import Episode, RunConstants, StepState, check_groups
 from climb_env.sim.safety_kernels import (
     N_FILTER_CONSTANTS,
     S_ACCEL,
@@ -156,6 +160,13 @@ def rock_distance(config: EnvConfig) -> float:
     return s.uav_radius + s.contact_margin + s.filter_margin
 
 
+def start_clearance(config: EnvConfig) -> float:
+    """The rock clearance of a UAV's start position (`ClimbCore.start_positions`), m: twice the contact
+    distance (uav_radius + contact_margin) plus the start sampler's slack `limits.START_SLACK`."""
+    s = config.safety
+    return 2.0 * (s.uav_radius + s.contact_margin) + START_SLACK
+
+
 def climber_distance(config: EnvConfig, body_standoff: float) -> float:
     """h_climber: the horizontal distance from the climber's wall point the barrier keeps, m: the
     contact distance (uav_radius + climber_radius, to the body centre `body_standoff` into the air)
@@ -218,17 +229,17 @@ def check_feasible(config: EnvConfig, params: QuadrotorParams, body_standoff: fl
             f"the braking distance from safety.max_speed ({s.max_speed} m/s) at safety.brake_accel "
             f"({s.brake_accel} m/s^2), {reach:.3g} m with the latency, exceeds sensors.ray_range "
             f"({config.sensors.ray_range} m)")
-    # The starts (ClimbCore._start_positions): rock clearance 2 (uav_radius + contact_margin) + 0.5,
-    # spacing da + 0.5; a UAV at rest there must be allowed to hover (beta >= 0).
+    # The starts keep `start_clearance` from the rock and da + 0.5 from each other; a UAV at rest there
+    # must be allowed to hover (beta >= 0).
     standoff = hover_standoff(config, params)
-    start_clearance = 2.0 * (s.uav_radius + s.contact_margin) + 0.5
+    start_room = start_clearance(config)
     # The rows made on the coarse copy keep up to 2 filter_tolerance more (geometry/coarse.py).
     kept = rock_distance(config) + 2.0 * s.filter_tolerance + standoff
-    if kept >= start_clearance:
+    if kept >= start_room:
         raise ValueError(
             f"safety.filter_margin ({s.filter_margin} m) with safety.filter_tolerance, safety.brake_accel and "
             f"safety.latency_margin keeps {kept:.3g} m from the rock, not below the start clearance "
-            f"{start_clearance:.3g} m (2 (safety.uav_radius + safety.contact_margin) + 0.5): no start satisfies it")
+            f"{start_room:.3g} m (2 (safety.uav_radius + safety.contact_margin) + 0.5): no start satisfies it")
     # The starts lie >= geometry.dc + 0.5 from the climber: a UAV at rest there must meet the climber
     # row with the climber at its top speed V towards it and the largest reserve, 2 V.
     speed = nominal_climber_speed(config)
@@ -295,55 +306,45 @@ def filter_rays(config: EnvConfig, sensor_table: np.ndarray) -> np.ndarray:
     return ray_table(np.c_[np.cos(ang), np.sin(ang)])
 
 
-def no_nearest_noted(rows: int, n_rays: int) -> np.ndarray:
-    """A `noted` record (rows, kernels.noted_width(n_rays)) with nothing noted: NaN positions match no UAV."""
-    return np.full((rows, noted_width(n_rays)), np.nan)
-
-
-def filter_commands(
-    bank: tuple, coarse: tuple, state: np.ndarray, integral: np.ndarray, command: np.ndarray, constants: np.ndarray,
-    rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray, noted: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Filter the (B*N, width) commands in place, before the cascade; `bank` is WallBank.arrays(),
-    `coarse` what the velocity ray and the look-ahead query (`ClimbCore.coarse_walls`: the bank arrays of
-    the walls' coarse copies, `geometry.coarse.coarse_wall` at `safety.filter_tolerance`, and each
-    slot's `coarse.chunk_circles` with their counts), `constants` from
-    `pack_filter`, `rays` from `filter_rays`; the climber's positions (B, T + 1, 2)
-    at the steps (B,) now, its reserves r_c (B,) from `climber_reserve`; `noted` (B*N,
-    kernels.noted_width(sensor rays)), the nearest rock and the range readings `kernels.post_step` found
-    for each UAV, reused where the UAV is still at the point they were found for (None: search every
-    one). Returns (active, braking), (B, N) bool: the command was changed; no command met every row
-    and the UAV brakes to a hover."""
-    num_envs = climber.shape[0]
-    n_agents = state.shape[0] // num_envs
+def filter_commands(run: RunConstants, bank: BankArrays, coarse: CoarseWalls, episode: Episode, step: StepState,
+                    command: np.ndarray, checked: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Filter the (B*N, width) commands in place, before the cascade, with the constants
+    `run.filter` (`pack_filter`) and rays `run.filter_rays` (`filter_rays`); `coarse` is what the
+    velocity ray and the look-ahead query (`ClimbCore.coarse_walls`: the walls' coarse copies,
+    `geometry.coarse.coarse_wall` at `safety.filter_tolerance`, with each slot's `chunk_circles`);
+    the climber at the steps `step.step_count` now, its reserves r_c `episode.climber_reserve`;
+    `step.noted`, the nearest rock and the range readings `kernels.post_step` found for each UAV,
+    reused where the UAV is still at the point they were found for. Returns (active, braking),
+    (B, N) bool: the command was changed; no command met every row and the UAV brakes to a hover.
+    `checked`: validate the groups first (ValueError naming the field)."""
+    num_envs, n_agents = step.last_action.shape[:2]
+    if checked:
+        _check_filter_groups(run, bank, coarse, episode, step)
     active = np.empty((num_envs, n_agents), np.bool_)
     braking = np.empty((num_envs, n_agents), np.bool_)
-    noted = _checked_noted(noted, len(state), len(rays) if constants[S_SENSOR_RAYS] else 0)
     kernel = filter_envs_parallel if num_envs * n_agents >= PARALLEL_MIN_QUERIES else filter_envs_serial
-    kernel(bank, coarse, state, integral, command, constants, rays, climber, step, reserve, noted, n_agents, active,
-           braking)
+    kernel(run, bank, coarse, episode, step, command, active, braking)
     return active, braking
 
 
-def _checked_noted(noted: np.ndarray | None, rows: int, n_rays: int) -> np.ndarray:
-    """`noted`, or an empty record for None; ValueError if it has too few rows or columns for the
-    UAVs and the `n_rays` sensor readings the filter reads from it."""
-    if noted is None:
-        return no_nearest_noted(rows, n_rays)
-    if noted.shape[0] != rows or noted.shape[1] < NR_RAYS + n_rays:
-        raise ValueError(f"noted has shape {noted.shape}, not ({rows}, >= {NR_RAYS + n_rays}) for {n_rays} sensor rays")
-    return noted
+def _check_filter_groups(run: RunConstants, bank: BankArrays, coarse: CoarseWalls, episode: Episode,
+                         step: StepState) -> None:
+    """ValueError naming the field of a group the filter cannot read (`step_data.check_groups`), or a
+    record `step.noted` with too few columns for the sensor readings the filter reads from it."""
+    num_envs, n_agents = step.last_action.shape[:2]
+    check_groups(num_envs, n_agents, run=run, bank=bank, coarse=coarse, episode=episode, step=step)
+    if len(run.filter) != N_FILTER_CONSTANTS:
+        raise ValueError(f"run.filter has {len(run.filter)} entries, not {N_FILTER_CONSTANTS} (safety.pack_filter)")
+    n_rays = len(run.filter_rays) if run.filter[S_SENSOR_RAYS] else 0
+    if step.noted.shape[1] < NR_RAYS + n_rays:
+        raise ValueError(f"step.noted has {step.noted.shape[1]} columns, not >= {NR_RAYS + n_rays} for {n_rays} "
+                         f"sensor rays")
 
 
-def constraint_rows(
-    bank: tuple, coarse: tuple, env: int, uav: int, state: np.ndarray, integral: np.ndarray, command: np.ndarray,
-    constants: np.ndarray, rays: np.ndarray, climber: np.ndarray, step: np.ndarray, reserve: np.ndarray,
-    noted: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+def constraint_rows(run: RunConstants, bank: BankArrays, coarse: CoarseWalls, episode: Episode, step: StepState,
+                    command: np.ndarray, env: int, uav: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """The horizontal rows (G, h) the filter imposes on one UAV's command (the rays it casts), its u0
     (2,) and whether it is inside the rock: for tests and diagnostics (the filter projects u0 onto
     G u <= h). Arguments as `filter_commands`."""
-    n_agents = state.shape[0] // climber.shape[0]
-    noted = _checked_noted(noted, len(state), len(rays) if constants[S_SENSOR_RAYS] else 0)
-    return rows_of_uav(bank, coarse, env, n_agents, uav, state, integral, command, constants, rays, climber, step,
-                       reserve, noted)
+    _check_filter_groups(run, bank, coarse, episode, step)
+    return rows_of_uav(run, bank, coarse, episode, step, command, env, uav)

@@ -16,10 +16,9 @@ import numba as nb
 import numpy as np
 
 from climb_env.flight.cascade import LEVEL_VELOCITY
-from climb_env.geometry.bank_queries import nearest_segment_pruned
+from climb_env.geometry.bank_queries import bank_hit, bank_nearest
 from climb_env.geometry.coarse import nearest_by_chunks
-from climb_env.geometry.queries import cast_ray_inv, side_sign
-from climb_env.sim.kernels import NR_D2, NR_QX, NR_QY, NR_RAYS, NR_SEGMENT, NR_SIDE, NR_T, NR_X, NR_Y, point_on_segment
+from climb_env.sim.nearest_record import NR_D2, NR_QX, NR_QY, NR_RAYS, NR_SEGMENT, NR_SIDE, NR_T, noted_here
 from climb_env.sim.safety_polygon import (
     FACETS,
     HALF_FACETS,
@@ -32,8 +31,6 @@ from climb_env.sim.safety_polygon import (
 
 #: Environments per parallel task (their scratch buffers are allocated once per task).
 CHUNK = 16
-#: Entries of `WallBank.arrays()`, the head of the coarse tuple (`ClimbCore.coarse_walls`).
-BANK_WIDTH = 13
 #: Rounding slack of the lazy ray test (a ray hitting the nearest point has h = h_min up to rounding).
 RAY_SLACK = 1e-9
 
@@ -87,20 +84,19 @@ def _rock_beyond(origin, s, cell, nx, ny, skip, kb, x, y, reach):
 
 
 @nb.njit(cache=True, inline="always")
-def _nearest_rock(bank, s, k, x, y, reach, noted):
-    """(distance, segment, t, side, qx, qy) of the rock nearest to UAV k at (x, y) on wall row s: the
-    answer `post_step` noted for it (`kernels.NR_*`) if noted at this very point, else the same
+def _nearest_rock(bank, b, k, x, y, reach, noted):
+    """(distance, segment, t, side, qx, qy) of the rock nearest to UAV k at (x, y) on the wall of slot b:
+    the answer `post_step` noted for it (`nearest_record`) if noted at this very point, else the same
     search again; the distance is inf where the grid shows no rock within `reach`."""
-    if noted[k, NR_X] == x and noted[k, NR_Y] == y:
+    if noted_here(noted, k, x, y):
         return (math.sqrt(noted[k, NR_D2]), int(noted[k, NR_SEGMENT]), noted[k, NR_T], noted[k, NR_SIDE],
                 noted[k, NR_QX], noted[k, NR_QY])
-    points, n_points, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, _ = bank
-    if _rock_beyond(origin, s, cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, x, y, reach):
+    s = bank.slot_row[b]
+    if _rock_beyond(bank.origin, s, bank.cells[s], bank.shape[s, 0], bank.shape[s, 1], bank.skip,
+                    s * bank.skip_stride, x, y, reach):
         return np.inf, 0, 0.0, 1.0, x, y
-    j, t, d2 = nearest_segment_pruned(points, origin[s], cells[s], shape[s, 0], shape[s, 1], start, items, x, y,
-                                      s * np_, s * nc_, s * ni_, skip, s * nk_)
-    qx, qy = point_on_segment(points, s * np_ + j, t)
-    return math.sqrt(d2), j, t, side_sign(points, s * np_, n_points[s] - 1, j, t, x, y), qx, qy
+    j, t, d2, side, qx, qy = bank_nearest(bank, b, x, y)
+    return math.sqrt(d2), j, t, side, qx, qy
 
 
 @nb.njit(cache=True, inline="always")
@@ -113,7 +109,7 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     distance raised by it): h_min = beta(d - h_safe - 2 S_TOLERANCE).
     A UAV beyond the engagement range from every rock (on either side) is taken to be in the air:
     one that deep in the rock was terminated at its contact."""
-    points, n_points, _, _, _, _, _, _, np_, _, _, _, slot_row = bank
+    points = bank.points
     k = b * N + i
     x, y = state[k, 0], state[k, 1]
     brake, lag, reach = S[S_BRAKE], S[S_LATENCY], S[S_RANGE]
@@ -121,18 +117,18 @@ def _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H):
     for f in range(OCTAGON):
         G[m, 0], G[m, 1], H[m] = FACETS[f, 0], FACETS[f, 1], S[S_SPEED]
         m += 1
-    s = slot_row[b]
+    s = bank.slot_row[b]
     h_min = np.inf
     inside = False
-    d, j, t, side, qx, qy = _nearest_rock(bank, s, k, x, y, reach, noted)
+    d, j, t, side, qx, qy = _nearest_rock(bank, b, k, x, y, reach, noted)
     if d < reach:  # beyond the engagement range no rock row can bind
         inside = side < 0.0
         h_min = _beta(d - S[S_ROCK] - 2.0 * S[S_TOLERANCE], brake, lag)
         if d > 0.0:
             G[m, 0], G[m, 1], H[m] = (qx - x) / d, (qy - y) / d, _beta(d - S[S_ROCK], brake, lag)
             m += 1
-        last = n_points[s] - 2
-        pb = s * np_ + j
+        last = bank.n_points[s] - 2
+        pb = s * bank.point_stride + j
         if (j == 0 and t <= 0.0) or (j == last and t >= 1.0):
             # Beyond a wall's end the rock is the end segment's half-plane (as `queries.signed_distance`).
             ex, ey = points[pb + 1, 0] - points[pb, 0], points[pb + 1, 1] - points[pb, 1]
@@ -197,10 +193,7 @@ def _ray_reach(dx, dy, p0x, p0y, vx, vy, S):
 @nb.njit(cache=True, inline="always")
 def _first_hit(bank, b, x, y, dx, dy, inv_dx, inv_dy, reach):
     """The distance to the first rock along the unit (dx, dy) from (x, y), if below `reach`."""
-    points, _, origin, cells, shape, start, items, skip, np_, nc_, ni_, nk_, slot_row = bank
-    s = slot_row[b]
-    return cast_ray_inv(points, s * np_, origin[s], cells[s], shape[s, 0], shape[s, 1], start, s * nc_, items,
-                        s * ni_, skip, s * nk_, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
+    return bank_hit(bank, b, x, y, dx, dy, inv_dx, inv_dy, reach, 0.0)
 
 
 @nb.njit(cache=True, inline="always")
@@ -256,19 +249,21 @@ def _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m):
     Not searched where the grid shows no rock within `relevant` + |v| tau of p + v tau: then the
     rock nearest to it is at least `relevant` from p, where its row (direction w, |w . p0| <= |p0|,
     w . v <= |v|) can neither bind nor cut the acceleration octagon (`_ray_reach`). `coarse`: the
-    coarse copies' bank arrays, then each slot's circles over runs of segments and their counts; the
-    search runs over the circles (`coarse.nearest_by_chunks`: the grid search's answer)."""
-    points, n_points, origin, cells, shape, _, _, skip, np_, _, _, nk_, slot_row, circles, counts = coarse
+    coarse copies' `geometry.coarse.CoarseWalls` (the bank record with each slot's circles over runs of
+    segments and their counts); the search runs over the circles (`coarse.nearest_by_chunks`: the grid
+    search's answer)."""
+    points, origin, cells, shape, skip = coarse.points, coarse.origin, coarse.cells, coarse.shape, coarse.skip
     speed = math.sqrt(vx * vx + vy * vy)
     if not speed > 0.0:
         return m
     tau = S[S_LATENCY] + 0.5 * speed / S[S_BRAKE]
-    s = slot_row[b]
+    s = coarse.slot_row[b]
+    np_, nk_ = coarse.point_stride, coarse.skip_stride
     ax, ay = x + vx * tau, y + vy * tau
     relevant = _relevant_reach(max(math.sqrt(p0x * p0x + p0y * p0y), speed + S[S_ACCEL] / S[S_K] * OCTAGON_STRETCH), S)
     if _rock_beyond(origin, s, cells[s], shape[s, 0], shape[s, 1], skip, s * nk_, ax, ay, relevant + speed * tau):
         return m
-    j, t, _ = nearest_by_chunks(points, s * np_, n_points[s], circles, b, counts[b], ax, ay)
+    j, t, _ = nearest_by_chunks(points, s * np_, coarse.n_points[s], coarse.circles, b, coarse.counts[b], ax, ay)
     pb = s * np_ + j
     qx = points[pb, 0] + t * (points[pb + 1, 0] - points[pb, 0])
     qy = points[pb, 1] + t * (points[pb + 1, 1] - points[pb, 1])
@@ -304,14 +299,14 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
     row with r . v + cut <= h_min cannot cut it, whether or not it breaks p0. A ray cast while none
     bound reaches as far as a hit can matter either way; one cast after, as far as it can cut."""
     every = S[S_ALL_RAYS] != 0.0
-    known = S[S_SENSOR_RAYS] != 0.0 and noted[k, NR_X] == x and noted[k, NR_Y] == y
+    known = S[S_SENSOR_RAYS] != 0.0 and noted_here(noted, k, x, y)
     speed = math.sqrt(vx * vx + vy * vy)
     along = ahead = False  # the velocity ray and the look-ahead row cast
     if not binding:
         band = S[S_BRAKE] / S[S_K]
         flags_band = speed + band > h_min - RAY_SLACK
         if every or flags_band or (speed > 0.0 and (vx * p0x + vy * p0y) / speed > h_min - RAY_SLACK):
-            m, along = _cast_along(coarse[:BANK_WIDTH], b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
+            m, along = _cast_along(coarse, b, x, y, S, G, H, m, p0x, p0y, vx, vy), True
         if every or flags_band or math.sqrt(p0x * p0x + p0y * p0y) > h_min - RAY_SLACK:
             m, ahead = _look_ahead(coarse, b, x, y, vx, vy, p0x, p0y, S, G, H, m), True
         m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, band, p0x, p0y, h_min, p0x, p0y, vx, vy, noted,
@@ -322,7 +317,7 @@ def _lazy_rock_rows(bank, coarse, b, k, x, y, vx, vy, p0x, p0y, S, rays, G, H, m
         can_cut = every or speed + cut > h_min - RAY_SLACK  # for the velocity ray: r . v = |v|
         # p0 no longer matters: v stands in for it in the reach of a hit that can matter (d . v < d . v + cut).
         if not along and can_cut:
-            m = _cast_along(coarse[:BANK_WIDTH], b, x, y, S, G, H, m, vx, vy, vx, vy)
+            m = _cast_along(coarse, b, x, y, S, G, H, m, vx, vy, vx, vy)
         if not ahead and can_cut:
             m = _look_ahead(coarse, b, x, y, vx, vy, vx, vy, S, G, H, m)
         m = _cast_rays(bank, b, k, x, y, S, rays, G, H, m, cast, vx, vy, cut, vx, vy, h_min, vx, vy, vx, vy, noted,
@@ -399,54 +394,54 @@ def _capacity(rays, N):
 
 
 @nb.njit(cache=True)
-def _filter_envs(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
-                 braking):
+def _filter_envs(lo, hi, run, bank, coarse, episode, step, cmd, active, braking):
     """Environments lo..hi-1, with one set of scratch buffers."""
-    rows = _capacity(rays, N)
+    rows = _capacity(run.filter_rays, run.others.shape[0])
     G, H = np.empty((rows, 2)), np.empty(rows)
     poly = np.empty((4, rows + OCTAGON))
-    cast = np.empty(rays.shape[0], np.bool_)
-    _filter_range(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
-                  braking, G, H, poly, cast)
+    cast = np.empty(run.filter_rays.shape[0], np.bool_)
+    _filter_range(lo, hi, run, bank, coarse, episode, step, cmd, active, braking, G, H, poly, cast)
 
 
 @nb.njit(cache=True, _nrt=False)
-def _filter_range(lo, hi, bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
-                  braking, G, H, poly, cast):
+def _filter_range(lo, hi, run, bank, coarse, episode, step, cmd, active, braking, G, H, poly, cast):
     """The per-UAV loop of `_filter_envs`, compiled without numba's reference counting (`_nrt=False`:
     it allocates nothing, and every array it touches is owned by the caller): with it, the counts of
     the arrays bound to the inlined helpers' arguments took 40 % of the loop's time (perf)."""
+    N = run.others.shape[0]
     for b in range(lo, hi):
         for i in range(N):
-            active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, coarse, state, integral, cmd, S, rays,
-                                                         climber, step, reserve, noted, G, H, poly, cast)
+            active[b, i], braking[b, i], _ = _filter_uav(b, i, N, bank, coarse, step.state, step.integral, cmd,
+                                                         run.filter, run.filter_rays, episode.climber_xy,
+                                                         step.step_count, episode.climber_reserve, step.noted, G, H,
+                                                         poly, cast)
 
 
 @nb.njit(cache=True, parallel=True)
-def filter_envs_parallel(bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
-                         braking):
+def filter_envs_parallel(run, bank, coarse, episode, step, cmd, active, braking):
     B = active.shape[0]
     for c in nb.prange((B + CHUNK - 1) // CHUNK):
-        _filter_envs(c * CHUNK, min(B, (c + 1) * CHUNK), bank, coarse, state, integral, cmd, S, rays, climber, step,
-                     reserve, noted, N, active, braking)
+        _filter_envs(c * CHUNK, min(B, (c + 1) * CHUNK), run, bank, coarse, episode, step, cmd, active, braking)
 
 
 @nb.njit(cache=True)
-def filter_envs_serial(bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N, active,
-                       braking):
-    _filter_envs(0, active.shape[0], bank, coarse, state, integral, cmd, S, rays, climber, step, reserve, noted, N,
-                 active, braking)
+def filter_envs_serial(run, bank, coarse, episode, step, cmd, active, braking):
+    _filter_envs(0, active.shape[0], run, bank, coarse, episode, step, cmd, active, braking)
 
 
 @nb.njit(cache=True)
-def rows_of_uav(bank, coarse, b, N, i, state, integral, cmd, S, rays, climber, step, reserve, noted):
+def rows_of_uav(run, bank, coarse, episode, step, cmd, b, i):
+    N = run.others.shape[0]
+    rays, S = run.filter_rays, run.filter
     rows = _capacity(rays, N)
     G, H = np.empty((rows, 2)), np.empty(rows)
     poly = np.empty((4, rows + OCTAGON))
     cast = np.empty(rays.shape[0], np.bool_)
     k = b * N + i
+    state, integral = step.state, step.integral
     u0x, u0y, _ = _desired(state, integral, cmd, k, S)
-    inside = _fixed_rows(bank, b, N, i, state, S, climber, step, reserve, noted, G, H)[1]
-    _, _, m = _filter_uav(b, i, N, bank, coarse, state, integral, cmd.copy(), S, rays, climber, step, reserve,
-                          noted, G, H, poly, cast)
+    inside = _fixed_rows(bank, b, N, i, state, S, episode.climber_xy, step.step_count, episode.climber_reserve,
+                         step.noted, G, H)[1]
+    _, _, m = _filter_uav(b, i, N, bank, coarse, state, integral, cmd.copy(), S, rays, episode.climber_xy,
+                          step.step_count, episode.climber_reserve, step.noted, G, H, poly, cast)
     return G[:m].copy(), H[:m].copy(), np.array([u0x, u0y]), inside

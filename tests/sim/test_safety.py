@@ -20,7 +20,7 @@ from climb_env.geometry.queries import signed_distance
 from climb_env.sim import safety, safety_kernels
 from climb_env.sim.core import ClimbCore
 
-from safety_helpers import commands_at, filter_now
+from safety_helpers import commands_at, filter_now, fresh_step
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
@@ -172,7 +172,7 @@ def test_the_climber_row_follows_a_moving_climber(core: ClimbCore) -> None:
     start = 6.0  #: m ahead of the climber
     for b in range(B):
         origin = open_air_origin(core, b, speed * seconds + 30.0)
-        walk = origin + np.outer(core._times, [speed, 0.0])
+        walk = origin + np.outer(core.times, [speed, 0.0])
         core.climber_xy[b] = walk
         core.climber_velocity[b] = [speed, 0.0]
         core.climber_reserve[b] = safety.climber_reserve(walk, cfg, core.params)
@@ -206,7 +206,7 @@ def test_lazy_rays_equal_casting_every_ray(core: ClimbCore) -> None:
         rng = np.random.default_rng(seed)
         for _ in range(20):
             command = commands_at(core, rng.uniform(-1.0, 1.0, (B, N, 4)))
-            every = core._filter_constants.copy()
+            every = core.run.filter.copy()
             every[safety.S_ALL_RAYS] = 1.0
             lazy, eager = command.copy(), command.copy()
             active, braking = filter_now(core, lazy)
@@ -221,7 +221,7 @@ def test_far_from_rock_bound_is_a_lower_bound(core: ClimbCore) -> None:
     point within the engagement range of the rock (brute force over the segments), and does say it
     for some points (near and far from the wall's box)."""
     reset(core, np.arange(B), 21)
-    reach = core._filter_constants[safety.S_RANGE]
+    reach = core.run.filter[safety.S_RANGE]
     _, _, origin, cells, shape, _, _, skip, _, _, _, nk_, slot_row = core.bank.arrays()
     rng = np.random.default_rng(0)
     said = 0
@@ -318,10 +318,8 @@ def test_commands_pass_unchanged_or_move_to_the_projection(core: ClimbCore, seed
     for b in range(B):
         for i in range(N):
             k = b * N + i
-            G, h, u0, inside = safety.constraint_rows(core.bank.arrays(), core.coarse_walls(), b, i,
-                                                      core.state, core.integral, before, core._filter_constants,
-                                                      core._filter_rays, core.climber_xy, core.step_count,
-                                                      core.climber_reserve)
+            G, h, u0, inside = safety.constraint_rows(core.run, core.wall_record(), core.coarse_walls(),
+                                                      core.episode, fresh_step(core), before, b, i)
             np.testing.assert_allclose(u0, u0_all[k], rtol=0, atol=1e-12)
             meets = bool((G @ u0 <= h).all())
             if not active[b, i]:

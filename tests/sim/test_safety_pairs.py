@@ -106,7 +106,7 @@ def test_stacked_pair_keeps_its_horizontal_command_and_climbs_on_the_braking_cur
 
     command = commands_at(core, climb_actions(core, 0, 1))
     u_xy, u_z = horizontal_u(core, command), vertical_u(core, command)
-    S = core._filter_constants
+    S = core.run.filter
     bound = expected_bound(S, 0.0, 4.0)
     assert 0.0 < bound < u_z[0] and -u_z[1] > bound  # the climb asks for more than the curve allows
     filter_now(core, command)
@@ -143,10 +143,10 @@ def test_the_pair_rows_reduce_to_the_horizontal_rows_at_one_altitude(core: Climb
     for seed in range(20):
         if stack(core, seed, np.array([2.5, 0.0, 0.0])):
             break
-    S = core._filter_constants
+    S = core.run.filter
     command = commands_at(core, np.zeros((1, core.n_agents, 4)))
-    G, H, _, _ = safety.constraint_rows(core.bank.arrays(), core.coarse_walls(), 0, 0, core.state,
-                                        core.integral, command, S, core._filter_rays, core.climber_xy, core.step_count, core.climber_reserve)
+    G, H, _, _ = safety.constraint_rows(core.run, core.wall_record(), core.coarse_walls(), core.episode,
+                                        fresh_step(core), command, 0, 0)
     towards = np.flatnonzero(np.isclose(G @ np.array([1.0, 0.0]), 1.0, rtol=0.0, atol=1e-12))
     beta = math.sqrt(2.0 * S[S_BRAKE] * 0.5 * (2.5 - S[S_PAIR])) - S[S_BRAKE] * S[S_LATENCY]
     assert beta < S[S_SPEED] * OCTAGON_STRETCH

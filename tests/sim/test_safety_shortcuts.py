@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from climb_env.config.schema import load_config
-from climb_env.sim import kernels, safety
+from climb_env.sim import kernels, nearest_record, safety
 from climb_env.sim.core import ClimbCore
 from climb_env.sim.safety_polygon import (
     FACETS,
@@ -25,7 +25,7 @@ from climb_env.sim.safety_polygon import (
     project,
 )
 
-from safety_helpers import commands_at
+from safety_helpers import commands_at, fresh_step
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 B = 4
@@ -48,9 +48,8 @@ def random_steps(core: ClimbCore, rng: np.random.Generator, steps: int) -> None:
 
 def filtered(core: ClimbCore, command: np.ndarray, noted: np.ndarray | None) -> tuple[np.ndarray, ...]:
     command = command.copy()
-    active, braking = safety.filter_commands(core.bank.arrays(), core.coarse_walls(), core.state,
-                                             core.integral, command, core._filter_constants, core._filter_rays,
-                                             core.climber_xy, core.step_count, core.climber_reserve, noted)
+    active, braking = safety.filter_commands(core.run, core.wall_record(), core.coarse_walls(), core.episode,
+                                             fresh_step(core, noted=noted), command)
     return command, active, braking
 
 
@@ -75,15 +74,15 @@ def test_noted_nearest_rock_equals_a_fresh_search(core: ClimbCore) -> None:
     N = core.n_agents
     for _ in range(6):
         random_steps(core, rng, 5)
-        noted = core._nearest_noted
+        noted = core.nearest.array
         live = np.repeat(core.step_count > 0, N)  # environments just reset have nothing noted
         assert live.any()
-        np.testing.assert_array_equal(noted[live, kernels.NR_X], core.state[live, 0])
-        np.testing.assert_array_equal(noted[live, kernels.NR_Y], core.state[live, 1])
+        np.testing.assert_array_equal(noted[live, nearest_record.NR_X], core.state[live, 0])
+        np.testing.assert_array_equal(noted[live, nearest_record.NR_Y], core.state[live, 1])
         for b in np.flatnonzero(core.step_count > 0):
             rows = slice(b * N, (b + 1) * N)
             d = brute_distance(core.walls[b].points, core.state[rows, :2])
-            np.testing.assert_allclose(np.sqrt(noted[rows, kernels.NR_D2]), d, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(np.sqrt(noted[rows, nearest_record.NR_D2]), d, rtol=0, atol=1e-9)
         assert_filters_as_a_fresh_search(core, rng, noted)
 
 
@@ -94,11 +93,11 @@ def test_a_reset_forgets_and_a_moved_uav_is_searched_again(core: ClimbCore) -> N
     random_steps(core, rng, 3)
     core.reset(np.array([1]), [11])
     N = core.n_agents
-    assert np.isnan(core.nearest_noted()[N:2 * N, kernels.NR_X]).all()
-    stale = core.nearest_noted().copy()
-    stale[:, kernels.NR_X] += 0.5  # noted elsewhere ...
-    stale[:, kernels.NR_SEGMENT] = 0  # ... with an answer wrong here
-    stale[:, kernels.NR_RAYS:] = 0.0  # (range readings of rock touching the UAV)
+    assert np.isnan(core.nearest.for_bank(core.bank, N)[N:2 * N, nearest_record.NR_X]).all()
+    stale = core.nearest.for_bank(core.bank, N).copy()
+    stale[:, nearest_record.NR_X] += 0.5  # noted elsewhere ...
+    stale[:, nearest_record.NR_SEGMENT] = 0  # ... with an answer wrong here
+    stale[:, nearest_record.NR_RAYS:] = 0.0  # (range readings of rock touching the UAV)
     assert_filters_as_a_fresh_search(core, rng, stale)
 
 
@@ -108,7 +107,7 @@ def test_noted_range_readings_are_the_observed_ones(core: ClimbCore) -> None:
     random_steps(core, rng, 4)
     result = core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
     reach = core.config.sensors.ray_range
-    readings = core._nearest_noted[:, kernels.NR_RAYS:].reshape(B, core.n_agents, -1)
+    readings = core.nearest.array[:, nearest_record.NR_RAYS:].reshape(B, core.n_agents, -1)
     observed = result.observations[..., core.obs_slices["uav_ranges"]]
     assert readings.shape[-1] == core.config.sensors.uav_rays
     np.testing.assert_allclose(readings / reach, observed, rtol=1e-6, atol=0)
@@ -119,11 +118,11 @@ def test_fewer_sensors_than_filter_rays_cast_rays_of_its_own() -> None:
     cfg = load_config(RUGGED, action_type="velocity", wall_pool_size=8, sensors={"uav_rays": 4})
     small = ClimbCore(cfg, num_envs=B)
     small.reset(np.arange(B), list(range(B)))
-    assert small._filter_constants[safety.S_SENSOR_RAYS] == 0.0
-    assert len(small._filter_rays) == cfg.safety.filter_rays
+    assert small.run.filter[safety.S_SENSOR_RAYS] == 0.0
+    assert len(small.run.filter_rays) == cfg.safety.filter_rays
     rng = np.random.default_rng(6)
     random_steps(small, rng, 5)
-    assert_filters_as_a_fresh_search(small, rng, small._nearest_noted)
+    assert_filters_as_a_fresh_search(small, rng, small.nearest.array)
 
 
 def test_a_wall_changed_outside_reset_forgets_its_record(core: ClimbCore) -> None:
@@ -133,13 +132,13 @@ def test_a_wall_changed_outside_reset_forgets_its_record(core: ClimbCore) -> Non
     rng = np.random.default_rng(5)
     N = core.n_agents
     random_steps(core, rng, 3)
-    before = core.nearest_noted().copy()
+    before = core.nearest.for_bank(core.bank, N).copy()
     core.bank.set_wall(2, core.walls[2])  # the same wall again: nothing changed, nothing forgotten
-    np.testing.assert_array_equal(core.nearest_noted(), before)
-    other = next(w for w in (core._wall(seed) for seed in range(100)) if w is not core.walls[2])
+    np.testing.assert_array_equal(core.nearest.for_bank(core.bank, N), before)
+    other = next(w for w in (core.wall_of_seed(seed) for seed in range(100)) if w is not core.walls[2])
     core.bank.set_wall(2, other)
-    noted = core.nearest_noted()
-    assert np.isnan(noted[2 * N:3 * N, kernels.NR_X]).all()
+    noted = core.nearest.for_bank(core.bank, N)
+    assert np.isnan(noted[2 * N:3 * N, nearest_record.NR_X]).all()
     keep = np.r_[0:2 * N, 3 * N:B * N]
     np.testing.assert_array_equal(noted[keep], before[keep])
     assert_filters_as_a_fresh_search(core, rng, noted)

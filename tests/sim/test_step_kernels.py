@@ -9,10 +9,11 @@ import pytest
 
 from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
-from climb_env.sim import kernels
+from climb_env.sim import kernels, nearest_record
 from climb_env.geometry import bank_queries
 from climb_env.sim.core import ClimbCore
 from climb_env.sim import reference
+from climb_env.sim.step_data import Moved
 from climb_env.sim.task import ACTION_TYPES, END_CAUSES, REWARD_TERMS, ActionContext, decode_actions
 
 pytestmark = pytest.mark.reference
@@ -43,12 +44,9 @@ def _scramble(core: ClimbCore, rng: np.random.Generator) -> tuple[np.ndarray, np
 
 def _post_step(core: ClimbCore, prev_state: np.ndarray, action: np.ndarray, needs_reset: np.ndarray,
                filtered: np.ndarray) -> tuple:
-    return kernels.post_step(
-        core.bank.arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
-        core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
-        core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants, core.obs_dim, needs_reset,
-        None, filtered,
-    )
+    step = core.step_state._replace(needs_reset=needs_reset)
+    return kernels.post_step(core.run, core.wall_record(), core.episode, step,
+                             Moved(action, prev_state, core.step_count.copy(), filtered))
 
 
 @pytest.mark.parametrize(
@@ -120,21 +118,20 @@ def test_parallel_and_serial_kernels_agree(coarse_config) -> None:
     core.reset(np.arange(B), list(range(B)))
     prev_state, action = _scramble(core, np.random.default_rng(1))
     before = (core.state.copy(), core.integral.copy())
-    args = (core.bank.arrays(), core.state, core.integral, prev_state, core.climber_xy, core.climber_normal,
-            core.climber_velocity, core.step_count, core.max_steps, action, core.last_action, core._others,
-            core._uav_ray_table, core._climber_ray_table, core._obs_start, core._constants)
+    filtered = np.arange(B * core.n_agents).reshape(B, core.n_agents) % 3 == 0
+    moved = Moved(action, prev_state, core.step_count.copy(), filtered)
     outs = []
     for kernel in (kernels._post_step_parallel, kernels._post_step_serial):
         core.state[:], core.integral[:] = before
-        obs = np.empty((B, core.n_agents, core.obs_dim), np.float32)
-        f, flags = np.empty((kernels.N_FLOATS, B, core.n_agents)), np.empty((kernels.N_FLAGS, B, core.n_agents), np.bool_)
-        cause = np.empty((B, core.n_agents), np.int8)
-        terms, rewards = np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents))
-        needs_reset = np.zeros(B, dtype=bool)
-        noted = np.empty((B * core.n_agents, kernels.noted_width(len(core._uav_ray_dirs))))
-        kernel(*args, obs, f, flags, cause, terms, rewards, needs_reset, noted, np.arange(B * core.n_agents).reshape(
-            B, core.n_agents) % 3 == 0)
-        outs.append((obs, f, flags, cause, terms, rewards, needs_reset, core.state.copy(), noted))
+        out = kernels.StepOutputs(
+            np.empty((B, core.n_agents, core.obs_dim), np.float32), np.empty((kernels.N_FLOATS, B, core.n_agents)),
+            np.empty((kernels.N_FLAGS, B, core.n_agents), np.bool_), np.empty((B, core.n_agents), np.int8),
+            np.empty((len(REWARD_TERMS), B, core.n_agents)), np.empty((B, core.n_agents)))
+        step = core.step_state._replace(
+            needs_reset=np.zeros(B, dtype=bool),
+            noted=np.empty((B * core.n_agents, nearest_record.noted_width(len(core.uav_ray_dirs)))))
+        kernel(core.run, core.wall_record(), core.episode, step, moved, out)
+        outs.append((*out, step.needs_reset, core.state.copy(), step.noted))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
 
@@ -148,10 +145,7 @@ def test_pre_step_matches_numpy_command(action_type: str, coarse_config) -> None
     _scramble(core, rng)
     core.step_count[0] = core.max_steps  # the last step: the index stays in range
     actions = rng.uniform(-1.5, 1.5, (3, core.n_agents, 4))
-    a, t_next, prev_state, cmd = kernels.pre_step(
-        actions, core.state, core.climber_xy, core.climber_velocity, core.step_count, core.max_steps,
-        core.level, core._command_scales,
-    )
+    a, t_next, prev_state, cmd = kernels.pre_step(actions, core.run, core.episode, core.step_state)
     np.testing.assert_array_equal(a, np.clip(actions, -1.0, 1.0))
     np.testing.assert_array_equal(t_next, np.minimum(core.step_count + 1, core.max_steps))
     np.testing.assert_array_equal(prev_state, core.state)
