@@ -20,7 +20,7 @@ from climb_env.sim.core import ClimbCore
 from climb_env.sim.safety_kernels import S_BRAKE, S_LATENCY, S_PAIR, S_SPEED
 from climb_env.sim.safety_polygon import OCTAGON_STRETCH
 
-from safety_helpers import commands_at, filter_now
+from safety_helpers import commands_at, filter_now, fresh_step
 
 RUGGED = Path(__file__).resolve().parents[2] / "configs" / "rugged.yaml"
 STEPS = 75  #: 3 s: long enough for a 4 m/s climb to cross a 6 m gap twice
