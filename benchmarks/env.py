@@ -107,19 +107,20 @@ def vmas_batched(B: int, steps: int) -> Callable[[], int]:
 
 
 def breakdown(B: int, steps: int, **overrides: float) -> None:
-    """Print where a batched step's time goes: resets, the flight kernel, the post-step kernel."""
+    """Print where a batched step's time goes: resets, the decode, the safety filter, the flight kernel,
+    the post-step kernel (measure, rewards, ends, observe)."""
     from climb_env.flight import cascade
-    from climb_env.sim import kernels
+    from climb_env.sim import kernels, safety
     from climb_env.config.schema import load_config
     from climb_env.sim.autoreset import reset_ended
     from climb_env.sim.core import ClimbCore
 
-    spent = {"resets": 0.0, "flight kernel": 0.0, "post-step kernel": 0.0}
+    spent = {"resets": 0.0, "decode kernel": 0.0, "safety filter": 0.0, "flight kernel": 0.0, "post-step kernel": 0.0}
 
     def timed(name: str, fn: Callable) -> Callable:
-        def call(*args: object) -> object:
+        def call(*args: object, **kwargs: object) -> object:
             t = time.perf_counter()
-            out = fn(*args)
+            out = fn(*args, **kwargs)
             spent[name] += time.perf_counter() - t
             return out
         return call
@@ -127,8 +128,11 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
     core = ClimbCore(load_config(CONFIG, wall_pool_size=64, **overrides), num_envs=B)
     core.reset(np.arange(B), list(range(B)))
     rng = np.random.default_rng(0)
-    advance, post_step = cascade.advance, kernels.post_step
-    cascade.advance, kernels.post_step = timed("flight kernel", advance), timed("post-step kernel", post_step)
+    patched = ((cascade, "advance", "flight kernel"), (kernels, "post_step", "post-step kernel"),
+               (kernels, "pre_step", "decode kernel"), (safety, "filter_commands", "safety filter"))
+    originals = [getattr(module, name) for module, name, _ in patched]
+    for (module, name, label), fn in zip(patched, originals):
+        setattr(module, name, timed(label, fn))
     n_resets = 0
     try:
         for warm in (True, False):
@@ -142,7 +146,8 @@ def breakdown(B: int, steps: int, **overrides: float) -> None:
                 core.step(rng.uniform(-1.0, 1.0, (B, core.n_agents, 4)))
             total = time.perf_counter() - t
     finally:
-        cascade.advance, kernels.post_step = advance, post_step
+        for (module, name, _), fn in zip(patched, originals):
+            setattr(module, name, fn)
     print(f"\n== where a step goes, B = {B}, {steps} steps after as many to warm up ==")
     for name, seconds in spent.items():
         print(f"{name:18s} {seconds / steps * 1e3:7.2f} ms/step  {seconds / total:5.0%}")
