@@ -93,7 +93,7 @@ def _scan_edge(pts, pb, start, items, ib, sb, ny, column, fixed, lo, hi, px, py,
     return best, best_j, best_t
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, sb, ib, skip, kb):
     """queries.nearest_segment (same rings, same stop, same answer: segment, t, squared distance),
     skipping the parts of a ring (edge columns, edge rows, cells) farther from p than the best so far.
@@ -101,7 +101,8 @@ def nearest_segment_pruned(pts, origin, cell, nx, ny, start, items, px, py, pb, 
     A segment's nearest point to p lies in a cell the segment is listed in, so a skipped box
     hides no segment closer than the best; the best after each ring, hence the stop, is the
     reference's. The margin keeps rounding on the safe side, and ties resolve by the lowest id
-    whatever the order, as in the reference.
+    whatever the order, as in the reference. Compiled without reference counting (`_nrt=False`:
+    it allocates nothing), as `queries.cast_ray_inv`, so a query counts no references.
     """
     ox, oy = origin[0], origin[1]
     ci = min(max(int((px - ox) / cell), 0), nx - 1)

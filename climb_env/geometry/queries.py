@@ -67,7 +67,7 @@ def cast_ray(bank, row, ox, oy, dx, dy, tmax, t_open):
     return cast_ray_inv(bank, row, ox, oy, dx, dy, inv_dx, inv_dy, tmax, t_open)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def cast_ray_inv(bank, row, ox, oy, dx, dy, inv_dx, inv_dy, tmax, t_open):
     """First hit t in [t_open, tmax] of the ray o + t d (|d| = 1) through row `row`'s grid of the
     `BankArrays` `bank`, inf if none; inv_dx, inv_dy are 1 / dx, 1 / dy (inf for a zero component).
@@ -79,9 +79,10 @@ def cast_ray_inv(bank, row, ox, oy, dx, dy, inv_dx, inv_dy, tmax, t_open):
     (skip - 1) cells' length without missing a segment. The traversal runs on
     multiplications (the reciprocals given, and the cell's): a fixed table of
     sensor directions carries its reciprocals, computed once. The row's blocks are read by offset
-    (no view of a row, which numba reference-counts). Not inlined: its callers' per-UAV loops are
-    compiled without reference counting (`_nrt=False`), and inlined into each of them it made their
-    compilation several times slower.
+    (no view of a row, which numba reference-counts). Compiled without reference counting
+    (`_nrt=False`: it allocates nothing), so a call counts no references of its array arguments (with
+    them, 4 atomic increments and as many decrements per ray); not inlined: inlined into each of its
+    callers' loops it made their compilation several times slower.
     """
     pts, start, items, skip = bank.points, bank.start, bank.items, bank.skip
     pb, sb, ib, kb = row * bank.point_stride, row * bank.start_stride, row * bank.item_stride, row * bank.skip_stride
