@@ -20,9 +20,10 @@ The entry points take the step's named groups (`step_data`: `RunConstants`, `Epi
 field); the per-environment loops are compiled without reference counting (`_nrt=False`: they
 allocate nothing), so the sensor rays' queries pay no atomic counts per ray.
 
-A reward term that needs a new measurement touches three files: `task.py` (its weight in
-`RewardWeights`, its `StepQuantities` field, `reward_terms`), this one (an F_* or B_* row written by
-`_measure`, read by `_terms` and `quantities`) and `reference.py` (the numpy measurement).
+A reward term that needs a new measurement touches, besides its weight in `config/schema.py`'s
+`RewardWeights`: `task.py` (its `StepQuantities` field, `reward_terms`), this one (an F_* or B_* row
+written by `_measure`, read by `_terms` and `quantities`; the reset's infos use the same kernel) and
+`reference.py` (the numpy measurement, the tests' oracle).
 """
 
 from __future__ import annotations
