@@ -36,7 +36,7 @@ import numba as nb
 import numpy as np
 
 from climb_env.flight.cascade import COMMAND_WIDTH, LEVEL_ATTITUDE, LEVEL_POSITION, LEVEL_VELOCITY
-from climb_env.geometry.angles import wrap_angle as _wrap
+from climb_env.geometry.angles import wrap_angle
 from climb_env.geometry.bank_queries import bank_blocked, bank_nearest, bank_ray
 from climb_env.geometry.queries import PARALLEL_MIN_QUERIES
 from climb_env.geometry.wall_bank import BankArrays
@@ -86,6 +86,12 @@ def pack_constants(config, max_tilt: float, standoff: float) -> np.ndarray:  # n
     out[K_CLIMBER_CONTACT] = s.uav_radius + s.climber_radius
     out[K_WEIGHTS:] = config.reward.pack()
     return out
+
+
+#: The one angle wrap, as a jitted function here: called through its `register_jitable` overload, the
+#: stores that `_clearance_noted` makes after it in `_measure` were dropped (numba 0.68; the
+#: nearest-rock record stayed NaN, tests/sim/test_safety_shortcuts.py).
+_wrap = nb.njit(cache=True, inline="always")(wrap_angle)
 
 
 @nb.njit(cache=True, inline="always")
@@ -198,10 +204,10 @@ def _measure(bank, b, i, N, state, prev_state, ex, ey, K, f, flags, noted):
     if N > 1:
         gap = np.inf
         own = math.atan2(ry, rx)
-        for j in range(N):
-            if j == i:
+        for o in range(N):
+            if o == i:
                 continue
-            m = b * N + j
+            m = b * N + o
             dx, dy, dz = state[m, 0] - x, state[m, 1] - y, state[m, 2] - z
             nearest = min(nearest, np.sqrt(dx * dx + dy * dy + dz * dz))
             gap = min(gap, abs(_wrap(own - math.atan2(state[m, 1] - ey, state[m, 0] - ex))))

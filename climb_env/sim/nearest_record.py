@@ -34,8 +34,16 @@ def empty_record(rows: int, n_rays: int) -> np.ndarray:
 @nb.njit(cache=True, inline="always")
 def note_nearest(noted, k, x, y, j, t, d2, side, qx, qy):
     """Row k of the record: UAV k at (x, y) has its nearest rock at segment j, parameter t."""
-    noted[k, NR_X], noted[k, NR_Y], noted[k, NR_SEGMENT], noted[k, NR_T], noted[k, NR_D2] = x, y, j, t, d2
-    noted[k, NR_SIDE], noted[k, NR_QX], noted[k, NR_QY] = side, qx, qy
+    # One store a line: the tuple assignment's stores were dropped once inlined into a kernel compiled
+    # with _nrt=False (numba 0.68; tests/sim/test_safety_shortcuts.py caught it).
+    noted[k, NR_X] = x
+    noted[k, NR_Y] = y
+    noted[k, NR_SEGMENT] = j
+    noted[k, NR_T] = t
+    noted[k, NR_D2] = d2
+    noted[k, NR_SIDE] = side
+    noted[k, NR_QX] = qx
+    noted[k, NR_QY] = qy
 
 
 @nb.njit(cache=True, inline="always")
