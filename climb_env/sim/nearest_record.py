@@ -34,8 +34,6 @@ def empty_record(rows: int, n_rays: int) -> np.ndarray:
 @nb.njit(cache=True, inline="always")
 def note_nearest(noted, k, x, y, j, t, d2, side, qx, qy):
     """Row k of the record: UAV k at (x, y) has its nearest rock at segment j, parameter t."""
-    # One store a line: the tuple assignment's stores were dropped once inlined into a kernel compiled
-    # with _nrt=False (numba 0.68; tests/sim/test_safety_shortcuts.py caught it).
     noted[k, NR_X] = x
     noted[k, NR_Y] = y
     noted[k, NR_SEGMENT] = j
