@@ -21,9 +21,9 @@ field); the per-environment loops are compiled without reference counting (`_nrt
 allocate nothing), so the sensor rays' queries pay no atomic counts per ray.
 
 A reward term that needs a new measurement touches, besides its weight in `config/schema.py`'s
-`RewardWeights`: `task.py` (its `StepQuantities` field, `reward_terms`), this one (an F_* or B_* row
-written by `_measure`, read by `_terms` and `quantities`; the reset's infos use the same kernel) and
-`reference.py` (the numpy measurement, the tests' oracle).
+`RewardWeights`: `task.py` (its `StepQuantities` field, its line in the numpy `measure` and in
+`reward_terms`) and this one (an F_* or B_* row written by `_measure`, read by `_terms` and
+`quantities`; the reset's infos use the same kernel): three files.
 """
 
 from __future__ import annotations

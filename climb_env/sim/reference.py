@@ -1,8 +1,9 @@
 """Test oracles: the readable numpy spelling of the simulation wing's kernels, each named after the
 kernel it checks (tests/sim/test_step_kernels.py compares them).
 
-- `measure` and `observe`: the step kernel's `_measure` and `_observe` (with task.py's
-  `reward_terms`, `total_reward` and `episode_ends`, `post_step` is the whole `kernels.post_step`);
+- `measure` and `observe`: the step kernel's `_measure` (task.py's `measure` on a core) and
+  `_observe` (with task.py's `reward_terms`, `total_reward` and `episode_ends`, `post_step` is the
+  whole `kernels.post_step`);
 - `air_normals`: `reset_kernels.air_normals`.
 
 Nothing outside the tests calls them.
@@ -13,44 +14,18 @@ from __future__ import annotations
 import numpy as np
 
 from climb_env.flight import dynamics
-from climb_env.geometry.queries import ray_cast, segment_blocked, signed_distance
+from climb_env.geometry.queries import ray_cast
 from climb_env.geometry.wall import Wall
 from climb_env.sim.core import MAX_TILT, NORMAL_SMOOTHING, ClimbCore, StepResult
 from climb_env.sim.task import (
-    TermScales, StepQuantities, angular_gaps, bearing, episode_ends, pairwise_distances, reward_terms, total_reward,
-    wrap_angle,
+    TermScales, StepQuantities, bearing, episode_ends, reward_terms, total_reward,
 )
+from climb_env.sim.task import measure as task_measure
 
 
 def measure(core: ClimbCore, prev_xy: np.ndarray | None = None) -> StepQuantities:
-    """The per-UAV quantities of the core's current state (sight lines, distances, contacts);
-    `prev_xy` (B*N, 2), the positions before the step, adds the crossing test (tunnelling)."""
-    cfg = core.config
-    B, N = core.num_envs, core.n_agents
-    pos = core.state[:, dynamics.POS].reshape(B, N, 3)
-    xy = pos[..., :2]
-    eye = core.climber_eye()
-    eye3 = np.c_[eye, np.full(B, cfg.geometry.climber_height)]
-    slots = np.repeat(np.arange(B), N)
-    flat_xy = xy.reshape(B * N, 2)
-    eye_rep = np.repeat(eye, N, axis=0)
-    occluded = segment_blocked(core.bank, slots, eye_rep, flat_xy).reshape(B, N)
-    crossed = np.zeros((B, N), dtype=bool)
-    if prev_xy is not None:
-        crossed = segment_blocked(core.bank, slots, prev_xy, flat_xy).reshape(B, N)
-    yaw = core.state[:, dynamics.EULER][:, 2].reshape(B, N)
-    in_fov = np.abs(wrap_angle(bearing(xy, eye[:, None, :]) - yaw)) <= 0.5 * np.deg2rad(cfg.camera.fov_deg)
-    clearance = signed_distance(core.bank, slots, flat_xy, cfg.sensors.ray_range).reshape(B, N)
-    contact = (clearance < cfg.safety.uav_radius + cfg.safety.contact_margin) | crossed
-    rel = pos - eye3[:, None, :]
-    distance = np.sqrt(np.einsum("bnk,bnk->bn", rel, rel))
-    lost = (np.hypot(rel[..., 0], rel[..., 1]) > cfg.safety.lost_distance) | (np.abs(rel[..., 2]) > cfg.safety.altitude_band)
-    nearest = pairwise_distances(pos).min(axis=2) if N > 1 else np.full((B, N), np.inf)
-    gaps = angular_gaps(np.arctan2(rel[..., 1], rel[..., 0]))
-    uav_contact = nearest < 2.0 * cfg.safety.uav_radius
-    climber_contact = distance < cfg.safety.uav_radius + cfg.safety.climber_radius
-    return StepQuantities(distance, occluded, in_fov, nearest, clearance, contact, lost, gaps, uav_contact,
-                          climber_contact)
+    """`task.measure` on the core's current state (`kernels._measure`'s oracle)."""
+    return task_measure(core.bank, core.state, core.climber_eye(), core.config, prev_xy)
 
 
 def observe(core: ClimbCore) -> np.ndarray:

@@ -3,15 +3,17 @@ and the observation (the hooks of a VMAS scenario, or the scenario half of Petti
 
 Everything here is pure numpy over arrays with leading (B, N) axes (B environments, N UAVs). The
 batched step runs the same definitions as fused numba pieces in `climb_env.sim.kernels`, which
-mirror the functions below one for one (`decode_actions` ~ `_decode`, `reward_terms` ~ `_terms`,
-`episode_ends` ~ `_ends`, `observation_slices` ~ `_observe`); tests/sim/test_step_kernels.py holds
-each kernel to its numpy spelling here.
+mirror the functions below one for one (`decode_actions` ~ `_decode`, `measure` ~ `_measure`,
+`reward_terms` ~ `_terms`, `episode_ends` ~ `_ends`, `observation_slices` ~ `_observe`);
+tests/sim/test_step_kernels.py holds each kernel to its numpy spelling here.
 
 Adding a reward term: a field of `RewardWeights` in `climb_env.config.schema` (its weight; the
 name list `REWARD_TERMS` and the indices below follow), its numpy spelling in `reward_terms`, and
-its line in `kernels._terms`. Adding an action type: its name in `config.schema.ACTION_TYPE_NAMES`,
-an `ActionType` in `ACTION_TYPES` with its decode and encode here, and its branch in
-`kernels._decode`.
+its line in `kernels._terms`. One that needs a new measurement also adds its `StepQuantities`
+field and its line in `measure` here, and its F_* / B_* row in `kernels` (written by `_measure`,
+read by `_terms` and `quantities`): three files in all. Adding an action type: its name in
+`config.schema.ACTION_TYPE_NAMES`, an `ActionType` in `ACTION_TYPES` with its decode and encode
+here, and its branch in `kernels._decode`.
 """
 
 from __future__ import annotations
@@ -24,8 +26,10 @@ import numpy as np
 
 from climb_env.config.schema import REWARD_TERMS, EnvConfig, RewardWeights
 from climb_env.flight import cascade
-from climb_env.flight.dynamics import QuadrotorParams
+from climb_env.flight.dynamics import EULER, POS, QuadrotorParams
 from climb_env.geometry.angles import wrap_angle
+from climb_env.geometry.queries import segment_blocked, signed_distance
+from climb_env.geometry.wall_bank import WallBank
 
 # ------------------------------------------------------------------------------------ actions
 #: An action per UAV: four numbers in [-1, 1] (the action table of `env.py`).
@@ -189,6 +193,39 @@ class StepQuantities:
     spread_gap: np.ndarray  #: rad, the smallest angular gap to another UAV around the climber
     uav_contact: np.ndarray  #: bool: centres closer than two airframe radii to another UAV
     climber_contact: np.ndarray  #: bool: closer to the climber than the two radii
+
+
+def measure(bank: WallBank, state: np.ndarray, eye: np.ndarray, config: EnvConfig,
+            prev_xy: np.ndarray | None = None) -> StepQuantities:
+    """What the step measures of each UAV (sight lines, distances, contacts), from the flight
+    `state` (B*N, STATE_DIM) and the climber's body centre `eye` (B, 2) on the walls of `bank`;
+    `prev_xy` (B*N, 2), the positions before the step, adds the crossing test (tunnelling).
+    The numpy spelling of `kernels._measure`."""
+    B, N = len(eye), config.n_agents
+    pos = state[:, POS].reshape(B, N, 3)
+    xy = pos[..., :2]
+    eye3 = np.c_[eye, np.full(B, config.geometry.climber_height)]
+    slots = np.repeat(np.arange(B), N)
+    flat_xy = xy.reshape(B * N, 2)
+    eye_rep = np.repeat(eye, N, axis=0)
+    occluded = segment_blocked(bank, slots, eye_rep, flat_xy).reshape(B, N)
+    crossed = np.zeros((B, N), dtype=bool)
+    if prev_xy is not None:
+        crossed = segment_blocked(bank, slots, prev_xy, flat_xy).reshape(B, N)
+    yaw = state[:, EULER][:, 2].reshape(B, N)
+    in_fov = np.abs(wrap_angle(bearing(xy, eye[:, None, :]) - yaw)) <= 0.5 * np.deg2rad(config.camera.fov_deg)
+    clearance = signed_distance(bank, slots, flat_xy, config.sensors.ray_range).reshape(B, N)
+    contact = (clearance < config.safety.uav_radius + config.safety.contact_margin) | crossed
+    rel = pos - eye3[:, None, :]
+    distance = np.sqrt(np.einsum("bnk,bnk->bn", rel, rel))
+    lost = ((np.hypot(rel[..., 0], rel[..., 1]) > config.safety.lost_distance)
+            | (np.abs(rel[..., 2]) > config.safety.altitude_band))
+    nearest = pairwise_distances(pos).min(axis=2) if N > 1 else np.full((B, N), np.inf)
+    gaps = angular_gaps(np.arctan2(rel[..., 1], rel[..., 0]))
+    uav_contact = nearest < 2.0 * config.safety.uav_radius
+    climber_contact = distance < config.safety.uav_radius + config.safety.climber_radius
+    return StepQuantities(distance, occluded, in_fov, nearest, clearance, contact, lost, gaps, uav_contact,
+                          climber_contact)
 
 
 @dataclass(frozen=True)
