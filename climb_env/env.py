@@ -72,7 +72,7 @@ this order (`ClimbCore._reset_one`):
    `climber.start_s`. Its whole trajectory is computed then (the `random`
    speed profile from a seed the same generator draws), and with the safety
    filter on the climber's reserve r_c is read from it;
-3. the UAVs (`ClimbCore._start_positions`): candidates at a distance uniform
+3. the UAVs (`sim.starts.start_positions`): candidates at a distance uniform
    in `[dc + 0.5, max(dc + 1, 0.6 l)]` from the climber, at a uniform angle,
    kept in draw order when they are at least `da + 0.5` from every UAV kept
    before and more than `2 (uav_radius + contact_margin) + 0.5` (1.5 m by

@@ -15,7 +15,7 @@ Three kinds of check, all raising ValueError naming the keys:
 - Room for the UAVs: a necessary condition for n points, pairwise >= gap apart, to fit
   in the free half-annulus radius_in..radius_out around a climber on a straight wall
   (the free half-plane; a wall's convex features can free more, its concave ones less).
-  Both the start positions (`ClimbCore._start_positions`: radii dc + 0.5 ..
+  Both the start positions (`sim.starts.start_positions`: radii dc + 0.5 ..
   max(dc + 1, l), spacing da + 0.5) and the formation (eqs. 8-12: radii dc .. l,
   spacing da) must pass it. Sound (never refuses a placement that exists), not
   sufficient: the random start sampler needs some slack above it.
@@ -46,7 +46,7 @@ MAX_AGENTS = 1024
 MAX_RAYS = 4096
 #: Relative slack of the count bounds against floating-point rounding (they stay upper bounds).
 BOUND_ROUNDING = 1e-9
-#: The start sampler's slack (ClimbCore._start_positions): radii from dc + START_SLACK,
+#: The start sampler's slack (`sim.starts.start_positions`): radii from dc + START_SLACK,
 #: spacing da + START_SLACK, outer radius at least dc + 2 * START_SLACK.
 START_SLACK = 0.5
 

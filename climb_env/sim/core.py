@@ -25,6 +25,7 @@ from climb_env.flight import dynamics
 from climb_env.sim import reset_kernels
 from climb_env.sim import kernels
 from climb_env.sim import safety
+from climb_env.sim import starts
 from climb_env.sim.known_map import KnownMap, KnownMaps
 from climb_env.sim.nearest_record import NearestRecord
 from climb_env.sim.step_data import Episode, Moved, RunConstants, StepState
@@ -145,7 +146,7 @@ class ClimbCore:
                                     self.nearest.array)
         self._walls_record: BankArrays | None = None
         self._coarse_record: CoarseWalls | None = None
-        self._check_start_room()
+        starts.check_start_room(config)
         if config.wall_file is not None:
             # Parse now, so a bad file fails at construction, naming the file and line.
             self._wall_cache["file"] = Wall.from_csv(config.wall_file, max_spacing=config.wall.e, resample=True)
@@ -215,7 +216,7 @@ class ClimbCore:
             self.climber_xy[b] = traj.position
             self.climber_velocity[b] = traj.velocity
             self.climber_normal[b] = reset_kernels.air_normals(wall, traj.s, NORMAL_SMOOTHING)
-            start_xy = self._start_positions(self.bank, b, self.climber_xy[b, 0], rng)
+            start_xy = starts.start_positions(cfg, self.bank, b, self.climber_xy[b, 0], rng)
             if start_xy is not None:
                 break
         else:
@@ -307,44 +308,6 @@ class ClimbCore:
                 self._wall_cache.popitem(last=False)
         self._wall_cache.move_to_end(wall_seed)
         return wall
-
-    def _check_start_room(self) -> None:
-        """Refuse, at construction, a scenario whose UAVs the start sampler cannot place around a
-        climber on a straight wall (the open half-plane), naming the keys that decide it: such a
-        scenario would otherwise fail at its first reset (`n_agents: 50` on the paper's numbers)."""
-        half = self.config.geometry.shs_radius + 10.0
-        straight = WallBank(1, 3)
-        straight.set_wall(0, Wall(np.array([[-half, 0.0], [0.0, 0.0], [half, 0.0]])))
-        if self._start_positions(straight, 0, np.zeros(2), np.random.default_rng(0)) is None:
-            g = self.config.geometry
-            raise ConfigError(
-                f"n_agents={self.n_agents} UAVs do not fit at the start even around a climber on a straight "
-                f"wall: geometry.da={g.da} (+0.5 m start spacing), geometry.dc={g.dc} and "
-                f"geometry.shs_radius={g.shs_radius} leave too little room; lower n_agents or da, or raise shs_radius"
-            )
-
-    def _start_positions(self, bank: WallBank, b: int, c: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
-        """Hover points in the air around the climber c of slot b of `bank`, >= da apart, clear of
-        the rock (None: no room)."""
-        g = self.config.geometry
-        n = self.n_agents
-        clearance = safety.start_clearance(self.config)
-        attempts = 8
-        for attempt in range(attempts):
-            # Few candidates first. Later attempts reach out to the SHS radius, for climbers
-            # deep in a chimney or corner.
-            k = 8 * n * 2**attempt
-            reach = 0.6 + 0.4 * attempt / (attempts - 1)
-            r = rng.uniform(g.dc + 0.5, max(g.dc + 1.0, reach * g.shs_radius), k)
-            ang = rng.uniform(0.0, 2.0 * np.pi, k)
-            cand = np.empty((k, 2))
-            cand[:, 0] = c[0] + r * np.cos(ang)
-            cand[:, 1] = c[1] + r * np.sin(ang)
-            chosen = reset_kernels.spaced_clear_points(bank.arrays(), b, cand, n, g.da + 0.5, clearance,
-                                                      self.config.sensors.ray_range)
-            if len(chosen) == n:
-                return chosen
-        return None
 
     # ------------------------------------------------------------------- step
     def step(self, actions: np.ndarray) -> StepResult:

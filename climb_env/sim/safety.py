@@ -161,7 +161,7 @@ def rock_distance(config: EnvConfig) -> float:
 
 
 def start_clearance(config: EnvConfig) -> float:
-    """The rock clearance of a UAV's start position (`ClimbCore.start_positions`), m: twice the contact
+    """The rock clearance of a UAV's start position (`starts.start_positions`), m: twice the contact
     distance (uav_radius + contact_margin) plus the start sampler's slack `limits.START_SLACK`."""
     s = config.safety
     return 2.0 * (s.uav_radius + s.contact_margin) + START_SLACK
