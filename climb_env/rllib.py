@@ -7,6 +7,16 @@
 `env_config` takes the keywords of `climb_env.parallel_env`: `config` (a YAML
 path, a mapping or an EnvConfig) and overrides (e.g. `episode_seconds`).
 
+For speed, `register_slots()` registers the batched core instead: each env
+runner steps one `climb_env.slot_vector_env.ClimbSlotVectorEnv` (a gymnasium
+VectorEnv, one slot per UAV, one policy shared by the UAVs) through RLlib's
+single-agent runner. RLlib asks for `num_envs_per_env_runner` slots, so set it
+to environments x n_agents (`slot_runner_settings`):
+
+    climb_env.rllib.register_slots()
+    config = (PPOConfig().environment(climb_env.rllib.SLOTS_ENV_NAME, env_config={"config": "paper"})
+              .env_runners(**climb_env.rllib.slot_runner_settings(envs_per_env_runner=64, n_agents=5)))
+
 Why not `ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv`: it ends
 an episode only when every agent is terminated, or every agent truncated. Here
 a crash terminates one UAV and truncates its mates, so that wrapper steps an
@@ -21,10 +31,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from climb_env.config.schema import load_config
 from climb_env.env import ClimbParallelEnv, parallel_env
+from climb_env.slot_vector_env import ClimbSlotVectorEnv
 
 #: The name the env is registered under (`PPOConfig().environment(ENV_NAME)`).
 ENV_NAME = "climb_formation"
+#: The name the batched slot VectorEnv is registered under (`register_slots`).
+SLOTS_ENV_NAME = "climb_formation_slots"
 #: Ray releases this adapter supports: [low, high). Tested on 2.61.
 SUPPORTED_RAY = ((2, 40), (3, 0))
 
@@ -101,4 +115,32 @@ def register(name: str = ENV_NAME) -> str:
     from ray.tune.registry import register_env
 
     register_env(name, make_env)
+    return name
+
+
+def make_slot_env(env_config: dict[str, Any] | None = None) -> ClimbSlotVectorEnv:
+    """The vector entry point RLlib calls on each env runner: `env_config` as in the module docstring,
+    plus RLlib's `num_envs`, the slot count (environments x n_agents; ValueError naming both otherwise)."""
+    kwargs = {key: value for key, value in dict(env_config or {}).items() if key != "num_envs"}
+    slots = dict(env_config or {}).get("num_envs", None)
+    config = load_config(kwargs.pop("config", None), **kwargs)
+    if slots is None:
+        raise ValueError(f"{SLOTS_ENV_NAME} is a vector env: set gym_env_vectorize_mode='vector_entry_point'")
+    if slots % config.n_agents:
+        raise ValueError(f"num_envs_per_env_runner ({slots}) must be a multiple of n_agents ({config.n_agents}): "
+                         "it counts slots, environments x UAVs")
+    return ClimbSlotVectorEnv(config, slots // config.n_agents)
+
+
+def slot_runner_settings(envs_per_env_runner: int, n_agents: int) -> dict[str, Any]:
+    """`AlgorithmConfig.env_runners` keywords for `SLOTS_ENV_NAME`: one core of `envs_per_env_runner`
+    environments per runner (RLlib counts its `num_envs_per_env_runner` in slots)."""
+    return {"num_envs_per_env_runner": envs_per_env_runner * n_agents, "gym_env_vectorize_mode": "vector_entry_point"}
+
+
+def register_slots(name: str = SLOTS_ENV_NAME) -> str:
+    """Register `make_slot_env` with Ray Tune's registry under `name`; returns the name."""
+    from ray.tune.registry import register_env
+
+    register_env(name, make_slot_env)
     return name

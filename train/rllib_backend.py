@@ -31,18 +31,11 @@ from evaluation.policy_file import CHECKPOINT_DIR, POLICY_FILE, build_payload, s
 from evaluation.run_folder import RunFolder
 from train.config import RllibSettings, TrainConfig, train_config_yaml
 
-#: The id of the one policy (RLModule) every UAV maps to.
-SHARED_POLICY = "shared_uav"
 #: Seconds to wait for a TCP answer from a cluster address before calling it unreachable.
 CONNECT_TIMEOUT_S = 5.0
 #: Ray's switch for clusters spanning machines; "0" keeps a local Ray on the loopback interface.
 SINGLE_MACHINE_VARIABLE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 CURVE_COLUMNS = ("iteration", "agent_steps", "env_steps", "episode_return_mean", "seconds")
-
-
-def shared_policy(agent_id: str, *args: Any, **kwargs: Any) -> str:
-    """RLlib's policy_mapping_fn: every UAV acts with the same policy."""
-    return SHARED_POLICY
 
 
 class RayUnavailable(ConfigError):
@@ -107,28 +100,32 @@ def connect(settings: RllibSettings) -> bool:
 
 
 def build_algorithm(config: TrainConfig) -> Any:
-    """The RLlib PPO algorithm (new API stack) of a TrainConfig, the env registered by name."""
+    """The RLlib PPO algorithm (new API stack) of a TrainConfig.
+
+    Each env runner steps one batched core of `rllib.envs_per_env_runner` environments through
+    `climb_env.rllib.make_slot_env` (one slot per UAV: RLlib's single-agent runner, one module
+    shared by the UAVs); RLlib counts its batch sizes in slots, hence the factor n_agents.
+    """
     import climb_env.rllib as adapter
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    adapter.register()
-    r = config.rllib
+    adapter.register_slots()
+    r, env_config = config.rllib, config.env()
+    n_agents = env_config.n_agents
     model = DefaultModelConfig(fcnet_hiddens=list(config.net_arch), fcnet_activation=config.activation,
                                vf_share_layers=False)
     ppo = (
         PPOConfig()
-        .environment(adapter.ENV_NAME, env_config={"config": to_plain_dict(config.env())})
-        .multi_agent(policies={SHARED_POLICY}, policy_mapping_fn=shared_policy)
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED_POLICY: RLModuleSpec(model_config=model)}))
-        .env_runners(num_env_runners=r.num_env_runners, num_envs_per_env_runner=r.envs_per_env_runner,
-                     rollout_fragment_length="auto")
+        .environment(adapter.SLOTS_ENV_NAME, env_config={"config": to_plain_dict(env_config)})
+        .rl_module(rl_module_spec=RLModuleSpec(model_config=model))
+        .env_runners(num_env_runners=r.num_env_runners, rollout_fragment_length="auto",
+                     **adapter.slot_runner_settings(r.envs_per_env_runner, n_agents))
         .training(lr=config.learning_rate, gamma=config.gamma, lambda_=config.gae_lambda,
                   clip_param=config.clip_range, entropy_coeff=config.ent_coef, vf_loss_coeff=config.vf_coef,
-                  grad_clip=config.max_grad_norm, train_batch_size_per_learner=r.train_batch_size,
-                  minibatch_size=r.minibatch_size, num_epochs=config.n_epochs)
+                  grad_clip=config.max_grad_norm, train_batch_size_per_learner=r.train_batch_size * n_agents,
+                  minibatch_size=r.minibatch_size * n_agents, num_epochs=config.n_epochs)
         .debugging(seed=config.seed)
     )
     return ppo.build_algo()
@@ -158,13 +155,12 @@ def policy_payload_from_module(module: Any, env_config: EnvConfig, activation: s
                          clip_obs=float("inf"), epsilon=0.0, env_config=env_config)
 
 
-def sampled_steps(result: dict[str, Any]) -> tuple[int, int]:
-    """(env steps, agent steps) sampled so far, from an RLlib result dict."""
+def sampled_steps(result: dict[str, Any], n_agents: int) -> tuple[int, int]:
+    """(env steps, agent steps) sampled so far, from an RLlib result dict of the slot runners
+    (RLlib's env steps are slot steps: one agent-step each)."""
     runners = result.get("env_runners", {})
-    env_steps = int(result.get("num_env_steps_sampled_lifetime", runners.get("num_env_steps_sampled_lifetime", 0)))
-    agent = result.get("num_agent_steps_sampled_lifetime", runners.get("num_agent_steps_sampled_lifetime", 0))
-    agent_steps = int(sum(agent.values())) if isinstance(agent, dict) else int(agent)
-    return env_steps, agent_steps
+    slot_steps = int(result.get("num_env_steps_sampled_lifetime", runners.get("num_env_steps_sampled_lifetime", 0)))
+    return slot_steps // n_agents, slot_steps
 
 
 def train(config: TrainConfig, run_dir: Path, resume: bool = False, overwrite: bool = False) -> dict[str, float]:
@@ -190,12 +186,13 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, overwrite: b
             while agent_steps < config.total_timesteps:
                 result = algo.train()
                 iteration += 1
-                env_steps, agent_steps = sampled_steps(result)
-                ret = result.get("env_runners", {}).get("episode_return_mean", np.nan)
+                env_steps, agent_steps = sampled_steps(result, env_config.n_agents)
+                # RLlib's mean is over slot episodes (one UAV each): x n_agents, an episode's UAVs together.
+                ret = result.get("env_runners", {}).get("episode_return_mean", np.nan) * env_config.n_agents
                 writer.writerow((iteration, agent_steps, env_steps, ret, time.perf_counter() - t0))
                 f.flush()
         seconds = time.perf_counter() - t0
-        payload = policy_payload_from_module(algo.get_module(SHARED_POLICY), env_config, config.activation)
+        payload = policy_payload_from_module(algo.get_module(), env_config, config.activation)
         save_policy(run_dir / CHECKPOINT_DIR / POLICY_FILE, payload)
     finally:
         algo.stop()

@@ -99,7 +99,8 @@ def test_rllib_backend_trains_exports_and_climb_eval_runs_it(tmp_path: Path) -> 
     sets = [
         f"env_config={ROOT / 'configs' / 'paper.yaml'}", "env_overrides.episode_seconds=2.0",
         "env_overrides.wall_pool_size=2", "total_timesteps=1000", "n_epochs=1",
-        "rllib.num_env_runners=1", "rllib.train_batch_size=200", "rllib.minibatch_size=100", "rllib.num_cpus=2",
+        "rllib.num_env_runners=1", "rllib.envs_per_env_runner=2", "rllib.train_batch_size=200",
+        "rllib.minibatch_size=100", "rllib.num_cpus=2",
         "net_arch=[16,16]",
     ]
     config = load_train_config(ROOT / "configs" / "train" / "rllib_ppo.yaml", sets)
@@ -114,6 +115,8 @@ def test_rllib_backend_trains_exports_and_climb_eval_runs_it(tmp_path: Path) -> 
     assert stats["timesteps"] >= 1000
     rows = (tmp_path / "run" / "curve.csv").read_text().splitlines()
     assert len(rows) >= 2  # header and at least one iteration
+    _, agent_steps, env_steps, *_ = rows[1].split(",")
+    assert int(agent_steps) == 5 * int(env_steps) >= 5 * 200  # slot steps are agent-steps: 5 UAVs per env step
     policy_file = tmp_path / "run" / CHECKPOINT_DIR / POLICY_FILE
     policy = load_policy(policy_file)
     trained_on = config.env()
@@ -161,3 +164,23 @@ def test_climb_train_refuses_an_unreachable_cluster_before_writing(tmp_path: Pat
     assert status == 2
     assert f"127.0.0.1:{port}" in capsys.readouterr().err
     assert not out.exists()  # nothing written for a run that could not start
+
+
+def test_slot_env_creator_takes_rllibs_slot_count() -> None:
+    """RLlib's vector entry point passes `num_envs` in slots: one core of num_envs / n_agents environments."""
+    env = adapter.make_slot_env({**FAST_ENV, "num_envs": 15})
+    assert env.num_worlds == 3 and env.num_envs == 15 and env.core.num_envs == 3
+    settings = adapter.slot_runner_settings(envs_per_env_runner=3, n_agents=5)
+    assert settings == {"num_envs_per_env_runner": 15, "gym_env_vectorize_mode": "vector_entry_point"}
+
+
+@pytest.mark.parametrize("env_config, culprit", [({"num_envs": 7}, r"\(7\).*n_agents \(5\)"),
+                                                 ({}, "vector_entry_point")])
+def test_slot_env_creator_names_a_bad_slot_count(env_config: dict, culprit: str) -> None:
+    with pytest.raises(ValueError, match=culprit):
+        adapter.make_slot_env({**FAST_ENV, **env_config})
+
+
+def test_sampled_steps_counts_slots_as_agent_steps() -> None:
+    result = {"env_runners": {"num_env_steps_sampled_lifetime": 2000}}
+    assert rllib_backend.sampled_steps(result, 5) == (400, 2000)
