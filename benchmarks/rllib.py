@@ -1,11 +1,15 @@
-"""RLlib throughput: env-steps/s of PPO on the env (collection + updates), by env-runner count and
-with or without climb_env's thread settings.
+"""RLlib throughput against the SB3 loop: PPO agent-steps/s (collection + updates) of `climb-train`'s two
+backends, and RLlib's sampling alone by env-runner count.
 
-Run: `.venv/bin/python benchmarks/rllib.py [--runners 0 1 2] [--iterations 3] [--repeats 2]`.
-Each figure comes from a fresh process starting its own local Ray; the configurations are
-interleaved across repeats. `runners 0` samples in the driver (RLlib in-process); "threads kept"
-is the same with `CLIMB_ENV_THREADS=keep` (OpenMP's default busy-waiting), the state before
-climb_env arranged the thread settings.
+Run: `.venv/bin/python benchmarks/rllib.py [--runners 1 2] [--agent-steps 200000] [--repeats 2]`.
+
+Every figure comes from a fresh process (RLlib's with its own local Ray); the configurations are
+interleaved across repeats (reversed order on odd repeats). The training figures are
+`climb-train`'s own line (`python -m train.cli`, agent-steps/s over the training loop, Ray's
+start and the algorithm's build not counted): `configs/train/ppo.yaml` for SB3 (the native
+VecEnv) and `configs/train/rllib_ppo.yaml` for RLlib at each runner count. Sampling alone is
+RLlib's `synchronous_parallel_sample` over the env runners, `--sample-rounds` rounds after a
+warm-up one. Figures are only meaningful on an idle machine: the host's load is printed.
 """
 
 from __future__ import annotations
@@ -13,76 +17,108 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-#: env steps per iteration: 2 paper-length episodes at 25 Hz is 3,000; keep iterations short.
-BATCH = 1000
+TRAIN_CONFIGS = {"sb3": ROOT / "configs" / "train" / "ppo.yaml", "rllib": ROOT / "configs" / "train" / "rllib_ppo.yaml"}
+RATE = re.compile(r"([0-9.]+) agent-steps/s")
 
 
-def measure_here(runners: int, iterations: int) -> float:
-    """env-steps/s over `iterations` PPO iterations after a warm-up one, in this process."""
+def train_rate(backend: str, runners: int, agent_steps: int) -> float:
+    """climb-train's agent-steps/s for `agent_steps` agent-steps, in a fresh process."""
+    sets = [f"total_timesteps={agent_steps}"]
+    sets += ["progress_bar=false"] if backend == "sb3" else [f"rllib.num_env_runners={runners}"]
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "train.cli", "--config", str(TRAIN_CONFIGS[backend]), "--out", f"{tmp}/run"]
+        for item in sets:
+            cmd += ["--set", item]
+        out = _run(cmd)
+    return float(RATE.findall(out)[-1])
+
+
+def sample_rate_here(runners: int, rounds: int) -> float:
+    """Agent-steps/s of RLlib's sampling alone over `runners` env runners (0: the driver), in this process."""
     import climb_env.rllib  # noqa: F401  (first: the thread settings precede torch)
+    from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+
     from train import rllib_backend
     from train.config import load_train_config
 
-    sets = [f"env_config={ROOT / 'configs' / 'paper.yaml'}", f"rllib.num_env_runners={runners}",
-            f"rllib.train_batch_size={BATCH}", f"rllib.minibatch_size={BATCH // 4}", "n_epochs=2",
-            "rllib.num_cpus=2"]
-    config = load_train_config(ROOT / "configs" / "train" / "rllib_ppo.yaml", sets)
+    config = load_train_config(TRAIN_CONFIGS["rllib"], [f"rllib.num_env_runners={runners}"])
     rllib_backend.connect(config.rllib)
     algo = rllib_backend.build_algorithm(config)
-    algo.train()  # warm-up: kernels, actors
-    start = rllib_backend.sampled_steps(algo.train())[0]
-    t = time.perf_counter()
-    for _ in range(iterations - 1):
-        end = rllib_backend.sampled_steps(algo.train())[0]
-    rate = (end - start) / (time.perf_counter() - t)
+    group = algo.env_runner_group
+    batch = config.rllib.train_batch_size * config.env().n_agents
+    sample = {"worker_set": group, "max_env_steps": batch, "_uses_new_env_runners": True}
+    synchronous_parallel_sample(**sample)  # warm-up: kernels, actors
+    t, steps = time.perf_counter(), 0
+    for _ in range(rounds):
+        episodes = synchronous_parallel_sample(**sample)
+        steps += sum(len(e) for e in episodes)
+    rate = steps / (time.perf_counter() - t)
     algo.stop()
     return rate
 
 
-def measure(runners: int, iterations: int, keep_threads: bool) -> float:
-    env = dict(os.environ)
-    env.pop("OMP_WAIT_POLICY", None)
-    env.pop("KMP_BLOCKTIME", None)
-    if keep_threads:
-        env["CLIMB_ENV_THREADS"] = "keep"
-    cmd = [sys.executable, __file__, "--child", str(runners), "--iterations", str(iterations)]
-    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
-    return float(json.loads(out.strip().splitlines()[-1])["rate"])
+def sample_rate(runners: int, rounds: int) -> float:
+    cmd = [sys.executable, __file__, "--child-sample", str(runners), "--sample-rounds", str(rounds)]
+    return float(json.loads(_run(cmd).strip().splitlines()[-1])["rate"])
+
+
+def _run(cmd: list[str]) -> str:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    done = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-3000:]}")
+    return done.stdout
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runners", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--runners", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--agent-steps", type=int, default=200_000, help="per training figure")
+    p.add_argument("--sample-rounds", type=int, default=3)
     p.add_argument("--repeats", type=int, default=2)
-    p.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--child-sample", type=int, default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.child is not None:
-        print(json.dumps({"rate": measure_here(args.child, args.iterations)}))
+    if args.child_sample is not None:
+        print(json.dumps({"rate": sample_rate_here(args.child_sample, args.sample_rounds)}))
         return
-    cases = [(r, False) for r in args.runners] + [(0, True)]
-    rates: dict[tuple[int, bool], list[float]] = {c: [] for c in cases}
-    print(f"RLlib PPO, paper scenario, {BATCH} env steps per iteration (env-steps/s incl. updates)", flush=True)
+    cases = [("train", "sb3", 0)] + [("train", "rllib", r) for r in args.runners]
+    cases += [("sample", "rllib", r) for r in args.runners]
+    rates: dict[tuple[str, str, int], list[float]] = {c: [] for c in cases}
+    print(f"load before: {os.getloadavg()}; PPO on the paper scenario, agent-steps/s", flush=True)
     for k in range(args.repeats):
         for case in cases if k % 2 == 0 else cases[::-1]:
-            rates[case].append(measure(case[0], args.iterations, case[1]))
-            print(f"  repeat {k}: {label(*case):58s} {rates[case][-1]:8.0f}", flush=True)
-    print("medians")
-    for case, values in rates.items():
-        print(f"  {label(*case):58s} {statistics.median(values):8.0f}")
+            kind, backend, runners = case
+            rate = (train_rate(backend, runners, args.agent_steps) if kind == "train"
+                    else sample_rate(runners, args.sample_rounds))
+            rates[case].append(rate)
+            print(f"  repeat {k}: {label(*case):48s} {rate:8.0f}   (load {os.getloadavg()[0]:.2f})", flush=True)
+    medians = {case: statistics.median(values) for case, values in rates.items()}
+    print(f"medians of {args.repeats}")
+    for case, value in medians.items():
+        print(f"  {label(*case):48s} {value:8.0f}")
+    sb3 = medians[("train", "sb3", 0)]
+    for r in args.runners:
+        print(f"  RLlib / SB3, {r} runner(s): {medians[('train', 'rllib', r)] / sb3:.2f}x")
+    if len(args.runners) > 1:
+        low, high = args.runners[0], args.runners[-1]
+        ratio = medians[("sample", "rllib", high)] / medians[("sample", "rllib", low)]
+        print(f"  sampling, {high} runners / {low}: {ratio:.2f}x")
 
 
-def label(runners: int, keep: bool) -> str:
-    text = f"{runners} env runner{'s' if runners != 1 else ''}" + (" (in-process)" if runners == 0 else "")
-    return text + (", threads kept (CLIMB_ENV_THREADS=keep)" if keep else "")
+def label(kind: str, backend: str, runners: int) -> str:
+    if backend == "sb3":
+        return "SB3 on the native VecEnv (ppo.yaml)"
+    what = "PPO training (rllib_ppo.yaml)" if kind == "train" else "sampling alone"
+    return f"RLlib {what}, {runners} env runner{'s' if runners != 1 else ''}"
 
 
 if __name__ == "__main__":

@@ -69,6 +69,12 @@ def import_ray() -> Any:
 
 
 import_ray()
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from ray.rllib.connectors.common.tensor_to_numpy import TensorToNumpy  # noqa: E402
+from ray.rllib.connectors.connector_v2 import ConnectorV2  # noqa: E402
+from ray.rllib.connectors.module_to_env.get_actions import GetActions  # noqa: E402
+from ray.rllib.core.columns import Columns  # noqa: E402
 from ray.rllib.env.multi_agent_env import MultiAgentEnv  # noqa: E402
 
 
@@ -132,10 +138,43 @@ def make_slot_env(env_config: dict[str, Any] | None = None) -> ClimbSlotVectorEn
     return ClimbSlotVectorEnv(config, slots // config.n_agents)
 
 
+class SlotObservationsToBatch(ConnectorV2):
+    """Env-to-module: the slots' latest observations as one tensor, in slot order.
+
+    What RLlib's default pipeline builds episode by episode (observations, batched, to torch), from
+    the array the runner hands over under `Columns.OBS`: the same rows, without a Python pass per
+    slot. For a module without state or time rank (the default MLP the backend builds).
+    """
+
+    def __call__(self, *, rl_module: Any, batch: dict, episodes: list, explore: bool | None = None,
+                 shared_data: dict | None = None, **kwargs: Any) -> dict:
+        observations = kwargs.get(Columns.OBS)
+        if observations is None:
+            observations = [episode.get_observations(-1) for episode in episodes]
+        batch[Columns.OBS] = torch.as_tensor(np.stack(observations))
+        return batch
+
+
+def slot_env_to_module(env: Any = None, spaces: Any = None, device: Any = None) -> list[ConnectorV2]:
+    return [SlotObservationsToBatch()]
+
+
+def slot_module_to_env(env: Any = None, spaces: Any = None, device: Any = None) -> list[ConnectorV2]:
+    """Actions sampled from the module's distribution, as one (slots, 4) array for the VectorEnv.
+
+    RLlib's default pipeline also unbatches per slot and re-batches, and unsquashes into the Box;
+    for this [-1, 1] Box that is a clip, which the core makes itself (`sim/kernels.pre_step`).
+    """
+    return [GetActions(), TensorToNumpy()]
+
+
 def slot_runner_settings(envs_per_env_runner: int, n_agents: int) -> dict[str, Any]:
     """`AlgorithmConfig.env_runners` keywords for `SLOTS_ENV_NAME`: one core of `envs_per_env_runner`
-    environments per runner (RLlib counts its `num_envs_per_env_runner` in slots)."""
-    return {"num_envs_per_env_runner": envs_per_env_runner * n_agents, "gym_env_vectorize_mode": "vector_entry_point"}
+    environments per runner (RLlib counts its `num_envs_per_env_runner` in slots) and the batched
+    connectors between the VectorEnv and the module."""
+    return {"num_envs_per_env_runner": envs_per_env_runner * n_agents, "gym_env_vectorize_mode": "vector_entry_point",
+            "env_to_module_connector": slot_env_to_module, "add_default_connectors_to_env_to_module_pipeline": False,
+            "module_to_env_connector": slot_module_to_env, "add_default_connectors_to_module_to_env_pipeline": False}
 
 
 def register_slots(name: str = SLOTS_ENV_NAME) -> str:

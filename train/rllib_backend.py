@@ -4,7 +4,9 @@
 
 `rllib.ray_address` unset starts a local Ray on this machine (loopback only);
 set, it joins that cluster, whose env runners may sit on other machines (each
-needs climb-formation installed). The run directory gets config.yaml,
+needs climb-formation installed). Each env runner steps one batched core of
+`rllib.envs_per_env_runner` environments (`climb_env.slot_vector_env`, one slot
+per UAV, one module shared by the UAVs). The run directory gets config.yaml,
 curve.csv (one row per iteration) and checkpoint/policy.pt in the
 standalone format `climb-eval --policy` reads (`train.checkpoint`).
 """
@@ -35,6 +37,9 @@ from train.config import RllibSettings, TrainConfig, train_config_yaml
 CONNECT_TIMEOUT_S = 5.0
 #: Ray's switch for clusters spanning machines; "0" keeps a local Ray on the loopback interface.
 SINGLE_MACHINE_VARIABLE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+#: Each env runner reserves one CPU (RLlib's num_cpus_per_env_runner): its numba kernels get one thread, not
+#: one per core of its machine, so that runners sharing a machine do not oversubscribe it.
+RUNNER_THREADS = {"NUMBA_NUM_THREADS": "1"}
 CURVE_COLUMNS = ("iteration", "agent_steps", "env_steps", "episode_return_mean", "seconds")
 
 
@@ -86,7 +91,7 @@ def connect(settings: RllibSettings) -> bool:
     if ray.is_initialized():
         return False
     # Workers get the thread settings explicitly: on a cluster they do not inherit this process's environment.
-    runtime_env = {"env_vars": dict(IDLE_THREADS_SLEEP)}
+    runtime_env = {"env_vars": {**IDLE_THREADS_SLEEP, **RUNNER_THREADS}}
     if settings.ray_address is None:
         ray.init(address="local", num_cpus=settings.num_cpus, include_dashboard=False, runtime_env=runtime_env,
                  log_to_driver=False)
@@ -140,7 +145,7 @@ def policy_payload_from_module(module: Any, env_config: EnvConfig, activation: s
 
     The actor is the (actor) encoder's MLP then the pi head; the head's first
     ACTION_DIM outputs are the Gaussian's mean (the rest its log-std), the
-    deterministic action, clipped to [-1, 1] as RLlib does for this Box. No
+    deterministic action, clipped to [-1, 1] as the core clips what the runners send. No
     observation filter: identity statistics.
     """
     # A separate actor encoder (vf_share_layers false, as build_algorithm sets) or one shared with the critic.

@@ -24,8 +24,8 @@ activation: tanh
 seed: 0
 rllib:
   ray_address: null          # null: a local Ray on this machine
-  num_env_runners: 2         # sampling actors; add machines to the cluster to run more
-  envs_per_env_runner: 1
-  train_batch_size: 4000     # env steps per iteration (20000 agent-steps)
-  minibatch_size: 1000
+  num_env_runners: 2         # sampling actors, one CPU each; add machines to the cluster to run more
+  envs_per_env_runner: 64    # environments in each runner's batched core (x 5 UAV slots)
+  train_batch_size: 4096     # env steps per iteration (20480 agent-steps: 16 steps of 2 x 64 x 5 slots)
+  minibatch_size: 1024       # env steps (5120 agent-steps) per SGD step
   num_cpus: null             # local Ray: all CPUs
