@@ -157,7 +157,7 @@ def two_node_run(out: Path, agent_steps: int, timeout: float) -> None:
         print(f"the nodes listen on: {sorted(listening)}" + (f" (beyond loopback: {beyond})" if beyond else ""))
         train_dir = out / "train"
         stdout = run([PYTHON, "-m", "train.cli", "--config", str(ROOT / "configs" / "train" / "rllib_ppo.yaml"),
-                      "--out", str(train_dir), "--overwrite",
+                      "--out", str(train_dir),
                       "--set", f"rllib.ray_address={address}", "--set", "rllib.num_env_runners=2",
                       "--set", "rllib.envs_per_env_runner=8", "--set", "rllib.train_batch_size=400",
                       "--set", "rllib.minibatch_size=200", "--set", f"total_timesteps={agent_steps}",
@@ -170,7 +170,7 @@ def two_node_run(out: Path, agent_steps: int, timeout: float) -> None:
             raise StepFailed(f"the env runners ran on {sorted(placed)}, not on both nodes {sorted(nodes)}")
         policy = train_dir / "checkpoint" / "policy.pt"
         stdout = run([PYTHON, "-m", "evaluation.cli", "--policy", str(policy), "--config", "paper",
-                      "--episodes", "1", "--seed", "0", "--out", str(out / "eval"), "--overwrite",
+                      "--episodes", "1", "--seed", "0", "--out", str(out / "eval"),
                       "--set", "episode_seconds=2.0", "--set", "wall_pool_size=4"], "climb-eval", timeout)
         print(stdout.strip().splitlines()[-1] if stdout.strip() else "climb-eval: done")
     finally:
@@ -184,10 +184,13 @@ def two_node_run(out: Path, agent_steps: int, timeout: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, required=True, help="folder for the run (train/) and its evaluation (eval/)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="a new folder for the run (train/) and its evaluation (eval/)")
     p.add_argument("--agent-steps", type=int, default=20_000)
     p.add_argument("--timeout", type=float, default=600.0, help="seconds allowed for each step")
     args = p.parse_args(argv)
+    if args.out.exists():
+        p.error(f"--out {args.out} exists: give a new folder (the run and its evaluation go inside)")
     try:
         two_node_run(args.out, args.agent_steps, args.timeout)
     except StepFailed as exc:
