@@ -171,7 +171,37 @@ def test_slot_env_creator_takes_rllibs_slot_count() -> None:
     env = adapter.make_slot_env({**FAST_ENV, "num_envs": 15})
     assert env.num_worlds == 3 and env.num_envs == 15 and env.core.num_envs == 3
     settings = adapter.slot_runner_settings(envs_per_env_runner=3, n_agents=5)
-    assert settings == {"num_envs_per_env_runner": 15, "gym_env_vectorize_mode": "vector_entry_point"}
+    assert settings["num_envs_per_env_runner"] == 15 and settings["gym_env_vectorize_mode"] == "vector_entry_point"
+
+
+def test_runner_records_what_the_module_would_sample() -> None:
+    """An env runner on the slot env (the batched connectors): each step's recorded observation is the
+    VectorEnv's, and its recorded log-probability is the module's for the recorded action (on-policy data)."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+
+    adapter.register_slots()
+    config = (PPOConfig().environment(adapter.SLOTS_ENV_NAME, env_config=FAST_ENV)
+              .rl_module(rl_module_spec=RLModuleSpec(model_config=DefaultModelConfig(fcnet_hiddens=[8])))
+              .env_runners(num_env_runners=0, rollout_fragment_length=6, **adapter.slot_runner_settings(2, 5)))
+    runner = SingleAgentEnvRunner(config=config)
+    episodes = runner.sample(num_timesteps=60)
+    assert len(episodes) == 10 and sum(len(e) for e in episodes) == 60
+    obs = np.concatenate([e.get_observations()[:-1] for e in episodes])
+    actions = np.concatenate([e.get_actions() for e in episodes])
+    logp = np.concatenate([e.get_extra_model_outputs(Columns.ACTION_LOGP) for e in episodes])
+    module = runner.module
+    with torch.no_grad():
+        inputs = module.forward_exploration({Columns.OBS: torch.as_tensor(obs)})[Columns.ACTION_DIST_INPUTS]
+        dist = module.get_exploration_action_dist_cls().from_logits(inputs)
+        expected = dist.logp(torch.as_tensor(actions)).numpy()
+    np.testing.assert_allclose(logp, expected, rtol=1e-4, atol=1e-4)
+    # the last observation of each slot's chunk is the VectorEnv's current one
+    last = np.stack([e.get_observations(-1) for e in episodes])
+    np.testing.assert_array_equal(last, runner.env.unwrapped.core.observe().reshape(10, -1))
 
 
 @pytest.mark.parametrize("env_config, culprit", [({"num_envs": 7}, r"\(7\).*n_agents \(5\)"),
