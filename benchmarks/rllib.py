@@ -30,8 +30,9 @@ TRAIN_CONFIGS = {"sb3": ROOT / "configs" / "train" / "ppo.yaml", "rllib": ROOT /
 RATE = re.compile(r"([0-9.]+) agent-steps/s")
 
 
-def train_rate(backend: str, runners: int, agent_steps: int) -> float:
-    """climb-train's agent-steps/s for `agent_steps` agent-steps, in a fresh process."""
+def train_rate(backend: str, runners: int, agent_steps: int) -> tuple[float, float]:
+    """climb-train's agent-steps/s for `agent_steps` agent-steps, in a fresh process, and (RLlib) the
+    rate after its first iteration (the runners' first resets and warm-up), from curve.csv (else nan)."""
     sets = [f"total_timesteps={agent_steps}"]
     sets += ["progress_bar=false"] if backend == "sb3" else [f"rllib.num_env_runners={runners}"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -39,7 +40,13 @@ def train_rate(backend: str, runners: int, agent_steps: int) -> float:
         for item in sets:
             cmd += ["--set", item]
         out = _run(cmd)
-    return float(RATE.findall(out)[-1])
+        steady = float("nan")
+        curve = Path(tmp) / "run" / "curve.csv"
+        if backend == "rllib":
+            rows = [line.split(",") for line in curve.read_text().splitlines()[1:]]
+            if len(rows) >= 2:
+                steady = (int(rows[-1][1]) - int(rows[0][1])) / (float(rows[-1][4]) - float(rows[0][4]))
+    return float(RATE.findall(out)[-1]), steady
 
 
 def sample_rate_here(runners: int, rounds: int) -> float:
@@ -61,7 +68,9 @@ def sample_rate_here(runners: int, rounds: int) -> float:
     for _ in range(rounds):
         episodes = synchronous_parallel_sample(**sample)
         steps += sum(len(e) for e in episodes)
-    rate = steps / (time.perf_counter() - t)
+    seconds = time.perf_counter() - t
+    print(f"sampled {steps} agent-steps in {seconds:.2f} s", file=sys.stderr)
+    rate = steps / seconds
     algo.stop()
     return rate
 
@@ -93,21 +102,29 @@ def main() -> None:
     cases = [("train", "sb3", 0)] + [("train", "rllib", r) for r in args.runners]
     cases += [("sample", "rllib", r) for r in args.runners]
     rates: dict[tuple[str, str, int], list[float]] = {c: [] for c in cases}
+    steadies: dict[tuple[str, str, int], list[float]] = {}
     print(f"load before: {os.getloadavg()}; PPO on the paper scenario, agent-steps/s", flush=True)
     for k in range(args.repeats):
         for case in cases if k % 2 == 0 else cases[::-1]:
             kind, backend, runners = case
-            rate = (train_rate(backend, runners, args.agent_steps) if kind == "train"
-                    else sample_rate(runners, args.sample_rounds))
+            steady = float("nan")
+            if kind == "train":
+                rate, steady = train_rate(backend, runners, args.agent_steps)
+                steadies.setdefault(case, []).append(steady)
+            else:
+                rate = sample_rate(runners, args.sample_rounds)
             rates[case].append(rate)
-            print(f"  repeat {k}: {label(*case):48s} {rate:8.0f}   (load {os.getloadavg()[0]:.2f})", flush=True)
+            after = f"  after the 1st iteration {steady:8.0f}" if steady == steady else ""
+            print(f"  repeat {k}: {label(*case):48s} {rate:8.0f}{after}   (load {os.getloadavg()[0]:.2f})", flush=True)
     medians = {case: statistics.median(values) for case, values in rates.items()}
     print(f"medians of {args.repeats}")
     for case, value in medians.items():
         print(f"  {label(*case):48s} {value:8.0f}")
     sb3 = medians[("train", "sb3", 0)]
     for r in args.runners:
-        print(f"  RLlib / SB3, {r} runner(s): {medians[('train', 'rllib', r)] / sb3:.2f}x")
+        steady = statistics.median(steadies[("train", "rllib", r)])
+        print(f"  RLlib / SB3, {r} runner(s): {medians[('train', 'rllib', r)] / sb3:.2f}x "
+              f"(after RLlib's first iteration: {steady:.0f} agent-steps/s, {steady / sb3:.2f}x)")
     if len(args.runners) > 1:
         low, high = args.runners[0], args.runners[-1]
         ratio = medians[("sample", "rllib", high)] / medians[("sample", "rllib", low)]

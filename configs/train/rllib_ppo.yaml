@@ -26,6 +26,6 @@ rllib:
   ray_address: null          # null: a local Ray on this machine
   num_env_runners: 2         # sampling actors, one CPU each; add machines to the cluster to run more
   envs_per_env_runner: 64    # environments in each runner's batched core (x 5 UAV slots)
-  train_batch_size: 4096     # env steps per iteration (20480 agent-steps: 16 steps of 2 x 64 x 5 slots)
-  minibatch_size: 1024       # env steps (5120 agent-steps) per SGD step
+  train_batch_size: 8192     # env steps per iteration (40960 agent-steps: 64 steps of 2 x 64 x 5 slots, SB3's rollout)
+  minibatch_size: 2048       # env steps (10240 agent-steps) per SGD step
   num_cpus: null             # local Ray: all CPUs
