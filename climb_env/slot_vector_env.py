@@ -29,6 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from climb_env.config.schema import EnvConfig, load_config
+from climb_env.sim.autoreset import reset_ended
 from climb_env.sim.core import ACTION_DIM, ClimbCore, StepResult
 from climb_env.vec_env import check_num_envs
 
@@ -89,17 +90,17 @@ class ClimbSlotVectorEnv(VectorEnv):
         fresh_slots = np.repeat(self._fresh, N)
         rewards[fresh_slots] = 0.0
         terminated[fresh_slots] = truncated[fresh_slots] = False
-        ended = np.flatnonzero(self.core.needs_reset)
-        # A fresh environment ending in its first step is reset again and shows the new start (still fresh:
-        # it returns a start, so its next actions are the policy's); the others show their last observation.
+        restarted = reset_ended(self.core, result.observations)
+        ended = restarted.env_ids
+        # A fresh environment ending in its first step shows its new start (and is not fresh then: its next
+        # actions are the policy's, for that start); the others show their last observation.
         refreshed = ended[self._fresh[ended]]
         self._fresh[:] = False
-        if len(ended):
-            self.core.reset(ended, [None] * len(ended))
-            self._fresh[ended] = True
+        self._fresh[ended] = True
+        self._fresh[refreshed] = False
         if len(refreshed):
-            obs[_slots(refreshed, N)] = self._flat(self.core.observe(refreshed))
-            self._fresh[refreshed] = False
+            obs = obs.copy()  # the step's own array stays as it was (`last_result`)
+            obs[_slots(refreshed, N)] = self._flat(restarted.observations[refreshed])
         return obs, rewards, terminated, truncated, {}
 
     def _flat(self, per_world: np.ndarray) -> np.ndarray:
